@@ -1,0 +1,246 @@
+"""The dataset abstraction: named traversals of one route, a train/test split, ground truth.
+
+A :class:`Dataset` subclass says which conditions it has, how many frames each traversal holds,
+how to load frames (``_load_frames``) and, optionally, per-frame positions. The base class does
+the rest: the split, resizing to what a method asks for, grayscale conversion, in-memory and
+on-disk caching of uint8 frames, ground truth, and the :class:`~vprbench.TrainSet`.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Sequence
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm
+
+from vprbench.cache import cache_root, fingerprint, load_array, save_array
+from vprbench.errors import DatasetError
+from vprbench.method import TrainSet
+
+from .ground_truth import GroundTruth
+
+Split = Literal["train", "test"]
+
+
+@dataclass
+class SplitSpec:
+    """Which frames of every traversal are for training and which for testing.
+
+    ``test_frames``: the *last* ``test_frames`` frames are the test split (``None``: all frames).
+    ``train_frames``: the *first* ``train_frames`` frames are the training split (``None``: every
+    frame before the test split). The two never overlap.
+    """
+
+    train_frames: int | None = None
+    test_frames: int | None = None
+
+    def indices(self, n: int, split: Split, owner: str) -> np.ndarray:
+        test_n = n if self.test_frames is None else int(self.test_frames)
+        if test_n > n or test_n <= 0:
+            raise DatasetError(f"{owner}: test_frames={test_n} but the traversal has {n} frames; lower test_frames")
+        test_start = n - test_n
+        if split == "test":
+            return np.arange(test_start, n)
+        train_n = test_start if self.train_frames is None else int(self.train_frames)
+        if train_n > test_start:
+            raise DatasetError(
+                f"{owner}: train_frames={train_n} would overlap the last {test_n} test frames "
+                f"(only {test_start} frames come before them); lower train_frames or test_frames"
+            )
+        return np.arange(0, train_n)
+
+
+def resize_frame(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an ``(H, W, C)`` uint8 image to ``size = (width, height)`` (area filter when shrinking)."""
+    w, h = size
+    if img.shape[1] == w and img.shape[0] == h:
+        return img
+    shrink = img.shape[1] > w or img.shape[0] > h
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def to_color_mode(img: np.ndarray, color: str) -> np.ndarray:
+    """RGB ``(H, W, 3)`` → ``(H, W, 3)`` for ``"rgb"`` or ``(H, W, 1)`` for ``"gray"``."""
+    if color == "gray":
+        return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)[:, :, None]
+    return img
+
+
+def read_image(path: Path) -> np.ndarray:
+    """Decode an image file with OpenCV to RGB ``(H, W, 3)`` uint8.
+
+    Raises:
+        DatasetError: the file is missing or not a readable image (names the file).
+    """
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        reason = "does not exist" if not Path(path).exists() else "is not a readable image (corrupt or unsupported format)"
+        raise DatasetError(f"image {path} {reason}; replace or remove it and rerun")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+class Dataset:
+    """A named set of traversals of the same route, one per condition.
+
+    Subclasses set ``name``, ``conditions`` and ``split`` in ``__init__`` and implement
+    :meth:`n_frames`, :meth:`_load_frames` and :meth:`source_fingerprint`. Where frames have
+    positions, override :meth:`positions` and set ``radius``; otherwise ground truth is
+    index-aligned with ``tolerance`` frames.
+    """
+
+    name: str = ""
+    conditions: list[str]
+    split: SplitSpec
+    tolerance: int = 0
+    radius: float | None = None
+    description: str = ""
+
+    def __init__(self) -> None:
+        self._memory: dict[tuple, np.ndarray] = {}
+        self.use_disk_cache = True
+
+    # ------------------------------------------------------------------------ subclass contract
+    def n_frames(self, condition: str) -> int:
+        raise NotImplementedError
+
+    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """Frames ``indices`` of ``condition`` as ``(N, H, W, 3)`` RGB uint8 resized to ``size``."""
+        raise NotImplementedError
+
+    def source_fingerprint(self) -> dict[str, Any]:
+        """What identifies the frames (file list and sizes, generator parameters…)."""
+        raise NotImplementedError
+
+    def positions(self, condition: str) -> np.ndarray | None:
+        """Per-frame positions ``(N,)`` or ``(N, 2)`` in metres, or ``None`` (index-aligned)."""
+        return None
+
+    # ---------------------------------------------------------------------------------- derived
+    def fingerprint(self) -> str:
+        return fingerprint({"source": self.source_fingerprint(), "split": vars(self.split),
+                            "conditions": self.conditions, "class": type(self).__name__})
+
+    def indices(self, condition: str, split: Split) -> np.ndarray:
+        self._check_condition(condition)
+        return self.split.indices(self.n_frames(condition), split, f"dataset {self.name!r} ({condition})")
+
+    def has_train(self) -> bool:
+        try:
+            return all(len(self.indices(c, "train")) > 0 for c in self.conditions)
+        except DatasetError:
+            return False
+
+    def frames(self, condition: str, split: Split, size: tuple[int, int], color: str = "rgb",
+               progress: bool = True) -> np.ndarray:
+        """Frames of one traversal's split: ``(N, H, W, C)`` uint8, ``size=(W, H)``, C=3 rgb / 1 gray.
+
+        Cached in memory and under the cache folder (keyed by the dataset fingerprint).
+        """
+        key = (condition, split, tuple(size), color)
+        if key in self._memory:
+            return self._memory[key]
+        path = cache_root() / "frames" / f"{self.name}-{self.fingerprint()}" / f"{condition}-{split}-{size[0]}x{size[1]}-{color}.npy"
+        arr = load_array(path) if self.use_disk_cache else None
+        if arr is None:
+            idx = self.indices(condition, split)
+            arr = self._load_frames(condition, idx, tuple(size))
+            if color == "gray":
+                arr = np.stack([to_color_mode(f, "gray") for f in arr]) if len(arr) else arr[..., :1]
+            arr = np.ascontiguousarray(arr, dtype=np.uint8)
+            if self.use_disk_cache:
+                save_array(path, arr)
+        self._memory[key] = arr
+        return arr
+
+    def ground_truth(self, ref: str, query: str) -> GroundTruth:
+        """Ground truth between the test splits of ``ref`` and ``query``."""
+        ri, qi = self.indices(ref, "test"), self.indices(query, "test")
+        rp, qp = self.positions(ref), self.positions(query)
+        if rp is not None and qp is not None and self.radius is not None:
+            return GroundTruth.from_positions(np.asarray(rp)[ri], np.asarray(qp)[qi], self.radius)
+        n_r, n_q = self.n_frames(ref), self.n_frames(query)
+        if n_r != n_q:
+            raise DatasetError(
+                f"dataset {self.name!r}: traversals {ref!r} ({n_r} frames) and {query!r} ({n_q} frames) have unequal "
+                "lengths, but ground truth is index-aligned; give every condition the same frames, or supply "
+                "per-frame positions (positions.csv) with a radius"
+            )
+        return GroundTruth.aligned(len(ri), len(qi), self.tolerance)
+
+    def condition_pairs(self, ordered: bool = False) -> list[tuple[str, str]]:
+        """(reference, query) pairs: every unordered pair with the first-named condition as reference
+        (the paper's protocol), or every ordered pair."""
+        if ordered:
+            return list(itertools.permutations(self.conditions, 2))
+        return list(itertools.combinations(self.conditions, 2))
+
+    def train_set(self, size: tuple[int, int], color: str = "rgb") -> TrainSet:
+        """Training frames of every condition, with condition labels and place indices."""
+        if not self.has_train():
+            raise DatasetError(
+                f"dataset {self.name!r} has no training frames (test_frames covers every frame); "
+                "set test_frames/train_frames for it, e.g. --set dataset.test_frames=1000"
+            )
+        frames, labels, places = [], [], []
+        aligned = all(self.positions(c) is None for c in self.conditions)
+        for k, c in enumerate(self.conditions):
+            f = self.frames(c, "train", size, color)
+            idx = self.indices(c, "train")
+            frames.append(f)
+            labels.append(np.full(len(f), k, dtype=np.int64))
+            places.append(self.train_places(c, idx) if not aligned else idx.astype(np.int64))
+        place_arr = None if any(p is None for p in places) else np.concatenate(places)
+        return TrainSet(np.concatenate(frames), np.concatenate(labels), list(self.conditions), place_arr, self.name)
+
+    def train_places(self, condition: str, indices: np.ndarray) -> np.ndarray | None:
+        """Place index of training frames for datasets with positions (``None``: unknown)."""
+        return None
+
+    def info(self) -> dict[str, Any]:
+        """Summary for ``run.json`` and ``vprbench list``."""
+        out: dict[str, Any] = {
+            "name": self.name,
+            "class": type(self).__name__,
+            "conditions": list(self.conditions),
+            "frames": {c: self.n_frames(c) for c in self.conditions},
+            "split": vars(self.split),
+            "fingerprint": self.fingerprint(),
+            "description": self.description,
+        }
+        if self.radius is not None and any(self.positions(c) is not None for c in self.conditions):
+            out["ground_truth"] = {"kind": "positions", "radius_m": self.radius}
+        else:
+            out["ground_truth"] = {"kind": "aligned", "tolerance_frames": self.tolerance}
+        return out
+
+    def _check_condition(self, condition: str) -> None:
+        if condition not in self.conditions:
+            raise DatasetError(f"dataset {self.name!r} has no condition {condition!r}; it has {', '.join(self.conditions)}")
+
+
+def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | None = None) -> np.ndarray:
+    """Decode and resize image files in parallel threads (OpenCV releases the GIL).
+
+    Returns ``(N, H, W, 3)`` RGB uint8 with ``size = (W, H)``.
+    """
+    def one(p: Path) -> np.ndarray:
+        return resize_frame(read_image(p), size)
+
+    out = np.empty((len(paths), size[1], size[0], 3), np.uint8)
+    workers = min(8, os.cpu_count() or 1)
+    with ThreadPoolExecutor(workers) as pool:
+        it = pool.map(one, paths)
+        for i, img in enumerate(tqdm(it, total=len(paths), desc=desc, unit="img", leave=False,
+                                     disable=desc is None or len(paths) < 200)):
+            out[i] = img
+    return out
+
+
+def pair_label(ref: str, query: str) -> str:
+    """The paper's short pair label: first three letters of each condition, e.g. ``spr-sum``."""
+    return f"{ref[:3]}-{query[:3]}"

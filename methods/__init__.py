@@ -1,0 +1,1 @@
+"""Built-in descriptor methods (imported as ``vprbench.methods``), one module or sub-package each."""

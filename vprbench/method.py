@@ -1,0 +1,251 @@
+"""The descriptor-method plugin interface.
+
+A method turns uint8 frames into one float32 descriptor per frame. Learned methods also ``fit``
+on a :class:`TrainSet`. Everything that determines a method lives in its ``config`` dataclass,
+so :func:`Method.fingerprint` can key descriptor and checkpoint caches.
+
+Writing a method takes a few lines::
+
+    from dataclasses import dataclass
+    import numpy as np
+    from vprbench import Method, register_method
+
+    @dataclass
+    class TinyConfig:
+        size: int = 16
+
+    @register_method("tiny")
+    class Tiny(Method):
+        metric = "cosine"
+        config_class = TinyConfig
+
+        @property
+        def input_size(self):
+            return (self.config.size, self.config.size)
+
+        def describe(self, frames):
+            return frames.reshape(len(frames), -1).astype(np.float32)
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from .errors import ConfigError, MethodError
+
+Metric = Literal["l1", "l2", "cosine"]
+ColorMode = Literal["rgb", "gray"]
+
+
+@dataclass
+class TrainSet:
+    """Training frames of one dataset, mixed across conditions.
+
+    Attributes:
+        frames: ``(N, H, W, C)`` uint8, at the method's ``input_size``; ``C`` is 3 for
+            ``color == "rgb"`` (RGB order) and 1 for ``"gray"``.
+        conditions: ``(N,)`` int64 condition label of each frame, indexing ``condition_names``.
+        condition_names: names of the conditions, e.g. ``["spring", "summer", "fall", "winter"]``.
+        places: ``(N,)`` int64 place index of each frame (frame index along the route), or ``None``
+            where the dataset has no place correspondence across conditions.
+        dataset: name of the dataset the frames come from (for logs only).
+    """
+
+    frames: np.ndarray
+    conditions: np.ndarray
+    condition_names: list[str]
+    places: np.ndarray | None = None
+    dataset: str = ""
+
+    def __post_init__(self) -> None:
+        if self.frames.ndim != 4 or self.frames.dtype != np.uint8:
+            raise ValueError(f"TrainSet.frames must be (N, H, W, C) uint8, got {self.frames.shape} {self.frames.dtype}")
+        if len(self.conditions) != len(self.frames):
+            raise ValueError("TrainSet.conditions must have one label per frame")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def n_conditions(self) -> int:
+        return len(self.condition_names)
+
+
+@dataclass
+class NoConfig:
+    """Config of a method without parameters."""
+
+
+class Method:
+    """Base class of descriptor methods (see the module docstring for an example).
+
+    Class attributes a subclass sets:
+        name: registry key, e.g. ``"seqslam-sad"`` (set by :func:`register_method`).
+        metric: distance the descriptors are compared with: ``"l1"``, ``"l2"`` or ``"cosine"``.
+        config_class: dataclass of the method's parameters.
+        learned: ``True`` if :meth:`fit` learns something (the runner then caches a checkpoint).
+        color: ``"rgb"`` or ``"gray"`` frames wanted by :meth:`describe` and :meth:`fit`.
+
+    Instances take ``config`` (a ``config_class`` instance, a dict, or ``None`` for defaults),
+    ``device`` (``"cpu"`` or ``"cuda"``) and ``seed``. The runner may set ``checkpoint_dir``
+    before :meth:`fit`; learned methods save per-epoch checkpoints there so that an interrupted
+    training resumes.
+    """
+
+    name: ClassVar[str] = ""
+    metric: ClassVar[Metric] = "l2"
+    config_class: ClassVar[type] = NoConfig
+    learned: ClassVar[bool] = False
+    color: ClassVar[ColorMode] = "rgb"
+    batch_size: int = 64
+
+    def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
+        self.config = make_config(self.config_class, config, self.name or type(self).__name__)
+        self.device = device
+        self.seed = seed
+        self.checkpoint_dir: Path | None = None
+        #: One dict per epoch (loss terms, accuracies); written to ``training/`` by the runner.
+        self.training_log: list[dict[str, float]] = []
+
+    # ----------------------------------------------------------------------------------- contract
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """``(width, height)`` in pixels of the frames :meth:`describe` expects."""
+        return (64, 64)
+
+    @property
+    def label(self) -> str:
+        """Human-readable name shown in tables; variants (e.g. random weights) say so here."""
+        return self.name
+
+    def fit(self, train: TrainSet) -> None:
+        """Learn from training frames. Methods that learn nothing keep this no-op."""
+
+    def describe(self, frames: np.ndarray) -> np.ndarray:
+        """Describe frames.
+
+        Args:
+            frames: ``(N, H, W, C)`` uint8 at :attr:`input_size`, ``C`` as in :attr:`color`.
+
+        Returns:
+            ``(N, D)`` float32 descriptors, deterministic, computed without gradients.
+        """
+        raise NotImplementedError
+
+    def test_metrics(self, frames_by_condition: dict[str, np.ndarray]) -> dict[str, float]:
+        """Optional extra measures on the *test* frames, e.g. a condition classifier's accuracy.
+
+        Args:
+            frames_by_condition: condition name → ``(N, H, W, C)`` uint8 test frames, in the
+                dataset's condition order (the same order as ``TrainSet.condition_names``).
+
+        Returns:
+            name → value; recorded in ``methods.csv`` (column ``extra``) and ``run.json``.
+        """
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Learned state for checkpoints (empty for methods that learn nothing)."""
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""
+
+    # ---------------------------------------------------------------------------------- helpers
+    def config_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self.config) if dataclasses.is_dataclass(self.config) else {}
+
+    def fingerprint(self) -> str:
+        """Short hash of everything that determines descriptors: class, config, seed, version."""
+        payload = {
+            "class": f"{type(self).__module__}.{type(self).__qualname__}",
+            "name": self.name,
+            "config": self.config_dict(),
+            "seed": self.seed if self.learned else None,
+            "version": getattr(self, "version", 1),
+        }
+        blob = json.dumps(payload, sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, config={self.config!r})"
+
+
+def make_config(config_class: type, config: Any, owner: str) -> Any:
+    """Build a config dataclass from ``None``, a dict of overrides, or an instance.
+
+    Raises:
+        ConfigError: a key is not a field of ``config_class``.
+    """
+    if config is None:
+        return config_class()
+    if isinstance(config, config_class):
+        return config
+    if isinstance(config, dict):
+        fields = {f.name: f for f in dataclasses.fields(config_class)}
+        unknown = sorted(set(config) - set(fields))
+        if unknown:
+            raise ConfigError(
+                f"{owner}: unknown parameter(s) {', '.join(unknown)}; "
+                f"known parameters: {', '.join(fields) or '(none)'}"
+            )
+        return config_class(**{k: coerce(v, fields[k], owner) for k, v in config.items()})
+    raise ConfigError(f"{owner}: config must be a {config_class.__name__} or a dict, got {type(config).__name__}")
+
+
+def coerce(value: Any, f: dataclasses.Field, owner: str) -> Any:
+    """Convert a string from ``--set`` to the type of the field's default."""
+    default = f.default if f.default is not dataclasses.MISSING else None
+    if not isinstance(value, str) or default is None or isinstance(default, str):
+        if isinstance(default, tuple) and isinstance(value, list):
+            return tuple(value)
+        return value
+    try:
+        if isinstance(default, bool):
+            if value.lower() in ("1", "true", "yes", "on"):
+                return True
+            if value.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(value)
+        if isinstance(default, (int, float)):
+            return type(default)(value)
+        if isinstance(default, tuple):
+            return tuple(type(default[0])(v) for v in value.split(",")) if default else tuple(value.split(","))
+    except ValueError:
+        raise ConfigError(f"{owner}.{f.name}: cannot read {value!r} as {type(default).__name__}") from None
+    return value
+
+
+def check_descriptors(desc: Any, n_frames: int, method: str) -> np.ndarray:
+    """Validate what ``describe`` returned: ``(n_frames, D)`` finite float32.
+
+    Raises:
+        MethodError: wrong shape, or NaN/inf values (names the method and how many rows).
+    """
+    desc = np.asarray(desc)
+    if desc.ndim != 2 or desc.shape[0] != n_frames:
+        raise MethodError(f"method {method!r}: describe() must return ({n_frames}, D) descriptors, got shape {desc.shape}")
+    bad = ~np.isfinite(desc).all(axis=1)
+    if bad.any():
+        raise MethodError(
+            f"method {method!r}: describe() returned NaN or inf in {int(bad.sum())} of {n_frames} descriptors "
+            f"(first at frame {int(np.flatnonzero(bad)[0])}); fix the method (e.g. guard divisions by zero) and rerun"
+        )
+    return desc.astype(np.float32, copy=False)
+
+
+@dataclass
+class MethodInfo:
+    """What ``vprbench list`` shows of a registered method."""
+
+    name: str
+    source: str  # "built-in", "entry point <dist>", "plugin <path>"
+    status: str = "ok"  # "ok", "unavailable: ...", "broken: ..."
+    doc: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)

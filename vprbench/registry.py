@@ -1,0 +1,187 @@
+"""Method registry: built-ins, the ``vprbench.methods`` entry-point group and ``--plugin`` files.
+
+Like torchvision's and timm's model registries: :func:`register_method` adds a class under a
+name, :func:`list_methods` and :func:`create_method` read it. Loading errors of plugins are
+collected per plugin (see :func:`plugin_errors`) so that one broken plugin never hides the others.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Callable, TypeVar
+
+from .errors import MethodError
+from .method import Method
+
+M = TypeVar("M", bound=type[Method])
+
+_REGISTRY: dict[str, type[Method]] = {}
+_SOURCES: dict[str, str] = {}
+_PLUGIN_ERRORS: dict[str, str] = {}
+_BUILTINS_LOADED = False
+_ENTRY_POINTS_LOADED = False
+
+#: Built-in method modules, imported lazily on first registry access.
+BUILTIN_MODULES = (
+    "vprbench.methods.seqslam_sad",
+    "vprbench.methods.vgg16",
+    "vprbench.methods.mdfl",
+    "vprbench.methods.bigan",
+)
+ENTRY_POINT_GROUP = "vprbench.methods"
+
+
+def register_method(name: str, *, source: str | None = None) -> Callable[[M], M]:
+    """Class decorator registering a :class:`Method` subclass under ``name``."""
+
+    def decorate(cls: M) -> M:
+        if not (isinstance(cls, type) and issubclass(cls, Method)):
+            raise TypeError(f"@register_method({name!r}) must decorate a vprbench.Method subclass")
+        cls.name = name
+        _REGISTRY[name] = cls
+        _SOURCES.setdefault(name, source or _guess_source(cls))
+        return cls
+
+    return decorate
+
+
+def _guess_source(cls: type) -> str:
+    return "built-in" if cls.__module__.startswith("vprbench.") else f"module {cls.__module__}"
+
+
+def _load_builtins() -> None:
+    global _BUILTINS_LOADED
+    if _BUILTINS_LOADED:
+        return
+    _BUILTINS_LOADED = True
+    for module in BUILTIN_MODULES:
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:  # a built-in whose dependency is missing: report, don't hide
+                _PLUGIN_ERRORS[module] = f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # noqa: BLE001 - reported by name, never hides the others
+            _PLUGIN_ERRORS[module] = f"{type(exc).__name__}: {exc}"
+
+
+def _load_entry_points() -> None:
+    global _ENTRY_POINTS_LOADED
+    if _ENTRY_POINTS_LOADED:
+        return
+    _ENTRY_POINTS_LOADED = True
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        dist = getattr(ep.dist, "name", "?") if ep.dist is not None else "?"
+        try:
+            obj = ep.load()
+        except Exception as exc:  # noqa: BLE001
+            _PLUGIN_ERRORS[f"entry point {ep.name!r} ({ep.value})"] = f"{type(exc).__name__}: {exc}"
+            continue
+        if not (isinstance(obj, type) and issubclass(obj, Method)):
+            _PLUGIN_ERRORS[f"entry point {ep.name!r} ({ep.value})"] = "does not point to a vprbench.Method subclass"
+            continue
+        if obj.name != ep.name or _REGISTRY.get(ep.name) is not obj:
+            obj.name = ep.name
+            _REGISTRY[ep.name] = obj
+        _SOURCES[ep.name] = f"entry point ({dist})"
+
+
+def ensure_loaded() -> None:
+    """Import built-in methods and entry-point plugins (idempotent)."""
+    _load_builtins()
+    _load_entry_points()
+
+
+def load_plugin(spec: str) -> list[str]:
+    """Load methods from ``path/to/file.py``, ``module`` or ``module:Class``.
+
+    A file or module registers its classes with ``@register_method``; ``module:Class`` registers
+    ``Class`` (under its ``name`` attribute, or the class name in lower case).
+
+    Returns:
+        Names of the methods the plugin added.
+
+    Raises:
+        MethodError: the plugin cannot be found or imported (names the plugin and the error).
+    """
+    ensure_loaded()
+    before = set(_REGISTRY)
+    target, _, attr = spec.partition(":") if not _looks_like_windows_path(spec) else (spec, "", "")
+    try:
+        if target.endswith(".py") or Path(target).is_file():
+            path = Path(target)
+            if not path.is_file():
+                raise MethodError(f"plugin {spec!r}: no such file {path}; give a .py file or an importable module[:Class]")
+            mod_name = f"vprbench_plugin_{path.stem}"
+            spec_obj = importlib.util.spec_from_file_location(mod_name, path)
+            if spec_obj is None or spec_obj.loader is None:
+                raise MethodError(f"plugin {spec!r}: cannot import {path} as a Python module")
+            module = importlib.util.module_from_spec(spec_obj)
+            sys.modules[mod_name] = module
+            spec_obj.loader.exec_module(module)
+        else:
+            module = importlib.import_module(target)
+        if attr:
+            cls = getattr(module, attr, None)
+            if not (isinstance(cls, type) and issubclass(cls, Method)):
+                raise MethodError(f"plugin {spec!r}: {attr!r} is not a vprbench.Method subclass in {target}")
+            if cls not in _REGISTRY.values():
+                register_method(cls.name or cls.__name__.lower(), source=f"plugin {spec}")(cls)
+    except MethodError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - one line naming the plugin and its error
+        raise MethodError(
+            f"plugin {spec!r} failed to import: {type(exc).__name__}: {exc} "
+            "(fix the plugin or leave it out of --plugin)"
+        ) from None
+    added = sorted(set(_REGISTRY) - before)
+    for name in added:
+        _SOURCES[name] = f"plugin {spec}"
+    if not added and not attr:
+        raise MethodError(f"plugin {spec!r} registered no method; decorate a Method subclass with @register_method(\"name\")")
+    return added
+
+
+def _looks_like_windows_path(spec: str) -> bool:
+    return len(spec) > 2 and spec[1] == ":" and spec[2] in "\\/"
+
+
+def list_methods() -> list[str]:
+    """Names of all registered methods, sorted."""
+    ensure_loaded()
+    return sorted(_REGISTRY)
+
+
+def method_class(name: str) -> type[Method]:
+    """The class registered under ``name``.
+
+    Raises:
+        MethodError: unknown name; the message lists the known ones.
+    """
+    ensure_loaded()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        hint = f"; plugins that failed to load: {', '.join(_PLUGIN_ERRORS)}" if _PLUGIN_ERRORS else ""
+        raise MethodError(
+            f"unknown method {name!r}; known methods: {', '.join(sorted(_REGISTRY))} "
+            f"(see `vprbench list`, or load your own with --plugin FILE.py){hint}"
+        ) from None
+
+
+def create_method(name: str, config: Any = None, **kwargs: Any) -> Method:
+    """Instantiate the method registered under ``name`` (``config``: dataclass, dict or None)."""
+    return method_class(name)(config, **kwargs)
+
+
+def method_source(name: str) -> str:
+    ensure_loaded()
+    return _SOURCES.get(name, "?")
+
+
+def plugin_errors() -> dict[str, str]:
+    """Plugins (modules, entry points) that failed to load, with their errors."""
+    ensure_loaded()
+    return dict(_PLUGIN_ERRORS)
