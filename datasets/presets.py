@@ -1,0 +1,83 @@
+"""Presets with the MDFL paper's protocol, reading data the user supplies.
+
+* ``nordland`` — spring, summer, fall, winter; 17885 frames per season (12 Hz video); first 16885
+  train, last 1000 test; tolerance 10 frames.
+* ``gtav`` — sunny, rainy, foggy game footage (Yin et al. 2017); first 9000 train, next 1000 test
+  (frames beyond 10000 are ignored); tolerance 10 frames (the paper does not state one).
+
+The root comes from ``root=`` (CLI ``--data-root``), else ``$VPRBENCH_NORDLAND`` / ``$VPRBENCH_GTAV``,
+else ``$VPRBENCH_DATA_ROOT/<name>``. When it is missing, the error says where to put which folders.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from vprbench.errors import DatasetError
+
+from .folder import FolderDataset, as_int, list_images
+from .registry import register_dataset
+
+NORDLAND_HELP = (
+    "Nordland (NRK 'Nordlandsbanen' recordings, CC BY 3.0; cite Sünderhauf et al. 2013): extract the four "
+    "full-length season videos to frames (12 Hz, 17885 frames each, same file names across seasons), e.g. "
+    "from the 'Nordland dataset' frame releases linked from the VPR literature"
+)
+GTAV_HELP = (
+    "GTAV weather sequences (Yin et al. 2017, 'condition-directed' multi-domain dataset): one folder per "
+    "weather, frames of the same trajectory in file-name order, at least 10000 frames each"
+)
+
+
+def _resolve_root(name: str, env: str, root: Any) -> Path | None:
+    if root:
+        return Path(str(root)).expanduser()
+    if os.environ.get(env):
+        return Path(os.environ[env]).expanduser()
+    if os.environ.get("VPRBENCH_DATA_ROOT"):
+        return Path(os.environ["VPRBENCH_DATA_ROOT"]).expanduser() / name
+    return None
+
+
+def _preset(name: str, env: str, conditions: list[str], train: int, test: int, help_text: str,
+            root: Any, params: dict[str, Any]) -> FolderDataset:
+    path = _resolve_root(name, env, root)
+    layout = ", ".join(f"{c}/" for c in conditions)
+    if path is None or not path.is_dir():
+        where = f"{path} does not exist" if path is not None else "no data root given"
+        raise DatasetError(
+            f"dataset {name!r}: {where}. Put the folders {layout} (images in route order) under one folder and "
+            f"pass --data-root DIR or set {env}=DIR. Data: {help_text}"
+        )
+    missing = [c for c in conditions if not (path / c).is_dir() or not list_images(path / c)]
+    if missing:
+        raise DatasetError(
+            f"dataset {name!r} at {path}: missing image folder(s) {', '.join(missing)}; expected {layout}. Data: {help_text}"
+        )
+    test_n = as_int(params.pop("test_frames", test), "test_frames")
+    train_n = as_int(params.pop("train_frames", train), "train_frames")
+    params.setdefault("tolerance", 10)
+    ds = FolderDataset(path, conditions=params.pop("conditions", conditions), name=params.pop("name", name),
+                       train_frames=train_n, test_frames=test_n, **params)
+    n = min(ds.n_frames(c) for c in ds.conditions)
+    if n < train_n + test_n:
+        raise DatasetError(f"dataset {name!r} at {path}: {n} frames per condition, the protocol needs {train_n + test_n}")
+    if n > train_n + test_n:  # use the first train+test frames, as the paper does for GTAV
+        for c in ds.conditions:
+            ds.files[c] = ds.files[c][: train_n + test_n]
+    ds.description = f"{name} ({', '.join(ds.conditions)}), MDFL protocol: first {train_n} train, last {test_n} test"
+    return ds
+
+
+@register_dataset("nordland", doc="Nordland four seasons, MDFL protocol (user-supplied; --data-root)")
+def nordland(root: Any = None, **params: Any) -> FolderDataset:
+    """Nordland four seasons, MDFL protocol (user-supplied data; ``--data-root``)."""
+    return _preset("nordland", "VPRBENCH_NORDLAND", ["spring", "summer", "fall", "winter"], 16885, 1000,
+                   NORDLAND_HELP, root, params)
+
+
+@register_dataset("gtav", doc="GTAV sunny/rainy/foggy, MDFL protocol (user-supplied; --data-root)")
+def gtav(root: Any = None, **params: Any) -> FolderDataset:
+    """GTAV sunny/rainy/foggy, MDFL protocol (user-supplied data; ``--data-root``)."""
+    return _preset("gtav", "VPRBENCH_GTAV", ["sunny", "rainy", "foggy"], 9000, 1000, GTAV_HELP, root, params)

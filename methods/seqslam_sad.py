@@ -1,0 +1,62 @@
+"""``seqslam-sad``: SeqSLAM's own image feature (Milford & Wyeth 2012).
+
+Frames are converted to grayscale and resized to 64×32 (width × height); every 8×8 patch is
+normalised to zero mean and unit variance (OpenSeqSLAM's ``patchNormalize``, kept in float rather
+than re-quantised to uint8), and the flattened image is the descriptor. Distances are the mean
+absolute difference (``metric = "l1"``), i.e. SeqSLAM's sum of absolute differences divided by the
+number of pixels. Patches with no spread (e.g. black tunnel frames) become all zeros.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vprbench.errors import ConfigError
+from vprbench.method import Method
+from vprbench.registry import register_method
+
+
+@dataclass
+class SeqSLAMSADConfig:
+    """Attributes: ``width``/``height`` of the downsampled image (px); ``patch``: normalisation patch side (px)."""
+
+    width: int = 64
+    height: int = 32
+    patch: int = 8
+
+
+def patch_normalize(images: np.ndarray, patch: int) -> np.ndarray:
+    """Normalise every ``patch × patch`` block of ``(N, H, W)`` images to zero mean, unit std.
+
+    Returns ``(N, H, W)`` float32. ``H`` and ``W`` must be multiples of ``patch``.
+    """
+    n, h, w = images.shape
+    x = images.astype(np.float32).reshape(n, h // patch, patch, w // patch, patch)
+    mean = x.mean(axis=(2, 4), keepdims=True)
+    std = x.std(axis=(2, 4), keepdims=True, ddof=1)
+    z = np.divide(x - mean, std, out=np.zeros_like(x), where=std > 1e-6)
+    return z.reshape(n, h, w)
+
+
+@register_method("seqslam-sad")
+class SeqSLAMSAD(Method):
+    """Grayscale 64×32, 8-px patch normalisation, mean absolute difference."""
+
+    metric = "l1"
+    color = "gray"
+    config_class = SeqSLAMSADConfig
+
+    def __init__(self, config=None, **kwargs) -> None:
+        super().__init__(config, **kwargs)
+        c = self.config
+        if c.width % c.patch or c.height % c.patch:
+            raise ConfigError(f"seqslam-sad: width {c.width} and height {c.height} must be multiples of patch {c.patch}")
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        return (self.config.width, self.config.height)
+
+    def describe(self, frames: np.ndarray) -> np.ndarray:
+        gray = frames[..., 0] if frames.ndim == 4 else frames
+        return patch_normalize(gray, self.config.patch).reshape(len(frames), -1)

@@ -1,0 +1,176 @@
+"""The ``vprbench`` command line: ``run``, ``report``, ``list``, ``train``.
+
+Errors caused by input (missing folders, unknown methods, bad config…) print one line
+``error: …`` and exit with status 2; an interrupted run exits 130 and keeps what it finished.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from .config import DEFAULT_DATASET, build_config
+from .errors import VprbenchError
+
+EPILOG_RUN = """examples:
+  vprbench run --methods all                         # every method on the built-in synthetic-seasons
+  vprbench run --methods seqslam-sad,mdfl --datasets synthetic-seasons,synthetic-weather
+  vprbench run --methods seqslam-sad --datasets ../shared/data/nordland_64x32_dev \\
+      --set dataset.train_frames=788 --set dataset.test_frames=1000 --set dataset.tolerance=1
+  vprbench run --datasets nordland --data-root /data/nordland --device cuda --set mdfl.profile=paper
+  vprbench run --config run.toml --plugin my_method.py
+
+A run writes results/<run-id>/ (run.json, metrics.csv, methods.csv, pr/, training/). Descriptors and
+checkpoints are cached under $VPRBENCH_CACHE (default ~/.cache/vprbench); an interrupted run is
+resumed by running the same command again."""
+
+
+def _add_run_options(p: argparse.ArgumentParser, *, methods: bool = True) -> None:
+    if methods:
+        p.add_argument("--methods", help="'all' or comma-separated method names (see `vprbench list`); default all")
+    p.add_argument("--datasets", help=f"comma-separated dataset names or folders; default {DEFAULT_DATASET}")
+    p.add_argument("--config", metavar="RUN.toml", help="TOML file with the run configuration (see README)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter: METHOD.PARAM=V, dataset.PARAM=V, matcher.PARAM=V, seed=N (repeatable)")
+    p.add_argument("--plugin", dest="plugins", action="append", default=None, metavar="FILE.py|MODULE[:CLASS]",
+                   help="load extra methods from a Python file or module (repeatable)")
+    p.add_argument("--device", choices=["cpu", "cuda"], help="where torch methods run (default cpu)")
+    p.add_argument("--seed", type=int, help="seed for learned methods and sampling (default 0)")
+    p.add_argument("--data-root", help="folder holding the nordland/gtav data (presets only)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vprbench",
+        description="Benchmark visual place recognition descriptors under changing conditions "
+                    "(season, weather, day/night) with SeqSLAM sequence matching.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p_run = sub.add_parser("run", help="describe, match and score datasets with methods",
+                           description="Run methods on datasets: every condition pair, SeqSLAM and single-image "
+                                       "matching, PR curves and AUC.",
+                           epilog=EPILOG_RUN, formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_run_options(p_run)
+    p_run.add_argument("--out", default="results", help="folder for run folders (default results/)")
+    p_run.add_argument("--run-id", help="name of the run folder (default: UTC timestamp + random suffix)")
+    p_run.add_argument("--ordered-pairs", action="store_true", default=None,
+                       help="score every ordered condition pair, not only first-named-as-reference")
+    p_run.add_argument("--no-resume", action="store_true", help="start a new run even if a partial one matches")
+
+    p_report = sub.add_parser("report", help="tables and figures from finished runs",
+                              description="Tables (Markdown, CSV, LaTeX), figures and report.html from run folders.")
+    try:
+        from .report import cli as report_cli
+
+        report_cli.add_arguments(p_report)
+    except ImportError:  # pragma: no cover - only while the report package is missing
+        report_cli = None
+        p_report.add_argument("runs", nargs="*")
+
+    sub.add_parser("list", help="registered methods (with status) and datasets",
+                   description="List methods (with their source and whether they can run here) and datasets."
+                   ).add_argument("--plugin", dest="plugins", action="append", default=[], metavar="FILE.py|MODULE[:CLASS]")
+
+    p_train = sub.add_parser("train", help="train a learned method on a dataset and cache the checkpoint",
+                             description="Train a learned method (e.g. mdfl, bigan) on a dataset's training split. "
+                                         "The checkpoint goes to the cache that `vprbench run` reads.")
+    p_train.add_argument("method", help="learned method name, e.g. mdfl")
+    p_train.add_argument("--dataset", default=DEFAULT_DATASET, help=f"dataset name or folder (default {DEFAULT_DATASET})")
+    _add_run_options(p_train, methods=False)
+    p_train.add_argument("--force", action="store_true", help="train again even if a checkpoint exists")
+    return parser
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .runner import run
+
+    cfg = build_config(args.config, args.overrides, methods=args.methods, datasets=args.datasets, plugins=args.plugins,
+                       device=args.device, seed=args.seed, data_root=args.data_root, ordered_pairs=args.ordered_pairs)
+    command = "vprbench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary = run(cfg, Path(args.out), run_id=args.run_id, resume=not args.no_resume, command=command)
+    print(f"\nrun folder: {summary.path}")
+    for line in summary.skipped:
+        print(f"skipped: {line}")
+    for line in summary.failed:
+        print(f"FAILED: {line}")
+    print(f"next: vprbench report {summary.path}")
+    return 1 if summary.failed else 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from vprbench.datasets import list_datasets
+
+    from .registry import list_methods, load_plugin, method_class, method_source, plugin_errors
+
+    for plugin in args.plugins:
+        load_plugin(plugin)
+    print("methods:")
+    for name in list_methods():
+        cls = method_class(name)
+        status = _method_status(cls)
+        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        kind = "learned" if cls.learned else "fixed"
+        print(f"  {name:<16} {kind:<8} {status:<12} {method_source(name):<28} {doc}")
+    for where, err in plugin_errors().items():
+        print(f"  (failed to load {where}: {err})")
+    print("\ndatasets (or give a folder path):")
+    for name, doc in list_datasets().items():
+        print(f"  {name:<20} {doc}")
+    return 0
+
+
+def _method_status(cls) -> str:
+    check = getattr(cls, "availability", None)
+    if check is None:
+        return "ok"
+    try:
+        reason = check()
+    except Exception as exc:  # noqa: BLE001
+        return f"unavailable: {exc}"
+    return "ok" if not reason else f"unavailable: {reason}"
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .fitting import ensure_fitted
+    from .registry import load_plugin
+    from .runner import load_datasets, make_method
+
+    cfg = build_config(args.config, args.overrides, datasets=[args.dataset], plugins=args.plugins,
+                       device=args.device, seed=args.seed, data_root=args.data_root)
+    for plugin in cfg.plugins:
+        load_plugin(plugin)
+    (ds,) = load_datasets(cfg)
+    method = make_method(args.method, cfg)
+    if not method.learned:
+        raise VprbenchError(f"method {args.method!r} learns nothing; `vprbench train` is for learned methods (e.g. mdfl, bigan)")
+    outcome = ensure_fitted(method, ds, force=args.force)
+    verb = "already trained; reused" if outcome.from_cache else f"trained in {outcome.fit_seconds:.1f} s; saved"
+    print(f"{method.label} on {ds.name}: {verb} checkpoint {outcome.checkpoint}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "run":
+            return cmd_run(args)
+        if args.command == "list":
+            return cmd_list(args)
+        if args.command == "train":
+            return cmd_train(args)
+        from .report import cli as report_cli
+
+        return int(report_cli.main(args) or 0)
+    except VprbenchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted: finished cells are kept; run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,213 @@
+"""Matchers: SeqSLAM sequence matching and single-image nearest neighbour.
+
+Both take a difference matrix ``D[ref, query]`` (lower = more similar) and return, per query, the
+best reference index and a confidence (higher = surer); ``-1`` / NaN where a query cannot be
+scored (SeqSLAM's first and last ``ds/2`` queries).
+
+SeqSLAM follows OpenSeqSLAM (Milford & Wyeth, ICRA 2012; Sünderhauf et al. 2013), 0-based:
+
+1. :func:`contrast_enhance` — for every reference row ``i``, ``DD[i, q] = (D[i, q] - mean) / std``
+   over rows ``max(0, i - R/2) … min(n_ref - 1, i + R/2)`` of the same column (std with ``n - 1``),
+   then ``DD -= DD.min()`` so the smallest value is 0.
+2. :func:`sequence_search` — for query ``n`` the trajectory covers queries ``n - ds/2 … n + ds/2``;
+   for a start reference ``s`` and speed ``v = m / ds`` (``m`` integer between ``v_min·ds`` and
+   ``v_max·ds``) it visits references ``s + floor(k·m / ds)``, ``k = 0 … ds``; references past the
+   end cost ``+inf``. ``score[s] = min_v Σ_k DD[s + floor(k·m/ds), n - ds/2 + k]``.
+   The match is ``argmin_s score + ds/2`` (clipped to the last reference), and the ratio
+   ``score_min / score_min2`` compares it with the best start outside ``argmin ± R_window/2``.
+   Confidence is ``1 - ratio`` ∈ [0, 1].
+
+Vectorised over references and a block of queries at a time: extra memory is one enhanced copy
+of ``D`` plus a few ``n_ref × block`` buffers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class SeqSLAMConfig:
+    """SeqSLAM parameters (OpenSeqSLAM defaults).
+
+    Attributes:
+        contrast_window: ``R``, reference rows in the local contrast-enhancement window (± R/2).
+        ds: sequence length in queries (made even, as OpenSeqSLAM does).
+        v_min, v_max, v_step: trajectory speeds in references per query.
+        r_window: ``R_window``; starts within ``± R_window/2`` of the best are excluded when looking
+            for the second-best score.
+        block_size: queries processed at once (memory bound).
+        enhance: apply local contrast enhancement (``False`` searches ``D`` directly).
+    """
+
+    contrast_window: int = 10
+    ds: int = 10
+    v_min: float = 0.8
+    v_max: float = 1.2
+    v_step: float = 0.1
+    r_window: int = 10
+    block_size: int = 256
+    enhance: bool = True
+
+    def moves(self) -> np.ndarray:
+        """Integer trajectory lengths ``m = v·ds`` for every speed (unique, ascending)."""
+        ds = self.even_ds
+        speeds = np.arange(self.v_min, self.v_max + self.v_step / 2, self.v_step)
+        return np.unique(np.round(speeds * ds).astype(np.int64))
+
+    @property
+    def even_ds(self) -> int:
+        return int(self.ds) + int(self.ds) % 2
+
+
+@dataclass
+class MatchResult:
+    """Per-query matcher output.
+
+    Attributes:
+        best_ref: ``(n_query,)`` int64 best reference index, ``-1`` if the query was not scored.
+        confidence: ``(n_query,)`` float64, higher = surer, NaN if not scored.
+    """
+
+    best_ref: np.ndarray
+    confidence: np.ndarray
+
+    @property
+    def scored(self) -> np.ndarray:
+        return self.best_ref >= 0
+
+
+def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 512, pad_rows: int = 0) -> np.ndarray:
+    """Local contrast enhancement along the reference axis (OpenSeqSLAM), then shift to min 0.
+
+    Args:
+        D: ``(n_ref, n_query)`` difference matrix.
+        window: ``R``; row ``i`` is normalised by the mean/std of rows ``i - R/2 … i + R/2``.
+        pad_rows: extra rows of ``+inf`` appended below (used by :func:`sequence_search`).
+
+    Returns:
+        ``(n_ref + pad_rows, n_query)`` float32; rows whose window has zero spread become 0.
+    """
+    n_ref, n_q = D.shape
+    half = int(window) // 2
+    out = np.empty((n_ref + pad_rows, n_q), np.float32)
+    out[n_ref:] = np.inf
+    rows = np.arange(n_ref)
+    lo = np.maximum(0, rows - half)
+    hi = np.minimum(n_ref - 1, rows + half) + 1  # exclusive
+    count = (hi - lo).astype(np.float64)[:, None]
+    for c0 in range(0, n_q, block):
+        d = D[:, c0 : c0 + block].astype(np.float64)
+        cs = np.zeros((n_ref + 1, d.shape[1]))
+        np.cumsum(d, axis=0, out=cs[1:])
+        cs2 = np.zeros_like(cs)
+        np.cumsum(d * d, axis=0, out=cs2[1:])
+        s1 = cs[hi] - cs[lo]
+        s2 = cs2[hi] - cs2[lo]
+        mean = s1 / count
+        var = (s2 - count * mean * mean) / np.maximum(count - 1, 1)
+        std = np.sqrt(np.maximum(var, 0.0))
+        # Zero spread (e.g. a constant column): the row carries no contrast, call it 0.
+        z = np.divide(d - mean, std, out=np.zeros_like(d), where=std > 1e-12 * (1 + np.abs(mean)))
+        out[:n_ref, c0 : c0 + block] = z
+    finite = out[:n_ref]
+    if finite.size:
+        finite -= finite.min()
+    return out
+
+
+def sequence_search(DD: np.ndarray, n_ref: int, config: SeqSLAMConfig) -> MatchResult:
+    """SeqSLAM trajectory search on an enhanced matrix padded with ``+inf`` rows.
+
+    Args:
+        DD: ``(n_ref + pad, n_query)`` from :func:`contrast_enhance` with
+            ``pad >= max(moves) + 1`` rows of ``+inf``.
+        n_ref: number of real reference rows.
+    """
+    n_q = DD.shape[1]
+    ds = config.even_ds
+    half = ds // 2
+    moves = config.moves()
+    offsets = (np.arange(ds + 1)[None, :] * moves[:, None]) // ds  # (n_v, ds+1)
+    if DD.shape[0] < n_ref + offsets.max() + 1:
+        raise ValueError("DD needs at least max(offset) + 1 rows of +inf padding")
+    n_start = n_ref + 1  # start rows 0..n_ref; row n_ref is the +inf row, as in OpenSeqSLAM
+    best = np.full(n_q, -1, np.int64)
+    conf = np.full(n_q, np.nan)
+    centres = np.arange(half, n_q - half)
+    rw = int(config.r_window) // 2
+    for b0 in range(0, len(centres), max(1, int(config.block_size))):
+        cen = centres[b0 : b0 + config.block_size]
+        c0 = cen[0] - half
+        width = len(cen)
+        score = np.full((n_start, width), np.inf, np.float32)
+        acc = np.empty((n_start, width), np.float32)
+        for off in offsets:
+            np.copyto(acc, DD[off[0] : off[0] + n_start, c0 : c0 + width])
+            for k in range(1, ds + 1):
+                acc += DD[off[k] : off[k] + n_start, c0 + k : c0 + k + width]
+            np.minimum(score, acc, out=score)
+        idx = np.argmin(score, axis=0)
+        cols = np.arange(width)
+        min1 = score[idx, cols].astype(np.float64)
+        # Second best: mask the window around the best start, then take the minimum.
+        win = idx[None, :] + np.arange(-rw, rw + 1)[:, None]
+        valid = (win >= 0) & (win < n_start)
+        score[np.where(valid, win, idx[None, :]), np.broadcast_to(cols, win.shape)] = np.inf
+        min2 = score.min(axis=0).astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(min2 > 0, min1 / min2, 1.0)
+        ratio = np.where(np.isfinite(min1), ratio, 1.0)
+        best[cen] = np.minimum(idx + half, n_ref - 1)
+        conf[cen] = 1.0 - np.clip(ratio, 0.0, 1.0)
+    return MatchResult(best, conf)
+
+
+def seqslam(D: np.ndarray, config: SeqSLAMConfig | None = None) -> MatchResult:
+    """SeqSLAM on a difference matrix ``D[ref, query]`` (see the module docstring)."""
+    config = config or SeqSLAMConfig()
+    n_ref = D.shape[0]
+    pad = int(((np.arange(config.even_ds + 1) * config.moves().max()) // config.even_ds).max()) + 1
+    if config.enhance:
+        DD = contrast_enhance(D, config.contrast_window, pad_rows=pad)
+    else:
+        DD = np.full((n_ref + pad, D.shape[1]), np.inf, np.float32)
+        DD[:n_ref] = D
+    return sequence_search(DD, n_ref, config)
+
+
+def single_image(D: np.ndarray, confidence: str = "distance", r_window: int = 10) -> MatchResult:
+    """Nearest-neighbour matching per query.
+
+    Args:
+        D: ``(n_ref, n_query)``.
+        confidence: ``"distance"`` — negative distance to the best reference (VPR-Bench's
+            convention); ``"ratio"`` — ``1 - d_best / d_second`` with the second best taken outside
+            ``best ± r_window/2``, like SeqSLAM.
+    """
+    D = np.asarray(D)
+    best = np.argmin(D, axis=0).astype(np.int64)
+    cols = np.arange(D.shape[1])
+    d1 = D[best, cols].astype(np.float64)
+    if confidence == "distance":
+        return MatchResult(best, -d1)
+    if confidence != "ratio":
+        raise ValueError(f"unknown single-image confidence {confidence!r}; use 'distance' or 'ratio'")
+    masked = D.astype(np.float32, copy=True)
+    rw = int(r_window) // 2
+    win = best[None, :] + np.arange(-rw, rw + 1)[:, None]
+    valid = (win >= 0) & (win < D.shape[0])
+    masked[np.where(valid, win, best[None, :]), np.broadcast_to(cols, win.shape)] = np.inf
+    d2 = masked.min(axis=0).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(d2 > 0, d1 / d2, 1.0)
+    return MatchResult(best, 1.0 - np.clip(ratio, 0.0, 1.0))
+
+
+def top_k(D: np.ndarray, k: int) -> np.ndarray:
+    """``(n_query, k)`` reference indices sorted by increasing distance."""
+    k = min(k, D.shape[0])
+    part = np.argpartition(D, k - 1, axis=0)[:k]  # (k, n_q)
+    order = np.take_along_axis(D, part, axis=0).argsort(axis=0, kind="stable")
+    return np.take_along_axis(part, order, axis=0).T
