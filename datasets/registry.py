@@ -51,7 +51,7 @@ def get_dataset(spec: str, **params: Any) -> Dataset:
             return VprBenchDataset(path, **params)
         return FolderDataset(path, **params)
     looks_like_path = "/" in spec or spec.startswith(".")
-    what = f"no folder {path.resolve()}" if looks_like_path else f"unknown dataset {spec!r}"
+    what = f"dataset folder {path.resolve()} does not exist" if looks_like_path else f"unknown dataset {spec!r}"
     raise DatasetError(
         f"{what}; give a dataset name ({', '.join(sorted(_FACTORIES))}) or a folder with one sub-folder of "
         "images per condition (or VPR-Bench query/, ref/, ground_truth_new.npy)"

@@ -78,7 +78,7 @@ class MatchResult:
         return self.best_ref >= 0
 
 
-def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 512, pad_rows: int = 0) -> np.ndarray:
+def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 64, pad_rows: int = 0) -> np.ndarray:
     """Local contrast enhancement along the reference axis (OpenSeqSLAM), then shift to min 0.
 
     Args:
@@ -98,19 +98,19 @@ def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 512, pad_r
     hi = np.minimum(n_ref - 1, rows + half) + 1  # exclusive
     count = (hi - lo).astype(np.float64)[:, None]
     for c0 in range(0, n_q, block):
+        # float64 window sums from cumulative sums; a narrow column block keeps them small.
         d = D[:, c0 : c0 + block].astype(np.float64)
         cs = np.zeros((n_ref + 1, d.shape[1]))
         np.cumsum(d, axis=0, out=cs[1:])
-        cs2 = np.zeros_like(cs)
-        np.cumsum(d * d, axis=0, out=cs2[1:])
-        s1 = cs[hi] - cs[lo]
-        s2 = cs2[hi] - cs2[lo]
-        mean = s1 / count
-        var = (s2 - count * mean * mean) / np.maximum(count - 1, 1)
-        std = np.sqrt(np.maximum(var, 0.0))
+        mean = (cs[hi] - cs[lo]) / count
+        np.cumsum(d * d, axis=0, out=cs[1:])
+        var = (cs[hi] - cs[lo]) - count * mean * mean
+        var /= np.maximum(count - 1, 1)
+        std = np.sqrt(np.maximum(var, 0.0, out=var), out=var)
+        d -= mean
         # Zero spread (e.g. a constant column): the row carries no contrast, call it 0.
-        z = np.divide(d - mean, std, out=np.zeros_like(d), where=std > 1e-12 * (1 + np.abs(mean)))
-        out[:n_ref, c0 : c0 + block] = z
+        ok = std > 1e-12 * (1 + np.abs(mean))
+        out[:n_ref, c0 : c0 + block] = np.divide(d, std, out=np.zeros_like(d), where=ok)
     finite = out[:n_ref]
     if finite.size:
         finite -= finite.min()

@@ -1,0 +1,29 @@
+"""Shared fixtures: an isolated cache folder, and the real-data path from $VPRBENCH_REAL_DATA."""
+import os
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _isolated_cache(tmp_path_factory):
+    """Every test session gets its own descriptor/checkpoint/frame cache."""
+    old = os.environ.get("VPRBENCH_CACHE")
+    os.environ["VPRBENCH_CACHE"] = str(tmp_path_factory.mktemp("vprbench-cache"))
+    yield
+    if old is None:
+        os.environ.pop("VPRBENCH_CACHE", None)
+    else:
+        os.environ["VPRBENCH_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def real_data() -> Path:
+    """``$VPRBENCH_REAL_DATA`` (``../shared/data`` in CI); tests using it skip where it is unset."""
+    root = os.environ.get("VPRBENCH_REAL_DATA")
+    if not root:
+        pytest.skip("VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
+    path = Path(root)
+    if not path.is_dir():
+        pytest.fail(f"VPRBENCH_REAL_DATA={root} is not a folder")
+    return path
