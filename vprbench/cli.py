@@ -112,7 +112,9 @@ def cmd_list(args: argparse.Namespace) -> int:
         status = _method_status(cls)
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
         kind = "learned" if cls.learned else "fixed"
-        print(f"  {name:<16} {kind:<8} {status:<12} {method_source(name):<28} {doc}")
+        print(f"  {name:<16} {kind:<8} {method_source(name):<24} {doc}")
+        if status != "ok":
+            print(f"  {'':<16} {status}")
     for where, err in plugin_errors().items():
         print(f"  (failed to load {where}: {err})")
     print("\ndatasets (or give a folder path):")
@@ -122,14 +124,11 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def _method_status(cls) -> str:
-    check = getattr(cls, "availability", None)
-    if check is None:
-        return "ok"
     try:
-        reason = check()
-    except Exception as exc:  # noqa: BLE001
-        return f"unavailable: {exc}"
-    return "ok" if not reason else f"unavailable: {reason}"
+        reason = cls.availability()
+    except Exception as exc:  # noqa: BLE001 - a broken check is itself worth showing
+        reason = f"{type(exc).__name__}: {exc}"
+    return "ok" if not reason else f"unavailable ({reason})"
 
 
 def cmd_train(args: argparse.Namespace) -> int:

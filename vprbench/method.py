@@ -119,6 +119,14 @@ class Method:
         """``(width, height)`` in pixels of the frames :meth:`describe` expects."""
         return (64, 64)
 
+    @classmethod
+    def availability(cls) -> str | None:
+        """Why the method cannot run on this machine (e.g. missing weights), or ``None`` if it can.
+
+        Shown by ``vprbench list``; must be cheap and must not download anything.
+        """
+        return None
+
     @property
     def label(self) -> str:
         """Human-readable name shown in tables; variants (e.g. random weights) say so here."""
