@@ -1,0 +1,216 @@
+"""``synthetic-seasons`` and ``synthetic-weather``: procedurally rendered traversals of one route.
+
+No files are needed: the route (:mod:`.world`), each traversal's camera path (:mod:`.trajectory`)
+and each condition's look (:mod:`.looks`) follow from the seed, and frames are rendered on demand
+at a fixed native resolution, then resized to what a method asks for.
+
+Split (the paper's Nordland protocol): the first ``n_train`` frames of every traversal are for
+training, then ``gap`` unused frames, then the last ``n_test`` frames are the test split, so test
+places are never seen in training. Ground truth is by position along the route: a reference is a
+true match of a query when their positions are within ``radius_frames`` nominal frame spacings.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from vprbench.errors import DatasetError
+
+from ..base import Dataset, SplitSpec, resize_frame
+from ..registry import register_dataset
+from .looks import SEASONS, WEATHER, Look
+from .render import render_frame
+from .trajectory import Jitter, Traversal, make_traversal
+from .world import generate_route
+
+GENERATOR_VERSION = 2  # bump whenever rendering changes pixels (keys the frame caches)
+
+SEASONS_JITTER = Jitter(position_frames=1.5, correlation_frames=50, lateral_m=0.3, yaw_deg=1.0, pitch_deg=0.5,
+                        height_m=0.05)
+# Stronger viewpoint change, in the spirit of GTAV (different lanes, headings, vehicles).
+WEATHER_JITTER = Jitter(position_frames=2.0, correlation_frames=50, lateral_m=0.5, yaw_deg=2.5, pitch_deg=0.7,
+                        height_m=0.15)
+
+
+class SyntheticRoute(Dataset):
+    """Traversals of one procedural route, one per condition (:class:`~.looks.Look`).
+
+    Args:
+        name: dataset name; ``looks``: condition name → look, in order.
+        jitter: per-traversal viewpoint / speed variation.
+        n_train, n_test: frames in the train and test splits of every traversal.
+        gap: unused frames between the two splits (keeps test places out of training).
+        seed: determines route, camera paths, cars, clouds and per-frame noise.
+        spacing_m: nominal distance between consecutive frames (m).
+        render_size: native ``(width, height)`` in pixels every frame is rendered at.
+        radius_frames: ground-truth radius in nominal frame spacings.
+        native_cache_mb: memory for rendered native frames (re-used across requested sizes).
+    """
+
+    def __init__(self, name: str, looks: dict[str, Look], jitter: Jitter, *, n_train: int = 600,
+                 n_test: int = 350, gap: int = 20, seed: int = 0, spacing_m: float = 2.0,
+                 render_size: tuple[int, int] = (320, 192), radius_frames: float = 1.5,
+                 native_cache_mb: float = 512.0, description: str = "") -> None:
+        super().__init__()
+        for key, val, lo in (("n_train", n_train, 0), ("n_test", n_test, 1), ("gap", gap, 0)):
+            if val < lo:
+                raise DatasetError(f"dataset {name!r}: {key}={val} must be >= {lo}; pass e.g. --set dataset.{key}=100")
+        if spacing_m <= 0 or radius_frames <= 0:
+            raise DatasetError(f"dataset {name!r}: spacing_m and radius_frames must be > 0 "
+                               f"(got {spacing_m}, {radius_frames})")
+        if min(render_size) < 16:
+            raise DatasetError(f"dataset {name!r}: render size {render_size} is too small; use at least 64x32")
+        self.name, self.looks, self.jitter = name, dict(looks), jitter
+        self.conditions = list(looks)
+        self.n_train, self.n_test, self.gap, self.seed = int(n_train), int(n_test), int(gap), int(seed)
+        self.spacing_m, self.render_size, self.radius_frames = float(spacing_m), tuple(render_size), float(radius_frames)
+        self.n_total = self.n_train + self.gap + self.n_test
+        self.split = SplitSpec(train_frames=self.n_train, test_frames=self.n_test)
+        self.radius = self.radius_frames * self.spacing_m
+        self.description = description
+        self.route = generate_route(self.seed, length=self.n_total * self.spacing_m + 20.0)
+        boundaries = [0, self.n_train - 1, self.n_train + self.gap, self.n_total - 1]
+        self._traversals = {
+            c: make_traversal(self.seed, k, self.n_total, self.spacing_m, jitter, boundaries,
+                              self.route.road_half_width, n_clouds=max(1, look.clouds))
+            for k, (c, look) in enumerate(self.looks.items())
+        }
+        self._native: dict[tuple[str, int], np.ndarray] = {}
+        self._native_budget = int(native_cache_mb * 2**20)
+
+    # ------------------------------------------------------------------------- Dataset contract
+    def n_frames(self, condition: str) -> int:
+        self._check_condition(condition)
+        return self.n_total
+
+    def positions(self, condition: str) -> np.ndarray:
+        """``(n_frames,)`` position of every frame along the route (m)."""
+        self._check_condition(condition)
+        return self._traversals[condition].s.copy()
+
+    def train_places(self, condition: str, indices: np.ndarray) -> np.ndarray:
+        """Place index = position rounded to the nominal frame spacing (same place across conditions)."""
+        return np.round(self._traversals[condition].s[np.asarray(indices)] / self.spacing_m).astype(np.int64)
+
+    def source_fingerprint(self) -> dict[str, Any]:
+        return {
+            "generator": "vprbench.synthetic", "version": GENERATOR_VERSION, "seed": self.seed,
+            "n_train": self.n_train, "n_test": self.n_test, "gap": self.gap, "spacing_m": self.spacing_m,
+            "render_size": list(self.render_size), "radius_frames": self.radius_frames,
+            "jitter": self.jitter.fingerprint(), "looks": {c: lk.fingerprint() for c, lk in self.looks.items()},
+        }
+
+    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """Render (or take from the native cache) frames ``indices``, resized to ``size=(W, H)``."""
+        self._check_condition(condition)
+        indices = np.asarray(indices, dtype=np.int64)
+        w, h = size
+        out = np.empty((len(indices), h, w, 3), np.uint8)
+
+        def one(k: int) -> None:
+            out[k] = resize_frame(self.native_frame(condition, int(indices[k])), (w, h))
+
+        workers = min(2, os.cpu_count() or 1)
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(one, range(len(indices))))
+        return out
+
+    # ------------------------------------------------------------------------------- rendering
+    def traversal(self, condition: str) -> Traversal:
+        """Camera path and transient objects (cars, clouds) of ``condition``'s traversal."""
+        self._check_condition(condition)
+        return self._traversals[condition]
+
+    def native_frame(self, condition: str, index: int) -> np.ndarray:
+        """Frame ``index`` of ``condition`` at the native render size: ``(H, W, 3)`` uint8 RGB.
+
+        Deterministic: every frame has its own random stream (seed, condition, index), so the
+        pixels do not depend on which other frames were rendered or in what order.
+        """
+        key = (condition, index)
+        hit = self._native.get(key)
+        if hit is not None:
+            return hit
+        if not 0 <= index < self.n_total:
+            raise DatasetError(f"dataset {self.name!r}: frame {index} out of range 0..{self.n_total - 1}")
+        k = self.conditions.index(condition)
+        rng = np.random.default_rng([self.seed, 0xF4A3E, k, index])
+        img = render_frame(self.route, self._traversals[condition], index, self.looks[condition], self.render_size, rng)
+        if (len(self._native) + 1) * img.nbytes <= self._native_budget:
+            self._native[key] = img
+        return img
+
+
+# ------------------------------------------------------------------------------------ presets
+_INT_PARAMS = ("n_train", "n_test", "gap", "seed", "width", "height")
+_FLOAT_PARAMS = ("spacing_m", "radius_frames", "viewpoint_scale", "native_cache_mb")
+_ALIASES = {"train_frames": "n_train", "test_frames": "n_test"}  # the names folder datasets use
+
+
+def _coerce(name: str, params: dict[str, Any]) -> dict[str, Any]:
+    """Check and convert factory parameters (CLI ``--set dataset.n_test=200`` gives strings)."""
+    allowed = _INT_PARAMS + _FLOAT_PARAMS + tuple(_ALIASES) + ("name",)
+    out: dict[str, Any] = {}
+    for key, val in params.items():
+        if key not in allowed:
+            raise DatasetError(f"dataset {name!r} has no parameter {key!r}; it takes {', '.join(allowed)}")
+        if key == "name":
+            out[key] = str(val)
+            continue
+        key = _ALIASES.get(key, key)
+        try:
+            if key in _INT_PARAMS:
+                f = float(val)
+                if f != int(f):
+                    raise ValueError
+                out[key] = int(f)
+            else:
+                out[key] = float(val)
+        except (TypeError, ValueError):
+            kind = "an integer" if key in _INT_PARAMS else "a number"
+            raise DatasetError(f"dataset {name!r}: {key}={val!r} is not {kind}; pass e.g. {key}=100") from None
+    return out
+
+
+def _build(name: str, looks: dict[str, Look], jitter: Jitter, defaults: dict[str, Any], description: str,
+           params: dict[str, Any]) -> SyntheticRoute:
+    p = {**defaults, **_coerce(name, params)}
+    scale = p.pop("viewpoint_scale", 1.0)
+    if scale < 0:
+        raise DatasetError(f"dataset {name!r}: viewpoint_scale={scale} must be >= 0")
+    if scale != 1.0:
+        jitter = Jitter(jitter.position_frames, jitter.correlation_frames, jitter.lateral_m * scale,
+                        jitter.yaw_deg * scale, jitter.pitch_deg * scale, jitter.height_m * scale)
+    size = (p.pop("width"), p.pop("height"))
+    return SyntheticRoute(p.pop("name", name), looks, jitter, render_size=size, description=description, **p)
+
+
+_DEFAULTS = {"n_train": 600, "n_test": 350, "gap": 20, "seed": 0, "spacing_m": 2.0, "width": 320, "height": 192,
+             "radius_frames": 1.5}
+
+
+@register_dataset("synthetic-seasons", doc="procedural road route under spring/summer/fall/winter (built-in default; no files)")
+def synthetic_seasons(**params: Any) -> SyntheticRoute:
+    """Procedural route under four seasons (snow, foliage, light), small viewpoint/speed jitter.
+
+    Params: n_train (600; alias train_frames), n_test (350; alias test_frames), gap (20), seed (0),
+    spacing_m (2.0), width/height of the native render (320×192), radius_frames (1.5),
+    viewpoint_scale (1.0, scales lateral/yaw/pitch/height jitter), native_cache_mb (512), name.
+    """
+    return _build("synthetic-seasons", SEASONS, SEASONS_JITTER, _DEFAULTS,
+                  "procedurally rendered road route (buildings, trees, poles, skyline) under four seasons; "
+                  "Nordland-like: same route, small viewpoint and speed jitter", params)
+
+
+@register_dataset("synthetic-weather", doc="procedural road route under overcast/rain/fog with strong viewpoint change (GTAV-like)")
+def synthetic_weather(**params: Any) -> SyntheticRoute:
+    """Procedural route under overcast, rain and fog, with stronger viewpoint change (GTAV-like).
+
+    Same parameters as ``synthetic-seasons``.
+    """
+    return _build("synthetic-weather", WEATHER, WEATHER_JITTER, _DEFAULTS,
+                  "procedurally rendered road route under three weathers (overcast, rain, fog) with lane, "
+                  "heading and camera-height changes between traversals; GTAV-like", params)
