@@ -1,0 +1,275 @@
+"""Read, validate and merge run folders (``docs/results-format.md``) for the report.
+
+The report only reads files a run wrote: ``run.json``, ``metrics.csv``, ``methods.csv``, the PR
+curves under ``pr/`` and the training logs under ``training/``. Nothing is recomputed.
+
+Several runs merge into one :class:`RunSet`: their rows are concatenated with a ``run_id`` column,
+so a method that appears in several runs (two seeds, two machines) is aggregated to mean ± std
+over runs by :mod:`vprbench.report.tables`. With ``separate=True`` each run's methods are kept
+apart as ``method@run_id`` instead.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from ..errors import VprbenchError
+from ..results import safe_name
+
+METRICS_COLUMNS = (
+    "dataset", "method", "method_label", "ref_condition", "query_condition", "pair", "matcher",
+    "auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision",
+    "n_queries", "n_queries_with_match", "n_unscored",
+)
+METHODS_COLUMNS = (
+    "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image",
+    "fit_seconds", "bytes_per_descriptor", "descriptor_dim", "descriptor_dtype", "n_described",
+    "extra",
+)
+REQUIRED_FILES = ("run.json", "metrics.csv", "methods.csv")
+STATUSES = ("ok", "skipped", "failed")
+
+
+class RunFolderError(VprbenchError):
+    """A run folder is missing, incomplete or does not follow ``docs/results-format.md``."""
+
+
+@dataclass
+class Run:
+    """One run folder, read and validated.
+
+    Attributes:
+        run_id: ``run.json``'s ``run_id`` (falls back to the folder name).
+        path: the folder.
+        record: the parsed ``run.json``.
+        metrics: ``metrics.csv`` rows (one per dataset × method × pair × matcher).
+        methods: ``methods.csv`` rows (one per dataset × method).
+    """
+
+    run_id: str
+    path: Path
+    record: dict
+    metrics: pd.DataFrame
+    methods: pd.DataFrame
+
+    def pr_path(self, dataset: str, method: str, ref: str, query: str, matcher: str) -> Path:
+        """Path of one PR curve CSV (``threshold, precision, recall``)."""
+        name = f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv"
+        return self.path / "pr" / safe_name(dataset) / safe_name(method) / name
+
+    def training_path(self, dataset: str, method: str) -> Path:
+        """Path of a learned method's per-epoch training log."""
+        return self.path / "training" / safe_name(dataset) / f"{safe_name(method)}.csv"
+
+
+@dataclass
+class RunSet:
+    """One or more runs merged for one report.
+
+    ``metrics`` and ``methods`` hold every run's rows plus ``run_id`` and ``base_method`` (the
+    registry name, used to find files and paper values); ``method`` is the name a row is
+    grouped and shown under (``base_method``, or ``base_method@run_id`` when runs are kept
+    separate). ``method_order``/``dataset_order`` follow first appearance in ``methods.csv``.
+    """
+
+    runs: list[Run]
+    metrics: pd.DataFrame
+    methods: pd.DataFrame
+    method_order: list[str] = field(default_factory=list)
+    dataset_order: list[str] = field(default_factory=list)
+    labels: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    separate: bool = False
+
+    @property
+    def merged(self) -> bool:
+        """True if several runs share method names (cells aggregate over runs)."""
+        return len(self.runs) > 1 and not self.separate
+
+    def run(self, run_id: str) -> Run:
+        return next(r for r in self.runs if r.run_id == run_id)
+
+    @property
+    def run_ids(self) -> list[str]:
+        return [r.run_id for r in self.runs]
+
+
+def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(path, keep_default_na=True)
+    except pd.errors.EmptyDataError:
+        raise RunFolderError(f"{path} is empty: the run did not finish writing it; "
+                             "re-run `vprbench run` with the same --run-id to resume") from None
+    except (OSError, pd.errors.ParserError) as exc:
+        raise RunFolderError(f"cannot read {path}: {exc}") from None
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} "
+                             "(see docs/results-format.md); was it written by `vprbench run`?")
+    return frame
+
+
+def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
+    """Read and validate one run folder.
+
+    Raises:
+        RunFolderError: the folder or one of ``run.json``/``metrics.csv``/``methods.csv`` is
+            missing or malformed, or the run is ``partial`` and ``allow_partial`` is false.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise RunFolderError(f"run folder {path} does not exist; pass a folder written by "
+                             "`vprbench run` or a run id under --results")
+    missing = [name for name in REQUIRED_FILES if not (path / name).is_file()]
+    if missing == ["metrics.csv"] and _no_method_ok(path):
+        missing = []  # every method was skipped or failed: no cell was scored, none is missing
+    if missing:
+        raise RunFolderError(f"run folder {path} is incomplete: {', '.join(missing)} missing; "
+                             "finish it with `vprbench run --run-id <id>` (it resumes)")
+    try:
+        record = json.loads((path / "run.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunFolderError(f"{path / 'run.json'} is not valid JSON: {exc}") from None
+    if not isinstance(record, dict):
+        raise RunFolderError(f"{path / 'run.json'} must hold a JSON object")
+    if record.get("status") != "complete" and not allow_partial:
+        raise RunFolderError(f"run {path} has status {record.get('status')!r}, not 'complete': "
+                             "resume it with `vprbench run --run-id <id>`, or pass "
+                             "--allow-partial to report what it has")
+    methods = _read_csv(path / "methods.csv", METHODS_COLUMNS)
+    if (path / "metrics.csv").is_file():
+        metrics = _read_csv(path / "metrics.csv", METRICS_COLUMNS)
+    else:
+        metrics = pd.DataFrame(columns=list(METRICS_COLUMNS))
+    bad = sorted(set(methods["status"].dropna()) - set(STATUSES))
+    if bad or methods["status"].isna().any():
+        raise RunFolderError(f"{path / 'methods.csv'}: status must be one of {STATUSES}, "
+                             f"found {bad or 'an empty status'}")
+    for frame in (metrics, methods):
+        for col in ("dataset", "method", "method_label"):
+            frame[col] = frame[col].astype(str)
+    metrics["pair"] = metrics["pair"].astype(str)
+    methods["reason"] = methods["reason"].astype(object).where(methods["reason"].notna(), None)
+    return Run(str(record.get("run_id") or path.name), path, record, metrics, methods)
+
+
+def _no_method_ok(path: Path) -> bool:
+    """True if ``methods.csv`` exists and no method in it has status ``ok``."""
+    try:
+        statuses = pd.read_csv(path / "methods.csv", usecols=["status"])["status"]
+    except (OSError, ValueError, pd.errors.EmptyDataError):
+        return False
+    return not (statuses == "ok").any()
+
+
+def _is_run_folder(path: Path) -> bool:
+    return path.is_dir() and (path / "run.json").is_file()
+
+
+def newest_run(results: Path) -> Path:
+    """The newest run folder under ``results`` (by ``run.json`` ``created``, then mtime)."""
+    if not results.is_dir():
+        raise RunFolderError(f"results folder {results} does not exist; run `vprbench run` "
+                             "first or pass --results DIR")
+    candidates = [p for p in results.iterdir() if _is_run_folder(p)]
+    if not candidates:
+        raise RunFolderError(f"no run folder (with run.json) under {results}; run "
+                             "`vprbench run` first or pass a run folder")
+
+    def key(p: Path) -> tuple[str, float]:
+        try:
+            created = str(json.loads((p / "run.json").read_text(encoding="utf-8")).get("created", ""))
+        except (OSError, json.JSONDecodeError):
+            created = ""
+        return created, (p / "run.json").stat().st_mtime
+
+    return max(candidates, key=key)
+
+
+def resolve_run_paths(runs: list[str], results: str | Path) -> list[Path]:
+    """Turn CLI arguments (folders or run ids under ``results``) into run folders.
+
+    No argument means the newest run under ``results``.
+    """
+    results = Path(results)
+    if not runs:
+        return [newest_run(results)]
+    paths = []
+    for arg in runs:
+        direct, under = Path(arg), results / arg
+        if direct.is_dir():
+            paths.append(direct)
+        elif under.is_dir():
+            paths.append(under)
+        else:
+            raise RunFolderError(f"run {arg!r} not found: neither {direct} nor {under} is a "
+                                 "folder; list runs with `ls " + str(results) + "`")
+    resolved = [p.resolve() for p in paths]
+    if len(set(resolved)) != len(resolved):
+        raise RunFolderError("the same run folder was given twice; pass each run once")
+    return paths
+
+
+def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
+    """Concatenate runs into a :class:`RunSet` (see its docstring for the columns added)."""
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) != len(ids):
+        raise RunFolderError(f"runs share a run_id ({', '.join(ids)}); merge distinct runs")
+    metrics, methods = [], []
+    for run in runs:
+        for frame, out in ((run.metrics, metrics), (run.methods, methods)):
+            frame = frame.copy()
+            frame["run_id"] = run.run_id
+            frame["base_method"] = frame["method"]
+            if separate and len(runs) > 1:
+                frame["method"] = frame["method"] + "@" + run.run_id
+                frame["method_label"] = frame["method_label"] + " [" + run.run_id + "]"
+            out.append(frame)
+    all_metrics = pd.concat(metrics, ignore_index=True)
+    all_methods = pd.concat(methods, ignore_index=True)
+    labels = dict(zip(all_metrics["method"], all_metrics["method_label"]))
+    labels.update(zip(all_methods["method"], all_methods["method_label"]))
+    return RunSet(
+        runs=list(runs), metrics=all_metrics, methods=all_methods,
+        method_order=list(dict.fromkeys([*all_methods["method"], *all_metrics["method"]])),
+        dataset_order=list(dict.fromkeys([*all_methods["dataset"], *all_metrics["dataset"]])),
+        labels=labels, notes=_merge_notes(runs) if not separate else [], separate=separate,
+    )
+
+
+def _fingerprints(runs: list[Run], section: str) -> dict[str, dict[str, str]]:
+    """``{key: {run_id: fingerprint}}`` from each ``run.json``'s ``datasets``/``methods``."""
+    seen: dict[str, dict[str, str]] = {}
+    for run in runs:
+        for key, entry in (run.record.get(section) or {}).items():
+            if isinstance(entry, dict) and entry.get("fingerprint"):
+                seen.setdefault(key, {})[run.run_id] = str(entry["fingerprint"])
+    return {k: v for k, v in seen.items() if len(set(v.values())) > 1}
+
+
+def _merge_notes(runs: list[Run]) -> list[str]:
+    """Warn where merged runs differ in a dataset's frames or a method's configuration."""
+    if len(runs) < 2:
+        return []
+    notes = [f"dataset {name}: the merged runs used different data (fingerprints "
+             f"{', '.join(f'{rid}={fp}' for rid, fp in prints.items())}), so their values "
+             "are not measurements of the same thing; pass --separate-runs to show each run "
+             "apart" for name, prints in _fingerprints(runs, "datasets").items()]
+    differing: dict[str, list[str]] = {}
+    for key in _fingerprints(runs, "methods"):
+        dataset, _, method = key.rpartition("/")
+        differing.setdefault(method, []).append(dataset)
+    return notes + [f"{method}: the merged runs used different configurations or seeds (on "
+                    f"{', '.join(datasets)}); values are mean ± std over them — pass "
+                    "--separate-runs to show each run apart"
+                    for method, datasets in differing.items()]
+
+
+def load_runs(args_runs: list[str], results: str | Path, *, allow_partial: bool = False,
+              separate: bool = False) -> RunSet:
+    """Resolve, read, validate and merge the runs named on the command line."""
+    paths = resolve_run_paths(list(args_runs), results)
+    return merge_runs([load_run(p, allow_partial=allow_partial) for p in paths], separate=separate)

@@ -1,0 +1,300 @@
+"""The report's tables, built with pandas from a :class:`~vprbench.report.load.RunSet`.
+
+Each table is a :class:`Table`: a display frame of strings (rows = methods, columns = datasets,
+pairs or measures), a boolean mask of the best value per column (shown in bold), notes (why a
+method has no value: ``skipped``/``failed`` with the reason), and ``data``, the tidy numbers that
+go to CSV. Where several runs hold the same method × dataset (× pair), values are the mean over
+runs and cells read ``mean ± std (n=k)`` (sample std, ``ddof=1``).
+
+Means over condition pairs are taken per run first, then over runs, so ``n`` counts runs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..results import safe_name
+from .load import RunSet
+from .paper import PaperTable
+
+MATCHER_TITLES = {"seqslam": "sequence matching (SeqSLAM)", "single": "single-image matching"}
+MEASURES = {"auc": "AUC", "r_at_1": "R@1", "r_at_5": "R@5", "r_at_100p": "R@100P",
+            "extended_precision": "EP"}
+
+
+@dataclass
+class Table:
+    """One report table (see module docstring)."""
+
+    name: str  # file stem, e.g. ``table1_auc_seqslam``
+    title: str
+    display: pd.DataFrame  # strings; index = row labels
+    best: pd.DataFrame  # same shape, True where the cell is the best of its column
+    data: pd.DataFrame  # tidy numbers for CSV
+    notes: list[str] = field(default_factory=list)
+
+
+def _fmt(mean: float, std: float, n: int, merged: bool, digits: int = 3) -> str:
+    """``0.790``; ``0.790 ± 0.012 (n=2)`` over runs; ``0.790 (n=1)`` in a merged report."""
+    if n > 1:
+        return f"{mean:.{digits}f} ± {std:.{digits}f} (n={n})"
+    return f"{mean:.{digits}f} (n=1)" if merged else f"{mean:.{digits}f}"
+
+
+def fmt_quantity(value: float) -> str:
+    """Compact number for times and sizes: ``0.0512``, ``3.41``, ``27.5``, ``1,024``."""
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    if abs(value) >= 1000:
+        return f"{value:,.0f}"
+    if 0 < abs(value) < 0.001:  # e.g. the fit time of a method that learns nothing
+        return "< 0.001"
+    return f"{value:.3g}"
+
+
+def _aggregate(frame: pd.DataFrame, keys: list[str], value: str) -> pd.DataFrame:
+    """Mean, std (ddof=1, 0 for one run) and n over runs of ``value`` per ``keys``."""
+    grouped = frame.groupby(keys, sort=False)[value]
+    out = grouped.agg(mean="mean", std="std", n="count").reset_index()
+    out["std"] = out["std"].fillna(0.0)
+    return out
+
+
+def status_notes(rs: RunSet) -> tuple[dict[tuple[str, str], str], dict[tuple[str, str], str]]:
+    """Per (dataset, method): the cell text for methods without values, and a note.
+
+    A method with no ``ok`` run reads ``skipped``/``failed``; a note gives each run's reason.
+    A method ``ok`` in some runs but not others keeps its values and gets a note.
+    """
+    cells, notes = {}, {}
+    for (dataset, method), rows in rs.methods.groupby(["dataset", "method"], sort=False):
+        bad = rows[rows["status"] != "ok"]
+        if bad.empty:
+            continue
+        by_reason: dict[tuple[str, str], list[str]] = {}
+        for r in bad.itertuples():
+            by_reason.setdefault((r.status, r.reason or "no reason recorded"), []).append(r.run_id)
+        many = len(rs.runs) > 1
+        reasons = "; ".join(
+            f"{status}{' in run(s) ' + ', '.join(ids) if many else ''}: {reason}"
+            for (status, reason), ids in by_reason.items())
+        notes[(dataset, method)] = f"{method} on {dataset} — {reasons}"
+        if len(bad) == len(rows):
+            cells[(dataset, method)] = "/".join(dict.fromkeys(bad["status"]))
+    return cells, notes
+
+
+def _methods_in(rs: RunSet, datasets: list[str]) -> list[str]:
+    present = set(rs.methods.loc[rs.methods["dataset"].isin(datasets), "method"])
+    present |= set(rs.metrics.loc[rs.metrics["dataset"].isin(datasets), "method"])
+    return [m for m in rs.method_order if m in present]
+
+
+def _best_mask(display: pd.DataFrame, values: pd.DataFrame, columns: list) -> pd.DataFrame:
+    best = pd.DataFrame(False, index=display.index, columns=display.columns)
+    for col in columns:
+        series = pd.to_numeric(values[col], errors="coerce")
+        if series.notna().sum() >= 2:
+            best.loc[series == series.max(), col] = True
+    return best
+
+
+def _fill_missing(display: pd.DataFrame, rs: RunSet, datasets_of: dict, matcher: str,
+                  cells: dict) -> None:
+    """Put ``skipped``/``failed``/``not run``/``no <matcher> rows`` where a method has no
+    value; ``datasets_of`` maps each display column to its dataset."""
+    ran = set(zip(rs.methods["dataset"], rs.methods["method"]))
+    for method in display.index:
+        for col in display.columns:
+            if display.at[method, col] == "":
+                key = (datasets_of[col], method)
+                display.at[method, col] = cells.get(
+                    key, f"no {matcher} rows" if key in ran else "not run")
+
+
+def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | None = None) -> Table:
+    """Table 1 of the paper: mean AUC over condition pairs, method × dataset.
+
+    With ``paper``, datasets the paper reports get ``paper`` and ``Δ`` (ours − paper) columns
+    (only for ``matcher == "seqslam"``, the matcher the paper used).
+    """
+    datasets = rs.dataset_order
+    rows = rs.metrics[rs.metrics["matcher"] == matcher]
+    per_run = rows.groupby(["run_id", "dataset", "method"], sort=False).agg(
+        auc=("auc", "mean"), n_pairs=("pair", "nunique")).reset_index()
+    agg = _aggregate(per_run, ["dataset", "method"], "auc")
+    agg = agg.merge(per_run.groupby(["dataset", "method"])["n_pairs"].max().reset_index(),
+                    on=["dataset", "method"])
+    methods = _methods_in(rs, datasets)
+    cells, notes = status_notes(rs)
+    use_paper = paper is not None and matcher == "seqslam"
+    columns, datasets_of = [], {}
+    for d in datasets:
+        columns.append(d)
+        datasets_of[d] = d
+        if use_paper and paper.has_dataset(d):
+            for extra in (f"{d} paper", f"{d} Δ"):
+                columns.append(extra)
+                datasets_of[extra] = d
+    display = pd.DataFrame("", index=methods, columns=columns, dtype=object)
+    values = pd.DataFrame(np.nan, index=methods, columns=columns)
+    for r in agg.itertuples():
+        display.at[r.method, r.dataset] = _fmt(r.mean, r.std, r.n, rs.merged)
+        values.at[r.method, r.dataset] = r.mean
+    data = agg.assign(matcher=matcher, measure="mean_auc_over_pairs")
+    data["status"] = "ok"
+    missing = [(d, m) for d in datasets for m in methods if pd.isna(values.at[m, d])]
+    data = pd.concat([data, pd.DataFrame(
+        [{"dataset": d, "method": m, "matcher": matcher, "measure": "mean_auc_over_pairs",
+          "status": cells.get((d, m), "no rows")} for d, m in missing])], ignore_index=True)
+    data["reason"] = [notes.get((d, m), "") for d, m in zip(data["dataset"], data["method"])]
+    data["method_label"] = data["method"].map(rs.labels)
+    table_notes = [notes[k] for k in notes if k[0] in datasets and k[1] in methods]
+    if use_paper:
+        base = dict(zip(rs.methods["method"], rs.methods["base_method"]))
+        base.update(zip(rs.metrics["method"], rs.metrics["base_method"]))
+        data["paper_auc"] = [paper.value(d, base.get(m, m)) for d, m in
+                             zip(data["dataset"], data["method"])]
+        data["ours_minus_paper"] = data["mean"] - data["paper_auc"]
+        data["paper_source"] = [paper.source(d, base.get(m, m)) for d, m in
+                                zip(data["dataset"], data["method"])]
+        for d in datasets:
+            if not paper.has_dataset(d):
+                continue
+            for m in methods:
+                published = paper.value(d, base.get(m, m))
+                if published is None:
+                    display.at[m, f"{d} paper"] = "not in paper"
+                    display.at[m, f"{d} Δ"] = "—"
+                    continue
+                display.at[m, f"{d} paper"] = f"{published:.3f}"
+                values.at[m, f"{d} paper"] = published
+                ours = values.at[m, d]
+                display.at[m, f"{d} Δ"] = f"{ours - published:+.3f}" if np.isfinite(ours) else "—"
+        table_notes += paper.notes(datasets)
+    elif paper is not None:
+        table_notes.append("The paper publishes sequence-matched (SeqSLAM) AUC only; no paper "
+                           f"values exist for {MATCHER_TITLES.get(matcher, matcher)}.")
+    _fill_missing(display, rs, datasets_of, matcher, cells)
+    best = _best_mask(display, values, datasets)
+    display.index = [rs.labels.get(m, m) for m in methods]
+    best.index = display.index
+    title = f"Mean AUC over condition pairs — {MATCHER_TITLES.get(matcher, matcher)}"
+    return Table(f"table1_auc_{matcher}", title, display, best, data, table_notes)
+
+
+def pair_auc_table(rs: RunSet, dataset: str, matcher: str = "seqslam") -> Table:
+    """AUC per condition pair (paper Fig. 8 as numbers): method × pair for one dataset."""
+    rows = rs.metrics[(rs.metrics["dataset"] == dataset) & (rs.metrics["matcher"] == matcher)]
+    agg = _aggregate(rows, ["dataset", "method", "pair", "ref_condition", "query_condition"],
+                     "auc")
+    pairs = list(dict.fromkeys(rows["pair"]))
+    methods = _methods_in(rs, [dataset])
+    cells, notes = status_notes(rs)
+    display = pd.DataFrame("", index=methods, columns=pairs, dtype=object)
+    values = pd.DataFrame(np.nan, index=methods, columns=pairs)
+    for r in agg.itertuples():
+        display.at[r.method, r.pair] = _fmt(r.mean, r.std, r.n, rs.merged)
+        values.at[r.method, r.pair] = r.mean
+    _fill_missing(display, rs, {p: dataset for p in pairs}, matcher, cells)
+    best = _best_mask(display, values, pairs)
+    display.index = best.index = [rs.labels.get(m, m) for m in methods]
+    data = agg.assign(matcher=matcher, method_label=agg["method"].map(rs.labels))
+    legend = ", ".join(f"{p} = {r} → {q}" for p, r, q in
+                       rows[["pair", "ref_condition", "query_condition"]].drop_duplicates()
+                       .itertuples(index=False))
+    table_notes = [f"Pairs (reference → query): {legend}."] if legend else []
+    table_notes += [notes[k] for k in notes if k[0] == dataset and k[1] in methods]
+    title = f"AUC per condition pair — {dataset}, {MATCHER_TITLES.get(matcher, matcher)}"
+    return Table(f"auc_pairs_{safe_name(dataset)}_{matcher}", title, display, best, data, table_notes)
+
+
+def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
+    """R@1, R@5, R@100P and EP (means over pairs, then over runs) per method × dataset."""
+    measures = ["r_at_1", "r_at_5", "r_at_100p", "extended_precision"]
+    rows = rs.metrics[rs.metrics["matcher"] == matcher]
+    per_run = rows.groupby(["run_id", "dataset", "method"], sort=False)[measures].mean().reset_index()
+    methods = _methods_in(rs, rs.dataset_order)
+    cells, notes = status_notes(rs)
+    columns = [(d, m) for d in rs.dataset_order for m in measures]
+    labels = [f"{d} {MEASURES[m]}" for d, m in columns]
+    display = pd.DataFrame("", index=methods, columns=labels, dtype=object)
+    values = pd.DataFrame(np.nan, index=methods, columns=labels)
+    tidy = []
+    for measure in measures:
+        agg = _aggregate(per_run, ["dataset", "method"], measure)
+        tidy.append(agg.assign(measure=measure))
+        for r in agg.itertuples():
+            col = f"{r.dataset} {MEASURES[measure]}"
+            display.at[r.method, col] = _fmt(r.mean, r.std, r.n, rs.merged)
+            values.at[r.method, col] = r.mean
+    _fill_missing(display, rs, {lab: d for lab, (d, _) in zip(labels, columns)}, matcher, cells)
+    best = _best_mask(display, values, labels)
+    display.index = best.index = [rs.labels.get(m, m) for m in methods]
+    data = pd.concat(tidy, ignore_index=True).assign(matcher=matcher)
+    data["method_label"] = data["method"].map(rs.labels)
+    table_notes = ["Means over condition pairs. R@1/R@5: single-image ranking"
+                   + ("; for sequence matching R@1 is the fraction of queries with a true match "
+                      "whose sequence match is correct." if matcher == "seqslam" else ".")]
+    table_notes += [notes[k] for k in notes if k[1] in methods]
+    title = f"Retrieval measures — {MATCHER_TITLES.get(matcher, matcher)}"
+    return Table(f"retrieval_{matcher}", title, display, best, data, table_notes)
+
+
+def cost_table(rs: RunSet) -> Table:
+    """Inference time (ms/image), descriptor size (bytes), dimension and fit time per method."""
+    keys = ["dataset", "method"]
+    ok = rs.methods[rs.methods["status"] == "ok"]
+    parts = [_aggregate(ok, keys, col).rename(columns={"mean": col, "std": f"{col}_std",
+                                                       "n": f"{col}_n"})
+             for col in ("ms_per_image", "fit_seconds", "bytes_per_descriptor")]
+    data = parts[0].merge(parts[1], on=keys, how="outer").merge(parts[2], on=keys, how="outer")
+    dims = ok.groupby(keys, sort=False).agg(descriptor_dim=("descriptor_dim", "first"),
+                                            descriptor_dtype=("descriptor_dtype", "first"))
+    data = data.merge(dims.reset_index(), on=keys, how="left")
+    cells, notes = status_notes(rs)
+    columns = ["ms / image", "bytes / descriptor", "dim × dtype", "fit (s)"]
+    index, lines = [], []
+    by_key = {(r.dataset, r.method): r for r in data.itertuples()}
+    for d in rs.dataset_order:
+        for m in _methods_in(rs, [d]):
+            index.append(f"{rs.labels.get(m, m)} — {d}")
+            r = by_key.get((d, m))
+            if r is None:
+                lines.append([cells.get((d, m), "n/a")] * len(columns))
+                continue
+
+            def cell(col: str) -> str:
+                mean, std, n = getattr(r, col), getattr(r, f"{col}_std"), getattr(r, f"{col}_n")
+                text = fmt_quantity(mean)
+                if n > 1:
+                    return f"{text} ± {fmt_quantity(std)} (n={n})" if std > 0 else f"{text} (n={n})"
+                return text
+
+            dim = f"{int(r.descriptor_dim)} × {r.descriptor_dtype}" if pd.notna(
+                r.descriptor_dim) else "n/a"
+            lines.append([cell("ms_per_image"), cell("bytes_per_descriptor"), dim,
+                          cell("fit_seconds")])
+    display = pd.DataFrame(lines, index=index, columns=columns, dtype=object)
+    best = pd.DataFrame(False, index=display.index, columns=display.columns)
+    data["method_label"] = data["method"].map(rs.labels)
+    table_notes = ["ms / image: wall time of describe() per test frame on the run's device; "
+                   "bytes / descriptor: stored size of one descriptor; fit (s): training "
+                   "wall time of fit() as the run recorded it."]
+    table_notes += [notes[k] for k in notes]
+    return Table("cost", "Inference time, descriptor size and fit time", display, best, data,
+                 table_notes)
+
+
+def all_tables(rs: RunSet, paper: PaperTable | None = None) -> list[Table]:
+    """Every table of the report, in page order."""
+    matchers = [m for m in ("seqslam", "single") if m in set(rs.metrics["matcher"])]
+    matchers += sorted(set(rs.metrics["matcher"]) - set(matchers))
+    tables = [mean_auc_table(rs, m, paper) for m in matchers or ["seqslam"]]
+    for d in rs.dataset_order:
+        tables += [pair_auc_table(rs, d, m) for m in matchers]
+    tables += [retrieval_table(rs, m) for m in matchers]
+    tables.append(cost_table(rs))
+    return tables
