@@ -22,7 +22,7 @@ from .method import Method
 @dataclass
 class FitOutcome:
     checkpoint: Path | None
-    fit_seconds: float
+    fit_seconds: float | None  # None: the method has nothing to fit
     from_cache: bool
 
 
@@ -38,9 +38,10 @@ def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome
     if not method.learned:
         # Not checkpointed; a plugin may still override fit() (e.g. a PCA projection) without
         # declaring itself learned, so call it when there is something to fit on.
+        if type(method).fit is Method.fit or not dataset.has_train():
+            return FitOutcome(None, None, False)
         t0 = time.perf_counter()
-        if type(method).fit is not Method.fit and dataset.has_train():
-            method.fit(dataset.train_set(method.input_size, method.color))
+        method.fit(dataset.train_set(method.input_size, method.color))
         return FitOutcome(None, time.perf_counter() - t0, False)
     path = checkpoint_path(method, dataset)
     if path.is_file() and not force:
