@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from vprbench.errors import DatasetError
 
@@ -115,7 +116,8 @@ class SyntheticRoute(Dataset):
 
         workers = min(2, os.cpu_count() or 1)
         with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(one, range(len(indices))))
+            list(tqdm(pool.map(one, range(len(indices))), total=len(indices), unit="frame", leave=False,
+                      desc=f"render {self.name}/{condition}", disable=len(indices) < 100))
         return out
 
     # ------------------------------------------------------------------------------- rendering
