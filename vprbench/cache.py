@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import secrets
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,8 @@ def fingerprint(payload: Any, length: int = 16) -> str:
 def save_array(path: Path, array: np.ndarray) -> None:
     """Write ``array`` to ``path`` (.npy) atomically, so an interrupted run never leaves a torn file."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    # A unique temporary name: two runs writing the same entry at once must not collide.
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     with open(tmp, "wb") as fh:
         np.save(fh, array)
     os.replace(tmp, path)

@@ -54,7 +54,7 @@ def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome
     method.fit(train)
     seconds = time.perf_counter() - t0
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     torch.save({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
                 "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed}, tmp)
     os.replace(tmp, path)

@@ -1,0 +1,15 @@
+"""MDFL — the paper's multi-domain feature learning method (section III), registered as ``mdfl``.
+
+Modules, in the paper's order:
+
+* :mod:`.capsules` — the VLAD-like capsule layer, Eq. 2–5, with dynamic routing;
+* :mod:`.model` — encoder ``p_θ`` (stem → capsules → ``z = [z_G, z_C]``), condition classifier,
+  decoder ``q_φ`` and discriminator ``D_ω`` of Fig. 3;
+* :mod:`.objective` — the loss terms and joint loss of Eq. 8, 9, 12, 14 and the alternating steps;
+* :mod:`.config` — :class:`MDFLConfig` and the ``quick`` / ``paper`` training profiles;
+* :mod:`.method` — :class:`MDFL`, the :class:`~vprbench.Method` (fit, describe, checkpoints).
+"""
+from .config import PROFILES, MDFLConfig
+from .method import MDFL
+
+__all__ = ["MDFL", "MDFLConfig", "PROFILES"]

@@ -1,0 +1,112 @@
+"""The VLAD-like capsule layer of MDFL (paper Eq. 2–5), with dynamic routing.
+
+Classic VLAD (Eq. 1) pools local descriptors ``x_i`` into ``v_k = Σ_i q_ik (x_i − μ_k)`` with soft
+assignments ``q_ik`` that sum to one over the ``K`` clusters. MDFL makes both parts learnable
+(Eq. 2): ``v_k = Σ_i Q_k(x_i) · r(x_i, μ_k)``, where
+
+* the residual (Eq. 3) is built from a per-(input, cluster) linear map
+  ``f(x_i, μ_k) = W_ik x_i + b_k`` minus its mean over clusters,
+  ``r(x_i, μ_k) = f(x_i, μ_k) − mean_k f(x_i, μ_k)`` (the paper writes ``1/N Σ_k``; the sum runs
+  over the clusters, so we divide by ``K``: the mean over what is summed);
+* the assignment (Eq. 4) is a softmax over clusters of routing logits,
+  ``Q_k(x_i) = exp(b_ik) / Σ_j exp(b_ij)``;
+* the logits are found by dynamic routing (Sabour et al. 2017, "Dynamic routing between
+  capsules", Procedure 1): start at ``b_ik = 0``; each iteration computes ``v_k`` (Eq. 5) and adds
+  the agreement ``⟨r(x_i, μ_k), v_k⟩`` to ``b_ik``.
+
+``v_k`` is passed through a squash non-linearity (Sabour's by default) so that capsule lengths stay
+in [0, 1) whatever the number of inputs ``N``.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def squash(s: torch.Tensor, kind: str = "sabour", dim: int = -1, eps: float = 1e-8) -> torch.Tensor:
+    """Capsule non-linearity along ``dim``.
+
+    ``"sabour"``: ``‖s‖² / (1 + ‖s‖²) · s / ‖s‖`` (length in [0, 1), direction kept);
+    ``"unit"``: ``s / ‖s‖``; ``"none"``: identity.
+    """
+    if kind == "none":
+        return s
+    sq = (s * s).sum(dim=dim, keepdim=True)
+    norm = torch.sqrt(sq + eps)
+    if kind == "unit":
+        return s / norm
+    return (sq / (1.0 + sq)) * (s / norm)
+
+
+class PrimaryCapsules(nn.Module):
+    """Convolution turning a stem feature map into ``N`` low-level capsule vectors ``x_i``.
+
+    Input ``(B, in_channels, 16, 16)`` → a 4×4 stride-2 convolution to ``types · dim`` channels on
+    an 8×8 grid → ``(B, N, dim)`` with ``N = 64 · types``, each vector squashed (as Sabour's
+    primary capsules).
+    """
+
+    def __init__(self, in_channels: int, types: int, dim: int, squash_kind: str = "sabour") -> None:
+        super().__init__()
+        self.types, self.dim, self.squash_kind = types, dim, squash_kind
+        self.conv = nn.Conv2d(in_channels, types * dim, 4, stride=2, padding=1)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        u = self.conv(h)  # (B, types·dim, H', W')
+        b, _, hh, ww = u.shape
+        u = u.view(b, self.types, self.dim, hh * ww).permute(0, 1, 3, 2).reshape(b, self.types * hh * ww, self.dim)
+        return squash(u, self.squash_kind)
+
+
+class VladCapsuleLayer(nn.Module):
+    """Eq. 2–5: ``N`` inputs of length ``d_in`` → ``K`` capsules of length ``d_out``.
+
+    Args:
+        n_inputs: ``N``, number of low-level vectors ``x_i`` (fixed: ``W_ik`` is per input).
+        d_in: length of each ``x_i``.
+        n_capsules: ``K``, number of clusters / higher-level capsules.
+        d_out: ``D_property``, length of each ``v_k``.
+        routing_iters: dynamic-routing iterations (≥ 1; 1 = uniform assignment ``1/K``).
+        squash_kind: see :func:`squash`.
+    """
+
+    def __init__(self, n_inputs: int, d_in: int, n_capsules: int, d_out: int, routing_iters: int = 3,
+                 squash_kind: str = "sabour") -> None:
+        super().__init__()
+        self.n_inputs, self.n_capsules, self.routing_iters, self.squash_kind = n_inputs, n_capsules, routing_iters, squash_kind
+        # W_ik: one d_out×d_in matrix per (input i, cluster k); b_k: one bias per cluster (Eq. 3).
+        # Init scale: with inputs of length ~1 and Q = 1/K, ‖s_k‖ = ‖Σ_i Q r_ik‖ comes out ~1, the
+        # sensitive range of the squash (a DCGAN-like 0.02 would give ‖v_k‖ ≈ 0, a dead layer).
+        std = n_capsules / math.sqrt(n_inputs * d_out)
+        self.weight = nn.Parameter(torch.randn(n_inputs, n_capsules, d_out, d_in) * std)
+        self.bias = nn.Parameter(torch.zeros(n_capsules, d_out))
+
+    def mapping(self, x: torch.Tensor) -> torch.Tensor:
+        """``f(x_i, μ_k) = W_ik x_i + b_k``: ``(B, N, d_in)`` → ``(B, N, K, d_out)``."""
+        if x.shape[1] != self.n_inputs:
+            raise ValueError(f"VladCapsuleLayer expects {self.n_inputs} input vectors, got {x.shape[1]}")
+        return torch.einsum("nkoi,bni->bnko", self.weight, x) + self.bias
+
+    @staticmethod
+    def residual(f: torch.Tensor) -> torch.Tensor:
+        """``r = f − mean_k f`` over the cluster axis (dim 2) of ``(B, N, K, d_out)``."""
+        return f - f.mean(dim=2, keepdim=True)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Route ``x`` ``(B, N, d_in)``.
+
+        Returns:
+            ``v``: ``(B, K, d_out)`` capsule outputs (Eq. 5, squashed);
+            ``q``: ``(B, N, K)`` final soft assignment ``Q_k(x_i)`` (Eq. 4), sums to 1 over ``K``.
+        """
+        r = self.residual(self.mapping(x))
+        logits = torch.zeros(r.shape[:3], dtype=r.dtype, device=r.device)  # b_ik
+        for it in range(self.routing_iters):
+            q = torch.softmax(logits, dim=2)
+            s = torch.einsum("bnk,bnko->bko", q, r)  # Σ_i Q_k(x_i) r(x_i, μ_k)
+            v = squash(s, self.squash_kind)
+            if it + 1 < self.routing_iters:
+                logits = logits + torch.einsum("bnko,bko->bnk", r, v)  # agreement update
+        return v, q

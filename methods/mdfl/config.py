@@ -1,0 +1,166 @@
+"""MDFL's configuration: every hyper-parameter, and the two training profiles.
+
+A field left at ``None`` takes its value from the chosen *profile* (``quick`` or ``paper``); an
+explicit value (from Python, a TOML file or ``--set mdfl.epochs=3``) wins. The profile is resolved
+once, in :meth:`MDFLConfig.__post_init__`, so the config object that the method holds — and that
+its fingerprint hashes — always carries concrete values: changing a profile's value changes the
+fingerprint and therefore every cache key.
+
+Profiles differ only in the training schedule (epochs, batch size, frames per epoch), never in the
+architecture, so a ``quick`` and a ``paper`` model are the same network trained for less or more.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from vprbench.errors import ConfigError
+
+#: Schedule per profile. ``quick``: ≤ 5 min on 2 CPU cores on ``synthetic-seasons`` (2400 frames at
+#: 64×64). ``paper``: a longer schedule meant for ``--device cuda`` (the paper gives no schedule;
+#: 100 epochs of Adam at DCGAN's learning rate is our choice).
+PROFILES: dict[str, dict[str, Any]] = {
+    "quick": {"epochs": 12, "batch_size": 64, "max_train_frames": 2400},
+    "paper": {"epochs": 100, "batch_size": 64, "max_train_frames": 0},
+}
+
+DESCRIPTORS = ("z_G", "z")
+SQUASHES = ("sabour", "unit", "none")
+NORMS = ("instance", "batch", "none")
+FEATURE_LOSSES = ("mse", "cosine", "l1")
+IMAGE_LOSSES = ("mse", "l1")
+
+
+@dataclass
+class MDFLConfig:
+    """Hyper-parameters of MDFL (section III of the paper). ``None`` = take from ``profile``.
+
+    Schedule (profile-dependent):
+        epochs: passes over the (sub-sampled) training frames.
+        batch_size: frames per Adam step, drawn at random across all conditions.
+        max_train_frames: frames drawn (without replacement, seeded) from the training set each
+            epoch; ``0`` = all. Bounds the ``quick`` profile's time on large training sets.
+
+    Optimisation:
+        lr, beta1, beta2: Adam for the encoder/decoder/classifier and the discriminator alike:
+            DCGAN's betas ``(0.5, 0.999)``, but ``lr=1e-3`` rather than DCGAN's 2e-4 — the quick
+            schedule has only ~450 steps, and at 2e-4 the condition classifier was still at
+            chance after 3 epochs on synthetic-seasons (training accuracy 0.50, vs 1.00 at 1e-3).
+        d_steps: discriminator steps per generator step (the alternation of Eq. 11).
+
+    Loss weights (Eq. 14; ``0`` switches a term off, e.g. for ablations):
+        w_feature: ``L_Feature`` (Eq. 8), feature reconstruction ``z`` vs ``ẑ = p_θ(q_φ(z))``.
+        w_gan: ``L_GAN`` (Eq. 9), adversarial loss of decoder against discriminator.
+        w_cond: ``L_Cond``, softmax cross-entropy of the condition classifier on ``z_C``.
+        w_image: ``L_Image`` (Eq. 12), image reconstruction ``‖x − q_φ(p_θ(x))‖``.
+        feature_loss: how ``L_Feature`` compares ``z`` and ``ẑ``: ``"mse"`` (default), ``"l1"`` or
+            ``"cosine"`` (1 − cos per sample).
+        feature_detach: treat ``z`` as a fixed target in ``L_Feature`` (gradient only through ``ẑ``).
+        image_loss: ``"mse"`` (the paper's L2) or ``"l1"``.
+
+    Architecture (Eq. 2–5):
+        stem_width: channels of the first stem convolution (the second has twice as many).
+        primary_types, primary_dim: low-level capsules per 8×8 grid cell and their length; the
+            stem yields ``N = 64 · primary_types`` vectors ``x_i`` of length ``primary_dim``.
+        n_capsules, capsule_dim: ``K`` higher-level capsules ``v_k`` of length ``D_property``;
+            ``z = [v_1 … v_K]`` has ``K · D_property`` dimensions.
+        routing_iters: dynamic-routing iterations (Sabour et al. 2017 use 3).
+        squash: non-linearity on ``v_k``: ``"sabour"`` (``‖s‖²/(1+‖s‖²) · s/‖s‖``), ``"unit"``
+            (``s/‖s‖``) or ``"none"``.
+        norm: feature normalisation in the stem (``"instance"``, ``"batch"``, ``"none"``).
+        decoder_width, disc_width: base widths of ``q_φ`` and ``D_ω`` (DCGAN blocks).
+        n_conditions: ``D_C``, dimensions of ``z_C``; ``0`` = the training set's number of
+            conditions (known only at fit time).
+        cond_scale: fixed factor on the classifier's logits. ``z_C`` is part of a squashed
+            capsule (entries in (−1, 1)), so a plain linear softmax could not become confident
+            without huge weights; a temperature, as in cosine-softmax classifiers, fixes that.
+
+    Descriptor:
+        descriptor: ``"z_G"`` (the condition-invariant part, the paper's descriptor) or ``"z"``
+            (all capsule outputs, for the ablation).
+    """
+
+    profile: str = "quick"
+    # schedule (profile)
+    epochs: int | None = None
+    batch_size: int | None = None
+    max_train_frames: int | None = None
+    # optimisation
+    lr: float = 1e-3
+    beta1: float = 0.5
+    beta2: float = 0.999
+    d_steps: int = 1
+    # loss weights (Eq. 14)
+    w_feature: float = 1.0
+    w_gan: float = 1.0
+    w_cond: float = 1.0
+    w_image: float = 1.0
+    feature_loss: str = "mse"
+    feature_detach: bool = True
+    image_loss: str = "mse"
+    # architecture
+    stem_width: int = 32
+    primary_types: int = 2
+    primary_dim: int = 16
+    n_capsules: int = 16
+    capsule_dim: int = 16
+    routing_iters: int = 3
+    squash: str = "sabour"
+    norm: str = "instance"
+    decoder_width: int = 16
+    disc_width: int = 16
+    n_conditions: int = 0
+    cond_scale: float = 10.0
+    # descriptor
+    descriptor: str = "z_G"
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ConfigError(f"mdfl.profile: unknown profile {self.profile!r}; choose one of {', '.join(PROFILES)}")
+        for name, value in PROFILES[self.profile].items():
+            current = getattr(self, name)
+            setattr(self, name, value if current is None else _coerce(name, current, type(value)))
+        self._check()
+
+    def _check(self) -> None:
+        choices = {"descriptor": DESCRIPTORS, "squash": SQUASHES, "norm": NORMS,
+                   "feature_loss": FEATURE_LOSSES, "image_loss": IMAGE_LOSSES}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"mdfl.{name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        positive = ("epochs", "batch_size", "primary_types", "primary_dim", "n_capsules", "capsule_dim",
+                    "routing_iters", "stem_width", "decoder_width", "disc_width", "d_steps")
+        for name in positive:
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"mdfl.{name}: must be ≥ 1, got {getattr(self, name)}")
+        for name in ("w_feature", "w_gan", "w_cond", "w_image", "max_train_frames", "n_conditions"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"mdfl.{name}: must be ≥ 0, got {getattr(self, name)}")
+        if not any(getattr(self, w) > 0 for w in ("w_feature", "w_gan", "w_cond", "w_image")):
+            raise ConfigError("mdfl: every loss weight is 0, nothing would be trained; keep at least one of "
+                              "w_feature, w_gan, w_cond, w_image above 0")
+        if self.n_conditions >= self.n_capsules * self.capsule_dim:
+            raise ConfigError(
+                f"mdfl.n_conditions={self.n_conditions} leaves no room for z_G in "
+                f"n_capsules·capsule_dim={self.n_capsules * self.capsule_dim} dimensions; raise n_capsules or capsule_dim"
+            )
+
+    @property
+    def z_dim(self) -> int:
+        """Dimensions of ``z = [z_G, z_C]``."""
+        return self.n_capsules * self.capsule_dim
+
+    def resolved(self) -> dict[str, Any]:
+        """All values, profile applied (what the fingerprint hashes and ``run.json`` records)."""
+        return dataclasses.asdict(self)
+
+
+def _coerce(name: str, value: Any, kind: type) -> Any:
+    """``--set`` values of profile fields arrive as strings (their dataclass default is ``None``)."""
+    if isinstance(value, kind) and not isinstance(value, bool):
+        return value
+    try:
+        return kind(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"mdfl.{name}: cannot read {value!r} as {kind.__name__}") from None

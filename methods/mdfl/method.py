@@ -1,0 +1,243 @@
+"""``mdfl``: the paper's multi-domain feature learning method on the :class:`~vprbench.Method` interface.
+
+Training (:meth:`MDFL.fit`) learns the encoder ``p_θ`` with the feature-separation module of Fig. 3
+(decoder, discriminator, re-encoder, condition classifier) under the joint loss of Eq. 14; the
+descriptor of a frame is its condition-invariant part ``z_G`` (or all of ``z`` with
+``descriptor="z"``). The metric is cosine: the capsule outputs are squashed vectors whose
+*direction* encodes the entity's properties while their length saturates near 1, so comparing
+directions (scale-free) is the natural choice, and it ignores an overall gain the condition may
+put on all capsules.
+
+Choices where the paper leaves the design open (each one a field of :class:`MDFLConfig`):
+
+* stem: two strided 4×4 convolutions (DCGAN blocks, 64×64 → 16×16) — "shallow", as the paper says;
+* capsules: ``N = 128`` low-level vectors of length 16 (2 per cell of an 8×8 grid) → ``K = 16``
+  capsules of length 16. ``K·D = 256`` float32 is the paper's 1 KB; ``N`` is small because the
+  routing holds a ``(B, N, K, D)`` tensor that is memory-bound on a CPU (``N = 512`` made a
+  training step ~4× slower);
+* squash: Sabour's, with ``W_ik`` initialised so that ``‖s_k‖ ≈ 1`` (a 0.02 init left ``v_k ≈ 0``);
+* stem norm: InstanceNorm — the encoder also sees decoded images (re-encoding), which would
+  pollute BatchNorm statistics, and a descriptor must not depend on its batch;
+* ``L_Feature``: MSE between ``z`` (detached target) and ``ẑ`` — a plain L2 matching the L2 of
+  ``L_Image``; detaching stops the encoder from shrinking all ``z`` to make the term vanish;
+* classifier: linear softmax on ``z_C`` with a fixed temperature (``cond_scale``), since squashed
+  entries lie in (−1, 1);
+* ``D_C`` (``n_conditions=0``) defaults to the number of training conditions, as the paper's
+  ``D_C = 4`` for four seasons.
+
+Checkpoints (:meth:`MDFL.state_dict`) carry the resolved config, ``D_C``, the condition names, all
+weights and the training log, so :meth:`MDFL.load_state_dict` (or :meth:`MDFL.from_checkpoint`)
+rebuilds a usable model without :meth:`MDFL.fit`.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vprbench.errors import MethodError
+from vprbench.method import Method, TrainSet
+from vprbench.registry import register_method
+from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
+from vprbench.training import EpochLoop
+
+from .config import MDFLConfig
+from .model import MDFLNet
+from .objective import Trainer, as_training_tensors
+
+CHECKPOINT_FORMAT = 1
+
+
+@register_method("mdfl")
+class MDFL(Method):
+    """Multi-domain feature learning (capsule VLAD encoder + feature separation); descriptor ``z_G``."""
+
+    metric = "cosine"
+    config_class = MDFLConfig
+    learned = True
+    color = "rgb"
+    batch_size = 64  # inference batch
+    version = 1
+
+    def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
+        super().__init__(config, device=device, seed=seed)
+        self.net: MDFLNet | None = None
+        self.condition_names: list[str] = []
+        self.d_c = 0
+
+    # ------------------------------------------------------------------------------ properties
+    @property
+    def input_size(self) -> tuple[int, int]:
+        return (64, 64)
+
+    @property
+    def label(self) -> str:
+        cfg = self.config
+        off = [f"−L_{t}" for t, w in (("Feature", cfg.w_feature), ("GAN", cfg.w_gan), ("Cond", cfg.w_cond),
+                                       ("Image", cfg.w_image)) if w == 0]
+        if cfg.descriptor != "z_G":
+            off.append(f"descriptor {cfg.descriptor}")
+        return f"{self.name} ({', '.join(off)})" if off else self.name
+
+    @property
+    def descriptor_dim(self) -> int:
+        """Length of a descriptor (``K·D − D_C`` for ``z_G``); needs a fitted or loaded model."""
+        self._require_model()
+        return self.config.z_dim - (self.d_c if self.config.descriptor == "z_G" else 0)
+
+    @property
+    def descriptor_bytes(self) -> int:
+        """Bytes of one float32 descriptor."""
+        return 4 * self.descriptor_dim
+
+    # ----------------------------------------------------------------------------------- build
+    def _build(self, n_classes: int) -> None:
+        self.d_c = self.config.n_conditions or n_classes
+        device = resolve_device(self.device)
+        with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
+            torch.manual_seed(self.seed)
+            self.net = MDFLNet(self.config, self.d_c, n_classes).to(device)
+
+    def _require_model(self) -> MDFLNet:
+        if self.net is None:
+            raise MethodError("method 'mdfl' has no model yet: call fit(train_set) or load_state_dict(checkpoint) "
+                              "before describe() (the runner does this; or use `vprbench train mdfl --dataset …`)")
+        return self.net
+
+    # ------------------------------------------------------------------------------------- fit
+    def fit(self, train: TrainSet) -> None:
+        """Train on ``train`` (frames ``(N, 64, 64, 3)`` uint8, condition labels) for ``config.epochs``.
+
+        Raises:
+            MethodError: frames of the wrong size/colour, or fewer than two conditions.
+        """
+        if train.frames.shape[1:] != (64, 64, 3):
+            raise MethodError(f"mdfl: training frames must be (N, 64, 64, 3) RGB uint8, got {train.frames.shape[1:]}; "
+                              "build the TrainSet with dataset.train_set(method.input_size, method.color)")
+        if train.n_conditions < 2:
+            raise MethodError(f"mdfl needs at least two conditions to separate z_C from z_G; dataset "
+                              f"{train.dataset or '?'} has {train.n_conditions} ({train.condition_names})")
+        labels = np.asarray(train.conditions, dtype=np.int64)
+        if labels.min() < 0 or labels.max() >= train.n_conditions:
+            raise MethodError(f"mdfl: condition labels must lie in 0..{train.n_conditions - 1}, got {labels.min()}..{labels.max()}")
+        self.condition_names = list(train.condition_names)
+        self._build(train.n_conditions)
+        trainer = Trainer(self.net, self.config, resolve_device(self.device))
+        frames, labels_t = as_training_tensors(train.frames, labels)
+        loop = EpochLoop("mdfl", modules={"net": self.net}, optimizers={"g": trainer.opt_g, "d": trainer.opt_d},
+                         epochs=self.config.epochs, seed=self.seed, checkpoint_dir=self.checkpoint_dir,
+                         fingerprint=self._training_fingerprint(train))
+        self.training_log = loop.run(lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
+        self.net.eval()
+
+    def _training_fingerprint(self, train: TrainSet) -> str:
+        h = hashlib.sha256(self.fingerprint().encode())
+        h.update(np.ascontiguousarray(train.frames).tobytes())
+        h.update(np.asarray(train.conditions, dtype=np.int64).tobytes())
+        h.update("\x00".join(train.condition_names).encode())
+        return h.hexdigest()[:16]
+
+    # -------------------------------------------------------------------------------- describe
+    def _to_tensor(self, frames: np.ndarray) -> torch.Tensor:
+        return frames_to_tensor(frames, resolve_device(self.device), channels_last=True)
+
+    def _check_frames(self, frames: np.ndarray) -> None:
+        if frames.ndim != 4 or frames.shape[1:] != (64, 64, 3) or frames.dtype != np.uint8:
+            raise MethodError(f"mdfl: describe() needs (N, 64, 64, 3) uint8 RGB frames, got {frames.shape} {frames.dtype}")
+
+    def encode(self, frames: np.ndarray) -> np.ndarray:
+        """All capsule outputs ``z`` ``(N, K·D)`` float32 of uint8 frames ``(N, 64, 64, 3)``."""
+        net = self._require_model()
+        self._check_frames(frames)
+        net.eval()
+        return batched_inference(lambda x: net.encoder(x).z, frames, batch_size=self.batch_size,
+                                 to_tensor=self._to_tensor, desc="mdfl describe")
+
+    def describe(self, frames: np.ndarray) -> np.ndarray:
+        """Descriptors ``(N, D)`` float32: ``z_G`` (``D = K·D_property − D_C``) or ``z``."""
+        z = self.encode(frames)
+        return np.ascontiguousarray(z[:, : -self.d_c] if self.config.descriptor == "z_G" else z)
+
+    def predict_conditions(self, frames: np.ndarray) -> np.ndarray:
+        """Condition index ``(N,)`` the softmax classifier on ``z_C`` predicts for each frame."""
+        net = self._require_model()
+        self._check_frames(frames)
+        net.eval()
+        logits = batched_inference(lambda x: net.classifier(net.encoder(x).z_c), frames,
+                                   batch_size=self.batch_size, to_tensor=self._to_tensor)
+        return logits.argmax(1)
+
+    def test_metrics(self, frames_by_condition: dict[str, np.ndarray]) -> dict[str, float]:
+        """Condition classifier accuracy on test frames (overall and per condition).
+
+        A condition is labelled by its index in the training ``condition_names`` when the name is
+        there, otherwise by its position in ``frames_by_condition`` (the dataset's order).
+        """
+        self._require_model()
+        out: dict[str, float] = {}
+        correct = total = 0
+        for pos, (cond, frames) in enumerate(frames_by_condition.items()):
+            if len(frames) == 0:
+                continue
+            label = self.condition_names.index(cond) if cond in self.condition_names else pos
+            hits = int((self.predict_conditions(frames) == label).sum())
+            out[f"condition_accuracy_{cond}"] = hits / len(frames)
+            correct, total = correct + hits, total + len(frames)
+        out["condition_accuracy"] = correct / total if total else float("nan")
+        return out
+
+    # ----------------------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to rebuild the model: config, ``D_C``, condition names, weights, log."""
+        net = self._require_model()
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "method": self.name,
+            "config": self.config.resolved(),
+            "seed": self.seed,
+            "d_c": self.d_c,
+            "condition_names": list(self.condition_names),
+            "weights": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+            "training_log": [dict(row) for row in self.training_log],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a checkpoint of :meth:`state_dict` into this instance.
+
+        Raises:
+            MethodError: not an mdfl checkpoint, or trained with another config (except
+                ``descriptor``, which only changes what :meth:`describe` returns).
+        """
+        if not isinstance(state, dict) or state.get("method") != "mdfl" or state.get("format") != CHECKPOINT_FORMAT:
+            raise MethodError("mdfl: not an mdfl checkpoint (format %s); retrain with `vprbench train mdfl`" %
+                              (state.get("format") if isinstance(state, dict) else type(state).__name__))
+        mine, theirs = self.config.resolved(), dict(state["config"])
+        differ = sorted(k for k in mine if k != "descriptor" and mine[k] != theirs.get(k))
+        if differ:
+            raise MethodError(
+                "mdfl: checkpoint was trained with another config (" +
+                ", ".join(f"{k}={theirs.get(k)!r} vs {mine[k]!r}" for k in differ) +
+                "); create the method with the checkpoint's config, e.g. MDFL.from_checkpoint(path)")
+        self.condition_names = list(state["condition_names"])
+        self._build(len(self.condition_names))
+        if self.d_c != state["d_c"]:
+            raise MethodError(f"mdfl: checkpoint has D_C={state['d_c']} but the config gives {self.d_c}")
+        self.net.load_state_dict(state["weights"])
+        self.net.eval()
+        self.training_log = [dict(row) for row in state.get("training_log", [])]
+
+    @classmethod
+    def from_checkpoint(cls, state: dict[str, Any] | str | Path, *, device: str = "cpu",
+                        descriptor: str | None = None) -> "MDFL":
+        """A ready model from a checkpoint dict or file, with the config it was trained with."""
+        if not isinstance(state, dict):
+            state = torch.load(Path(state), map_location="cpu", weights_only=True)
+        config = dict(state["config"])
+        if descriptor is not None:
+            config["descriptor"] = descriptor
+        method = cls(config, device=device, seed=int(state.get("seed", 0)))
+        method.load_state_dict(state)
+        return method
