@@ -118,9 +118,9 @@ class VGG16(CNNFeatureMethod):
     def label(self) -> str:
         return f"{self.name} (random weights)" if self.random_weights else self.name
 
-    def fingerprint(self) -> str:
+    def fingerprint(self, **kwargs) -> str:
         # Random weights depend on the seed although nothing is learned: make the seed part of it.
-        base = super().fingerprint()
+        base = super().fingerprint(**kwargs)
         if not self.random_weights:
             return base
         return hashlib.sha256(f"{base}/random-seed={self.seed}".encode()).hexdigest()[:16]

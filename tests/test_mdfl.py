@@ -248,3 +248,13 @@ def test_training_on_builtin_data_lowers_loss_and_learns_conditions():
     test = {c: ds.frames(c, "test", (64, 64), "rgb", progress=False) for c in ds.conditions}
     acc = m.test_metrics(test)["condition_accuracy"]
     assert acc > 1.0 / len(ds.conditions) + 0.15, acc
+
+
+def test_descriptor_choice_shares_the_checkpoint_but_not_the_descriptor_cache():
+    from vprbench import create_method
+
+    a, b = create_method("mdfl"), create_method("mdfl", {"descriptor": "z"})
+    assert a.training_fingerprint() == b.training_fingerprint()
+    assert a.fingerprint() != b.fingerprint()
+    c = create_method("mdfl", {"w_gan": 0.0})
+    assert c.training_fingerprint() != a.training_fingerprint()

@@ -27,7 +27,7 @@ class FitOutcome:
 
 
 def checkpoint_path(method: Method, dataset) -> Path:
-    return cache_root() / "checkpoints" / f"{dataset.name}-{dataset.fingerprint()}" / f"{method.name}-{method.fingerprint()}.pt"
+    return cache_root() / "checkpoints" / f"{dataset.name}-{dataset.fingerprint()}" / f"{method.name}-{method.training_fingerprint()}.pt"
 
 
 def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome:

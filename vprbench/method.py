@@ -169,17 +169,28 @@ class Method:
     def config_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self.config) if dataclasses.is_dataclass(self.config) else {}
 
-    def fingerprint(self) -> str:
-        """Short hash of everything that determines descriptors: class, config, seed, version."""
+    def fingerprint(self, *, exclude: tuple[str, ...] = ()) -> str:
+        """Short hash of everything that determines descriptors: class, config, seed, version.
+
+        ``exclude`` leaves config fields out (see :meth:`training_fingerprint`).
+        """
         payload = {
             "class": f"{type(self).__module__}.{type(self).__qualname__}",
             "name": self.name,
-            "config": self.config_dict(),
+            "config": {k: v for k, v in self.config_dict().items() if k not in exclude},
             "seed": self.seed if self.learned else None,
             "version": getattr(self, "version", 1),
         }
         blob = json.dumps(payload, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+    #: Config fields that change only what :meth:`describe` returns from the learned weights
+    #: (e.g. MDFL's ``descriptor = "z"`` vs ``"z_G"``): they do not key the checkpoint.
+    describe_only_params: ClassVar[tuple[str, ...]] = ()
+
+    def training_fingerprint(self) -> str:
+        """Key of the checkpoint cache: everything that determines the learned weights."""
+        return self.fingerprint(exclude=self.describe_only_params)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, config={self.config!r})"

@@ -55,6 +55,8 @@ CHECKPOINT_FORMAT = 1
 class MDFL(Method):
     """Multi-domain feature learning (capsule VLAD encoder + feature separation); descriptor ``z_G``."""
 
+    describe_only_params = ("descriptor",)  # z vs z_G: same weights, same checkpoint
+
     metric = "cosine"
     config_class = MDFLConfig
     learned = True
@@ -134,7 +136,7 @@ class MDFL(Method):
         self.net.eval()
 
     def _training_fingerprint(self, train: TrainSet) -> str:
-        h = hashlib.sha256(self.fingerprint().encode())
+        h = hashlib.sha256(self.training_fingerprint().encode())
         h.update(np.ascontiguousarray(train.frames).tobytes())
         h.update(np.asarray(train.conditions, dtype=np.int64).tobytes())
         h.update("\x00".join(train.condition_names).encode())
