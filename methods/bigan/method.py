@@ -1,0 +1,232 @@
+"""The ``bigan`` method: BiGAN encoder features ``E(x)`` as place descriptors (MDFL paper's 4th baseline).
+
+Model (``model.py``): encoder ``E: x → z``, DCGAN generator ``G: z → x`` and a joint
+discriminator ``D(x, z)``, trained with the BiGAN objective (``objective.py``) on the training
+frames of *all* conditions mixed, **ignoring the condition labels** — that is the point of this
+unsupervised baseline. The descriptor of a 64×64×3 frame is ``E(x)``: ``latent_dim`` float32
+values, i.e. ``4·latent_dim`` bytes (256 B with the ``quick`` profile, 800 B with ``paper``).
+
+Choices the BiGAN paper leaves open (all configurable, see :class:`BiGANConfig`):
+
+* **Latent prior** — ``gaussian`` N(0, I) by default, with a linear encoder output. A uniform prior
+  (the BiGAN paper's) has a hard support edge: an unbounded encoder is then told apart by range
+  alone, and a tanh head to avoid that saturates. ``prior="uniform"`` (with a tanh head) is kept.
+* **Non-saturating loss** — ``flipped``: E and G minimise D's loss with the labels swapped (the
+  "inverse" objective of the BiGAN paper, §3.4), which keeps gradients strong while D wins early on.
+  ``loss="minimax"`` trains on the saturating value of the game itself.
+* **Normalisation** — BatchNorm in E and G (DCGAN); *spectral* normalisation and dropout in D.
+  BatchNorm in D would mix batch statistics of the all-real and all-generated batches it sees
+  separately (a shortcut that tells them apart without looking at the pair); spectral norm bounds
+  D's Lipschitz constant, which stabilises short CPU trainings. At inference E runs in eval mode
+  (running statistics), so a frame's descriptor never depends on the other frames in its batch.
+* **D dropout** — 0.5 in ``quick``, 0.2 (ALI's value) in ``paper``. In the 12-epoch CPU budget a D
+  with dropout 0.2 wins from epoch 2 on (training ``d_acc`` 0.84–0.97 on ``synthetic-seasons``,
+  ``E(x)`` norms twice the prior's); with 0.5 the game stays balanced (``d_acc`` ≈ 0.6) and
+  ``‖E(x)‖`` matches the prior's ``√d``. Chosen from these training-set health measures only.
+* **Metric** — ``cosine``. Under an isotropic prior in ``d`` dimensions the norm of ``z``
+  concentrates near ``√d`` and carries little information; the direction of ``E(x)`` is what
+  ``G`` decodes into an image, and cosine ignores any drift of the encoder's output scale.
+* **Optimiser** — Adam (2e-4, β = (0.5, 0.999), weight decay 2.5e-5, BiGAN paper), one D step then
+  one E+G step per mini-batch, on the same batch and prior sample.
+
+Determinism: networks are initialised from ``seed`` and every epoch is seeded by
+:class:`vprbench.training.EpochLoop`, so a fixed seed gives bit-identical descriptors on CPU *at a
+fixed torch thread count* (GAN training amplifies the rounding differences between thread counts).
+
+Training health per epoch (``training_log``): ``d_loss``, ``eg_loss``, ``d_acc`` (D's accuracy on the
+training pairs; near 0.5 is a balanced game, near 1.0 means D wins and E/G learn little), and on a
+fixed probe of training frames in eval mode ``recon_mse`` = mean squared error of ``G(E(x))`` vs
+``x`` (pixels in [-1, 1]), ``recon_rel`` = ``recon_mse`` over the error of predicting the probe's mean
+image (< 1: the code ``E(x)`` carries information about ``x`` that G can decode), and ``latent_mse`` = mean squared error of ``E(G(z))`` vs ``z``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from typing import Any
+
+import numpy as np
+import torch
+
+from vprbench.cache import fingerprint as hash_payload
+from vprbench.errors import MethodError
+from vprbench.method import Method, TrainSet
+from vprbench.registry import register_method
+from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
+from vprbench.training import EpochLoop, MeanMeter, minibatches
+
+from .config import BiGANConfig, resolve
+from .model import build_networks, sample_prior
+from .objective import alternating_step
+
+STATE_FORMAT = 1
+
+
+@register_method("bigan")
+class BiGAN(Method):
+    """BiGAN (Donahue et al., ICLR 2017) encoder descriptors; see the module docstring."""
+
+    metric = "cosine"
+    config_class = BiGANConfig
+    learned = True
+    color = "rgb"
+    version = 1
+
+    def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
+        super().__init__(config, device=device, seed=seed)
+        self.cfg = resolve(self.config)
+        self.nets: dict[str, torch.nn.Module] | None = None
+
+    # --------------------------------------------------------------------------- identity
+    def config_dict(self) -> dict[str, Any]:
+        """The *resolved* parameters, so the fingerprint changes whenever a profile value does."""
+        return dict(self.cfg)
+
+    @property
+    def descriptor_bytes(self) -> int:
+        """Bytes of one descriptor (``latent_dim`` float32)."""
+        return 4 * self.cfg["latent_dim"]
+
+    # --------------------------------------------------------------------------- networks
+    def _build(self) -> dict[str, torch.nn.Module]:
+        """Fresh networks, initialised from ``seed`` without touching the global RNG state."""
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            nets = build_networks(self.cfg)
+        device = resolve_device(self.device)
+        return {k: v.to(device) for k, v in nets.items()}
+
+    def _require_nets(self) -> dict[str, torch.nn.Module]:
+        if self.nets is None:
+            raise MethodError("method 'bigan': not trained; call fit(train_set) or load_state_dict(checkpoint) "
+                              "before describe()")
+        return self.nets
+
+    def _to_input(self, frames: np.ndarray | torch.Tensor) -> torch.Tensor:
+        return frames_to_tensor(np.asarray(frames), resolve_device(self.device))
+
+    # --------------------------------------------------------------------------- training
+    def fit(self, train: TrainSet) -> None:
+        """Train E, G and D on ``train.frames`` (64×64 RGB uint8); ``train.conditions`` is ignored."""
+        frames = _check_frames(train.frames, "fit")
+        cfg = self.cfg
+        if len(frames) < cfg["batch_size"]:
+            raise MethodError(f"method 'bigan': {len(frames)} training frames are fewer than one batch "
+                              f"({cfg['batch_size']}); lower bigan.batch_size or give more frames")
+        self.nets = nets = self._build()
+        enc, gen, disc = nets["encoder"], nets["generator"], nets["discriminator"]
+        adam = dict(lr=cfg["lr"], betas=cfg["betas"], weight_decay=cfg["weight_decay"])
+        opt_d = torch.optim.Adam(disc.parameters(), **adam)
+        opt_eg = torch.optim.Adam([*enc.parameters(), *gen.parameters()], **adam)
+        device = resolve_device(self.device)
+        pixels = torch.from_numpy(np.ascontiguousarray(frames)).to(device)  # uint8, converted per batch
+        probe_x, probe_z = self._probe(frames)
+        probe_var = float(((probe_x - probe_x.mean(0)) ** 2).mean())  # MSE of predicting the mean image
+
+        def epoch_fn(epoch: int, generator: torch.Generator) -> dict[str, float]:
+            meter = MeanMeter()
+            for idx in minibatches(len(pixels), cfg["batch_size"], generator):
+                x = pixels[idx.to(device)].permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)
+                z = sample_prior(len(idx), cfg["latent_dim"], cfg["prior"], device=device)
+                meter.add(**alternating_step(enc, gen, disc, opt_d, opt_eg, x, z, cfg["loss"]))
+            return {**meter.means(), **self._health(probe_x, probe_z, probe_var)}
+
+        loop = EpochLoop("bigan", modules=nets, optimizers={"d": opt_d, "eg": opt_eg},
+                         epochs=cfg["epochs"], seed=self.seed, checkpoint_dir=self.checkpoint_dir,
+                         fingerprint=self._partial_fingerprint(train))
+        self.training_log = loop.run(epoch_fn)
+        loop.clear()
+
+    def _partial_fingerprint(self, train: TrainSet) -> str:
+        """Key of the resumable partial checkpoint: :meth:`training_fingerprint` plus a hash of the frames."""
+        digest = hash_payload({"shape": list(train.frames.shape),
+                               "bytes": _array_digest(train.frames)})
+        return f"{self.training_fingerprint()}-{digest}"
+
+    def _probe(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fixed health-probe inputs: up to ``probe_frames`` evenly spaced frames and as many prior samples."""
+        n = min(self.cfg["probe_frames"], len(frames))
+        pick = np.linspace(0, len(frames) - 1, n).round().astype(int)
+        z = sample_prior(n, self.cfg["latent_dim"], self.cfg["prior"],
+                         generator=torch.Generator().manual_seed(self.seed + 1), device=resolve_device(self.device))
+        return self._to_input(frames[pick]), z
+
+    @torch.no_grad()
+    def _health(self, x: torch.Tensor, z: torch.Tensor, var: float) -> dict[str, float]:
+        """``recon_mse`` of ``G(E(x))``, ``recon_rel`` = that / ``var`` (the mean image's MSE; < 1 means
+        ``G(E(x))`` knows more about ``x`` than the average frame does) and ``latent_mse`` of ``E(G(z))``."""
+        nets = self._require_nets()
+        modes = {k: m.training for k, m in nets.items()}
+        for m in nets.values():
+            m.eval()
+        enc, gen = nets["encoder"], nets["generator"]
+        recon, latent = MeanMeter(), MeanMeter()
+        for start in range(0, len(x), 256):
+            xb, zb = x[start:start + 256], z[start:start + 256]
+            recon.add(v=torch.mean((gen(enc(xb)) - xb) ** 2))
+            latent.add(v=torch.mean((enc(gen(zb)) - zb) ** 2))
+        for k, m in nets.items():
+            m.train(modes[k])
+        mse = recon.means()["v"]
+        return {"recon_mse": mse, "recon_rel": mse / max(var, 1e-12), "latent_mse": latent.means()["v"]}
+
+    # --------------------------------------------------------------------------- inference
+    def describe(self, frames: np.ndarray) -> np.ndarray:
+        """``(N, 64, 64, 3)`` uint8 RGB → ``(N, latent_dim)`` float32 ``E(x)`` (eval mode, no grad)."""
+        enc = self._require_nets()["encoder"].eval()
+        frames = _check_frames(frames, "describe")
+        return batched_inference(enc, frames, batch_size=self.batch_size, to_tensor=self._to_input,
+                                 desc=None).reshape(len(frames), self.cfg["latent_dim"])
+
+    def test_metrics(self, frames_by_condition: dict[str, np.ndarray]) -> dict[str, float]:
+        """``recon_mse/<condition>``: how well ``G(E(x))`` reproduces each condition's test frames."""
+        nets = self._require_nets()
+        enc, gen = nets["encoder"].eval(), nets["generator"].eval()
+        out = {}
+        for cond, frames in frames_by_condition.items():
+            err = batched_inference(lambda x: ((gen(enc(x)) - x) ** 2).mean(dim=(1, 2, 3)),
+                                    _check_frames(frames, "test_metrics"), batch_size=self.batch_size,
+                                    to_tensor=self._to_input)
+            out[f"recon_mse/{cond}"] = float(err.mean()) if err.size else float("nan")
+        return out
+
+    # --------------------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        """Config, seed, weights of E, G, D (CPU tensors) and the training log; ``torch.save``-able."""
+        nets = self._require_nets()
+        return {
+            "format": STATE_FORMAT,
+            "config": dataclasses.asdict(self.config),
+            "resolved": dict(self.cfg),
+            "seed": self.seed,
+            "weights": {k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()},
+            "training_log": [dict(row) for row in self.training_log],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` (on a fresh instance too; its config and seed are taken over)."""
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or "weights" not in state:
+            raise MethodError("method 'bigan': not a bigan checkpoint (format "
+                              f"{state.get('format') if isinstance(state, dict) else type(state).__name__}); "
+                              "delete it and retrain")
+        # Pin every resolved value so the restored model does not depend on today's profile table.
+        self.config = BiGANConfig(**{**state["config"], **{k: v for k, v in state["resolved"].items() if k != "profile"}})
+        self.cfg = resolve(self.config)
+        self.seed = int(state["seed"])
+        self.nets = self._build()
+        for k, m in self.nets.items():
+            m.load_state_dict(state["weights"][k])
+            m.eval()
+        self.training_log = [dict(row) for row in state.get("training_log", [])]
+
+
+def _check_frames(frames: np.ndarray, where: str) -> np.ndarray:
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[1:] != (64, 64, 3) or frames.dtype != np.uint8:
+        raise MethodError(f"method 'bigan': {where}() needs (N, 64, 64, 3) uint8 RGB frames, got "
+                          f"{frames.shape} {frames.dtype}; resize to the method's input_size (64, 64) in 'rgb'")
+    return frames
+
+
+def _array_digest(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
