@@ -43,9 +43,12 @@ def test_speedup_over_loop_oracle(benchmark):
     """Vectorised vs literal per-query loop on 150 × 150 (the oracle is too slow for 2000²)."""
     D = np.random.default_rng(1).random((150, 150), dtype=np.float32)
     t0 = time.perf_counter()
-    oracle_seqslam(D)
+    expected = oracle_seqslam(D)
     t_oracle = time.perf_counter() - t0
-    benchmark.pedantic(seqslam, args=(D,), rounds=5, iterations=1)
+    result = benchmark.pedantic(seqslam, args=(D,), rounds=5, iterations=1)
+    np.testing.assert_array_equal(result.best_ref, expected[0])
+    if benchmark.stats is None:  # --benchmark-disable (the default test run): smoke test only
+        return
     speedup = t_oracle / benchmark.stats.stats.mean
     benchmark.extra_info["oracle_seconds"] = round(t_oracle, 3)
     benchmark.extra_info["speedup_over_oracle"] = round(speedup, 1)
