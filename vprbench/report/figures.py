@@ -226,7 +226,7 @@ def speed_size_figure(rs: RunSet, out: Path, colors: dict[str, str],
     pts = ok.groupby("method", sort=False)[["ms_per_image", "bytes_per_descriptor"]].mean()
     pts = pts.reindex([m for m in rs.method_order if m in pts.index])
     labels = [rs.labels.get(m, m) for m in pts.index]
-    fig, (ax,) = _panels(1, 1, panel=(4.2, 3.2), left=0.8, right=_label_width(labels),
+    fig, (ax,) = _panels(1, 1, panel=(4.2, 3.2), left=1.0, right=_label_width(labels),
                          top=0.35, bottom=0.55)
     for m, r in pts.iterrows():
         ax.scatter(r["ms_per_image"], r["bytes_per_descriptor"], s=50, color=colors[m],
@@ -246,7 +246,7 @@ def speed_size_figure(rs: RunSet, out: Path, colors: dict[str, str],
             lo, hi = 0, values.max() * 1.25 or 1
         getattr(ax, f"set_{axis}lim")(lo, hi)
     ax.set_xlabel("inference time (ms per image)")
-    ax.set_ylabel("descriptor size (bytes per descriptor)")
+    ax.set_ylabel("descriptor size (bytes)")
     ax.grid(alpha=0.3)
     title = "Inference time and descriptor size"
     ax.set_title(title, fontsize=10)
