@@ -293,3 +293,11 @@ def test_merging_runs_on_different_data_is_flagged(tmp_path):
     notes = load_runs(["a", "b"], tmp_path).notes
     assert any(n.startswith("dataset gtav: the merged runs used different data") for n in notes)
     assert not any(n.startswith("dataset synthetic-seasons") for n in notes)
+
+
+def test_merging_runs_of_different_datasets_adds_no_run_counts(tmp_path):
+    write_fake_run(tmp_path, "a", datasets={"gtav": ["sunny", "rainy", "foggy"]})
+    write_fake_run(tmp_path, "b", datasets={"nordland": ["spring", "summer", "fall", "winter"]}, seed=1)
+    table = mean_auc_table(load_runs(["a", "b"], tmp_path))
+    cells = [str(v) for v in table.display.to_numpy().ravel() if str(v)]
+    assert cells and not any("(n=" in c for c in cells)

@@ -89,6 +89,10 @@ class RunSet:
         """True if several runs share method names (cells aggregate over runs)."""
         return len(self.runs) > 1 and not self.separate
 
+    def merged_on(self, dataset: str) -> bool:
+        """True if several merged runs hold ``dataset`` (its cells may aggregate over runs)."""
+        return self.merged and sum(dataset in (r.record.get("datasets") or {}) for r in self.runs) > 1
+
     def run(self, run_id: str) -> Run:
         return next(r for r in self.runs if r.run_id == run_id)
 

@@ -141,7 +141,7 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
     display = pd.DataFrame("", index=methods, columns=columns, dtype=object)
     values = pd.DataFrame(np.nan, index=methods, columns=columns)
     for r in agg.itertuples():
-        display.at[r.method, r.dataset] = _fmt(r.mean, r.std, r.n, rs.merged)
+        display.at[r.method, r.dataset] = _fmt(r.mean, r.std, r.n, rs.merged_on(r.dataset))
         values.at[r.method, r.dataset] = r.mean
     data = agg.assign(matcher=matcher, measure="mean_auc_over_pairs")
     data["status"] = "ok"
@@ -196,7 +196,7 @@ def pair_auc_table(rs: RunSet, dataset: str, matcher: str = "seqslam") -> Table:
     display = pd.DataFrame("", index=methods, columns=pairs, dtype=object)
     values = pd.DataFrame(np.nan, index=methods, columns=pairs)
     for r in agg.itertuples():
-        display.at[r.method, r.pair] = _fmt(r.mean, r.std, r.n, rs.merged)
+        display.at[r.method, r.pair] = _fmt(r.mean, r.std, r.n, rs.merged_on(dataset))
         values.at[r.method, r.pair] = r.mean
     _fill_missing(display, rs, {p: dataset for p in pairs}, matcher, cells)
     best = _best_mask(display, values, pairs)
@@ -228,7 +228,7 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
         tidy.append(agg.assign(measure=measure))
         for r in agg.itertuples():
             col = f"{r.dataset} {MEASURES[measure]}"
-            display.at[r.method, col] = _fmt(r.mean, r.std, r.n, rs.merged)
+            display.at[r.method, col] = _fmt(r.mean, r.std, r.n, rs.merged_on(r.dataset))
             values.at[r.method, col] = r.mean
     _fill_missing(display, rs, {lab: d for lab, (d, _) in zip(labels, columns)}, matcher, cells)
     best = _best_mask(display, values, labels)
