@@ -104,9 +104,15 @@ def test_failed_and_unavailable_methods_do_not_hide_the_others(route, tmp_path, 
             out[2] = np.nan
             return out
 
+    described = []
+
     class Offline(Method):
-        def describe(self, frames):
+        def prepare(self):
             raise MethodUnavailable("weights file /x/w.pth is missing; put it there")
+
+        def describe(self, frames):
+            described.append(len(frames))
+            return np.zeros((len(frames), 2), np.float32)
 
     temp_methods("test-nan", NaNMethod)
     temp_methods("test-offline", Offline)
@@ -115,6 +121,7 @@ def test_failed_and_unavailable_methods_do_not_hide_the_others(route, tmp_path, 
     assert meth.loc["test-nan", "status"] == "failed"
     assert "NaN or inf in 1 of 40 descriptors" in meth.loc["test-nan", "reason"]
     assert meth.loc["test-offline", "status"] == "skipped" and "w.pth" in meth.loc["test-offline", "reason"]
+    assert described == []  # skipped before any frame was loaded or described
     assert meth.loc["seqslam-sad", "status"] == "ok"
     assert summary.failed and summary.skipped
     assert set(pd.read_csv(summary.path / "metrics.csv")["method"]) == {"seqslam-sad"}

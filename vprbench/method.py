@@ -135,6 +135,13 @@ class Method:
     def fit(self, train: TrainSet) -> None:
         """Learn from training frames. Methods that learn nothing keep this no-op."""
 
+    def prepare(self) -> Any:
+        """Load what :meth:`describe` needs (e.g. pretrained weights) before any frame is loaded.
+
+        Raises:
+            MethodUnavailable: the method cannot run here; the runner then skips it early.
+        """
+
     def describe(self, frames: np.ndarray) -> np.ndarray:
         """Describe frames.
 

@@ -148,6 +148,7 @@ def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, recor
     try:
         if method.learned and not ds.has_train():
             raise MethodUnavailable(f"dataset {ds.name!r} has no training frames for the learned method {name!r}")
+        method.prepare()  # e.g. missing weights: skip before rendering or decoding any frame
         fit = ensure_fitted(method, ds)
         if fit.checkpoint is not None:
             tqdm.write(f"[{ds.name}] {name}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
