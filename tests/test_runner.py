@@ -173,3 +173,47 @@ def test_cli_run_with_toml_and_list(route, tmp_path, capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "seqslam-sad" in out and "synthetic-seasons" in out and "nordland" in out
+
+
+def test_cli_train_caches_a_checkpoint_that_run_reuses(route, tmp_path, capsys, temp_methods):
+    fits = []
+
+    class MeanCentred(Method):
+        """Learns the mean training frame and subtracts it (a tiny learned method)."""
+
+        learned = True
+        metric = "l2"
+
+        @property
+        def input_size(self):
+            return (16, 8)
+
+        def fit(self, train):
+            fits.append(len(train))
+            self.mean = train.frames.reshape(len(train), -1).mean(axis=0)
+            self.training_log = [{"epoch": 1, "loss": 0.5}]
+
+        def describe(self, frames):
+            return (frames.reshape(len(frames), -1) - self.mean).astype(np.float32)
+
+        def state_dict(self):
+            return {"mean": self.mean, "training_log": self.training_log}
+
+        def load_state_dict(self, state):
+            self.mean, self.training_log = state["mean"], state["training_log"]
+
+    temp_methods("test-mean", MeanCentred)
+    args = ["--dataset", str(route), "--set", "dataset.train_frames=20", "--set", "dataset.test_frames=20"]
+    assert main(["train", "test-mean", *args]) == 0
+    out = capsys.readouterr().out
+    assert "trained in" in out and ".pt" in out and fits == [60]  # 3 conditions × 20 training frames
+    assert main(["train", "test-mean", *args]) == 0
+    assert "already trained; reused" in capsys.readouterr().out and fits == [60]
+    cfg = build_config(None, ["dataset.train_frames=20", "dataset.test_frames=20"], methods=["test-mean"],
+                       datasets=[str(route)])
+    summary = runner_mod.run(cfg, tmp_path / "out")
+    assert fits == [60]  # the run loaded the checkpoint instead of fitting again
+    log = pd.read_csv(summary.path / "training" / "route" / "test-mean.csv")
+    assert log.to_dict("records") == [{"epoch": 1, "loss": 0.5}]
+    assert main(["train", "seqslam-sad", "--dataset", str(route)]) == 2
+    assert "learns nothing" in capsys.readouterr().err
