@@ -15,7 +15,7 @@ import pytest
 
 from vprbench import registry
 from vprbench.errors import ConfigError, MethodError
-from vprbench.method import check_descriptors
+from vprbench.method import Method, check_descriptors
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -25,11 +25,10 @@ HOG_SRC = EXAMPLES / "plugin_example" / "src"
 @pytest.fixture
 def registry_sandbox(monkeypatch):
     """Private copies of the registry's globals, restored after the test."""
-    registry.ensure_loaded()
-    for name in ("_REGISTRY", "_SOURCES", "_PLUGIN_ERRORS"):
-        monkeypatch.setattr(registry, name, dict(getattr(registry, name)))
+    saved = registry.snapshot()
     modules_before = set(sys.modules)
     yield registry
+    registry.restore(saved)
     for mod in set(sys.modules) - modules_before:  # plugin modules imported by the test
         if mod.startswith(("vprbench_plugin_", "vprbench_hog", "vprbench_demo_")):
             del sys.modules[mod]
@@ -158,7 +157,7 @@ def test_entry_point_without_pip(registry_sandbox, tmp_path, monkeypatch):
         },
     )
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(registry, "_ENTRY_POINTS_LOADED", False)  # rescan the entry-point group
+    registry.rescan_entry_points()
 
     names = registry.list_methods()
     assert "demo-tiny" in names
@@ -185,3 +184,17 @@ def test_effnet_lite0_comes_from_the_projects_own_entry_point(registry_sandbox):
     assert registry.method_source("effnet-lite0") == "entry point (vprbench)"
     assert not any("effnet" in k for k in registry.plugin_errors())
     assert registry.create_method("effnet-lite0").name == "effnet-lite0"
+
+
+def test_snapshot_and_restore_forget_methods_registered_in_between():
+    saved = registry.snapshot()
+
+    @registry.register_method("snapshot-probe")
+    class Probe(Method):
+        def describe(self, frames):
+            return np.zeros((len(frames), 1), np.float32)
+
+    assert "snapshot-probe" in registry.list_methods()
+    registry.restore(saved)
+    assert "snapshot-probe" not in registry.list_methods()
+    assert "seqslam-sad" in registry.list_methods()

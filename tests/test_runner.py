@@ -11,7 +11,7 @@ from vprbench import Method, MethodUnavailable, register_method
 from vprbench.cli import main
 from vprbench.config import build_config
 from vprbench.errors import MethodError
-from vprbench.registry import _REGISTRY, _SOURCES
+from vprbench import registry
 
 
 def make_route(root, conditions=("dawn", "noon", "dusk"), n=40, seed=0):
@@ -33,17 +33,13 @@ def route(tmp_path):
 
 @pytest.fixture
 def temp_methods():
-    added = []
+    saved = registry.snapshot()
 
     def add(name, cls):
-        register_method(name)(cls)
-        added.append(name)
-        return cls
+        return register_method(name)(cls)
 
     yield add
-    for name in added:
-        _REGISTRY.pop(name, None)
-        _SOURCES.pop(name, None)
+    registry.restore(saved)
 
 
 def config(route, methods, **kw):

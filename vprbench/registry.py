@@ -185,3 +185,26 @@ def plugin_errors() -> dict[str, str]:
     """Plugins (modules, entry points) that failed to load, with their errors."""
     ensure_loaded()
     return dict(_PLUGIN_ERRORS)
+
+
+def snapshot() -> dict[str, Any]:
+    """Copy of the registry's state, for :func:`restore` (tests, notebooks trying plugins)."""
+    ensure_loaded()
+    return {"registry": dict(_REGISTRY), "sources": dict(_SOURCES), "errors": dict(_PLUGIN_ERRORS),
+            "entry_points_loaded": _ENTRY_POINTS_LOADED}
+
+
+def restore(state: dict[str, Any]) -> None:
+    """Put back a :func:`snapshot`: methods registered since then are forgotten."""
+    global _ENTRY_POINTS_LOADED
+    for target, key in ((_REGISTRY, "registry"), (_SOURCES, "sources"), (_PLUGIN_ERRORS, "errors")):
+        target.clear()
+        target.update(state[key])
+    _ENTRY_POINTS_LOADED = state["entry_points_loaded"]
+
+
+def rescan_entry_points() -> None:
+    """Read the ``vprbench.methods`` entry-point group again (e.g. after installing a plugin)."""
+    global _ENTRY_POINTS_LOADED
+    _ENTRY_POINTS_LOADED = False
+    _load_entry_points()
