@@ -135,9 +135,6 @@ class FolderDataset(Dataset):
     def positions(self, condition: str) -> np.ndarray | None:
         return None if self._positions is None else self._positions[condition]
 
-    def train_places(self, condition: str, indices: np.ndarray) -> np.ndarray | None:
-        return None
-
     def _read_positions(self) -> dict[str, np.ndarray] | None:
         csvs = {c: self.root / c / "positions.csv" for c in self.conditions}
         present = [c for c, p in csvs.items() if p.is_file()]

@@ -55,7 +55,6 @@ def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_c
             timing[c] = dt
             if use_cache:
                 save_array(folder / f"{c}.npy", out[c])
-                folder.mkdir(parents=True, exist_ok=True)
                 timing_path.write_text(json.dumps(timing))
         n += len(out[c])
     return Described(out, seconds, n)

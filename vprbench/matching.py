@@ -168,7 +168,7 @@ def seqslam(D: np.ndarray, config: SeqSLAMConfig | None = None) -> MatchResult:
     """SeqSLAM on a difference matrix ``D[ref, query]`` (see the module docstring)."""
     config = config or SeqSLAMConfig()
     n_ref = D.shape[0]
-    pad = int(((np.arange(config.even_ds + 1) * config.moves().max()) // config.even_ds).max()) + 1
+    pad = int(config.moves().max()) + 1  # the largest offset is floor(ds·m_max/ds) = m_max
     if config.enhance:
         DD = contrast_enhance(D, config.contrast_window, pad_rows=pad)
     else:

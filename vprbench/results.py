@@ -122,12 +122,3 @@ def find_resumable(out_dir: Path, config_fingerprint: str) -> Path | None:
         if rec.get("status") == "partial" and rec.get("config_fingerprint") == config_fingerprint:
             return p
     return None
-
-
-def latest_run(out_dir: Path) -> Path | None:
-    """Newest run folder (by name, which starts with a UTC timestamp) under ``out_dir``."""
-    if not out_dir.is_dir():
-        return None
-    runs = sorted((p for p in out_dir.iterdir() if (p / "run.json").is_file()),
-                  key=lambda p: (json.loads((p / "run.json").read_text()).get("created", ""), p.name))
-    return runs[-1] if runs else None

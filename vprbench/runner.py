@@ -27,7 +27,7 @@ from .evaluate import evaluate_cell
 from .fitting import ensure_fitted
 from .method import Method
 from .provenance import git_commit, machine, versions
-from .registry import create_method, list_methods, load_plugin, method_class
+from .registry import create_method, list_methods, load_plugin, method_class, method_source
 from .results import RunFolder, find_resumable, new_run_id
 from .tensors import resolve_device
 
@@ -144,7 +144,7 @@ def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, recor
     base = {"dataset": ds.name, "method": name, "method_label": method.label, "learned": method.learned}
     record["methods"][key] = {"status": "running", "reason": None, "label": method.label, "learned": method.learned,
                               "config": method.config_dict(), "fingerprint": method.fingerprint(),
-                              "metric": method.metric, "source": _source(name)}
+                              "metric": method.metric, "source": method_source(name)}
     try:
         if method.learned and not ds.has_train():
             raise MethodUnavailable(f"dataset {ds.name!r} has no training frames for the learned method {name!r}")
@@ -195,9 +195,3 @@ def _record_problem(folder: RunFolder, record: dict[str, Any], base: dict[str, A
     folder.set_method_row({**base, "status": status, "reason": reason, "extra": {}})
     record["methods"][key]["status"] = status
     record["methods"][key]["reason"] = reason
-
-
-def _source(name: str) -> str:
-    from .registry import method_source
-
-    return method_source(name)
