@@ -1,4 +1,4 @@
-"""The paper's published numbers (``results/paper/table1.csv``), mapped to vprbench names.
+"""The paper's published numbers (``vprbench/report/data/table1.csv``), mapped to vprbench names.
 
 A published value is shown next to a run's value only where the run's dataset and method names
 equal the mapped names in the CSV (``gtav``/``nordland``; ``mdfl``, ``seqslam-sad``, ``vgg16``,
@@ -8,14 +8,17 @@ presented as the paper's unless the paper printed it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from importlib.resources import as_file, files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import pandas as pd
 
 from ..errors import VprbenchError
 
-#: The committed copy of the paper's Table 1 (repository root ``results/paper/``).
-DEFAULT_PAPER_CSV = Path(__file__).resolve().parents[2] / "results" / "paper" / "table1.csv"
+#: The paper's Table 1, shipped inside the package (``[tool.setuptools.package-data]``), so an
+#: installed wheel has it too; its README.md beside it says where every value comes from.
+PAPER_PACKAGE, PAPER_RESOURCE = "vprbench.report", "data/table1.csv"
 COLUMNS = ("dataset", "method", "paper_dataset", "paper_method", "measure", "matcher", "value",
            "source", "location")
 
@@ -29,7 +32,8 @@ class PaperTable:
     """Published mean AUC values (one row per dataset × method), see :func:`load_paper`."""
 
     rows: pd.DataFrame
-    path: Path
+    path: Path  # the file read; the notes name it (only its name: from a zipped install, the
+    #             packaged copy is read through a temporary file that is gone afterwards)
 
     def has_dataset(self, dataset: str) -> bool:
         return bool((self.rows["dataset"] == dataset).any())
@@ -69,13 +73,29 @@ class PaperTable:
         return notes
 
 
+def default_paper_csv() -> Traversable:
+    """The packaged copy of the paper table (a real file in any ordinary install)."""
+    return files(PAPER_PACKAGE).joinpath(PAPER_RESOURCE)
+
+
 def load_paper(path: str | Path | None = None) -> PaperTable:
-    """Read and validate the paper table (default :data:`DEFAULT_PAPER_CSV`)."""
-    path = Path(path) if path is not None else DEFAULT_PAPER_CSV
-    if not path.is_file():
-        raise PaperDataError(f"paper reference table {path} not found; it is committed as "
-                             "results/paper/table1.csv in the vprbench repository "
-                             "(pass --paper-file PATH to use another copy)")
+    """Read and validate the paper table: ``path`` (``--paper-file``), else the packaged copy."""
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise PaperDataError(f"paper reference table {path} not found (--paper-file); "
+                                 "leave --paper-file out to use the copy shipped with vprbench")
+        return _read(path)
+    resource = default_paper_csv()
+    if not resource.is_file():
+        raise PaperDataError(f"the paper reference table {PAPER_RESOURCE} is missing from the "
+                             f"installed {PAPER_PACKAGE} package ({resource}); reinstall vprbench "
+                             "or pass --paper-file PATH")
+    with as_file(resource) as real:
+        return _read(Path(real))
+
+
+def _read(path: Path) -> PaperTable:
     rows = pd.read_csv(path)
     missing = [c for c in COLUMNS if c not in rows.columns]
     if missing:
