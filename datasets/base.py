@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,18 +32,31 @@ Split = Literal["train", "test"]
 class SplitSpec:
     """Which frames of every traversal are for training and which for testing.
 
-    ``test_frames``: the *last* ``test_frames`` frames are the test split (``None``: all frames).
-    ``train_frames``: the *first* ``train_frames`` frames are the training split (``None``: every
-    frame before the test split). The two never overlap.
+    ``test_frames``: the *last* ``test_frames`` frames (at least 1) are the test split (``None``: all
+    frames). ``train_frames``: the *first* ``train_frames`` frames (0 or more) are the training split
+    (``None``: every frame before the test split). The two never overlap; :meth:`indices` checks all this.
     """
 
     train_frames: int | None = None
     test_frames: int | None = None
 
     def indices(self, n: int, split: Split, owner: str) -> np.ndarray:
+        """Frame indices ``(N,)`` int64 of ``split`` in a traversal of ``n`` frames.
+
+        Raises:
+            DatasetError: ``test_frames`` < 1 or more than ``n``, ``train_frames`` < 0, or the two
+                overlap (names ``owner``).
+        """
         test_n = n if self.test_frames is None else int(self.test_frames)
-        if test_n > n or test_n <= 0:
+        if test_n <= 0:
+            raise DatasetError(f"{owner}: test_frames={test_n} must be at least 1 (or unset for every frame)")
+        if test_n > n:
             raise DatasetError(f"{owner}: test_frames={test_n} but the traversal has {n} frames; lower test_frames")
+        if self.train_frames is not None and int(self.train_frames) < 0:
+            raise DatasetError(
+                f"{owner}: train_frames={int(self.train_frames)} is negative; use 0 or more (or unset for every "
+                "frame before the test split)"
+            )
         test_start = n - test_n
         if split == "test":
             return np.arange(test_start, n)
@@ -103,6 +117,7 @@ class Dataset:
     def __init__(self) -> None:
         self._memory: dict[tuple, np.ndarray] = {}
         self.use_disk_cache = True
+        self.order_notes: list[str] = []  # human-readable notes on frame order/reference/sizes, for the run log
 
     # ------------------------------------------------------------------------ subclass contract
     def n_frames(self, condition: str) -> int:
@@ -223,21 +238,38 @@ class Dataset:
             raise DatasetError(f"dataset {self.name!r} has no condition {condition!r}; it has {', '.join(self.conditions)}")
 
 
-def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | None = None) -> np.ndarray:
+def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | None = None,
+                     notes: list[str] | None = None) -> np.ndarray:
     """Decode and resize image files in parallel threads (OpenCV releases the GIL).
 
-    Returns ``(N, H, W, 3)`` RGB uint8 with ``size = (W, H)``.
+    Returns ``(N, H, W, 3)`` RGB uint8 with ``size = (W, H)``. Every image is resized to ``size``
+    whatever its aspect ratio. Where ``notes`` is a list and the decoded images have more than one
+    original size, a note saying so (sizes as ``WxH`` with their counts) is appended to it.
     """
-    def one(p: Path) -> np.ndarray:
-        return resize_frame(read_image(p), size)
+    originals: list[tuple[int, int]] = [(0, 0)] * len(paths)
+
+    def one(item: tuple[int, Path]) -> np.ndarray:
+        i, p = item
+        img = read_image(p)
+        originals[i] = (img.shape[1], img.shape[0])
+        return resize_frame(img, size)
 
     out = np.empty((len(paths), size[1], size[0], 3), np.uint8)
     workers = min(8, os.cpu_count() or 1)
     with ThreadPoolExecutor(workers) as pool:
-        it = pool.map(one, paths)
+        it = pool.map(one, enumerate(paths))
         for i, img in enumerate(tqdm(it, total=len(paths), desc=desc, unit="img", leave=False,
                                      disable=desc is None or len(paths) < 200)):
             out[i] = img
+    counts = Counter(originals)
+    if notes is not None and len(counts) > 1:
+        folders = sorted({str(Path(p).parent) for p in paths})
+        where = folders[0] if len(folders) == 1 else f"{folders[0]} (and {len(folders) - 1} more folders)"
+        detail = ", ".join(f"{w}x{h}: {n}" for (w, h), n in counts.most_common())
+        note = (f"images in {where} have {len(counts)} different sizes ({detail}); all are resized to the "
+                f"method's input size {size[0]}x{size[1]} whatever their aspect ratio")
+        if note not in notes:
+            notes.append(note)
     return out
 
 

@@ -1,18 +1,23 @@
 """Folder traversals: ``root/<condition>/`` image folders of the same route.
 
-Frames are taken in natural numeric order (``img2.png`` before ``img10.png``). Ground truth is
-index-aligned with a tolerance in frames, or — where every condition folder holds a
+Frames are taken in natural numeric order (``img2.png`` before ``img10.png``, decimals as numbers:
+``1700000000.25.png`` before ``1700000000.5.png``); files whose name starts with ``.`` are skipped.
+The first condition is the reference (see :class:`FolderDataset` for how it is chosen). Ground truth
+is index-aligned with a tolerance in frames, or — where every condition folder holds a
 ``positions.csv`` (columns ``x,y`` in metres, optionally ``filename``; one row per image) —
-by distance with a radius in metres.
+by distance with a radius in metres. Notes on the choices made (reference, order, skipped files,
+mixed image sizes) are collected in ``order_notes``.
 """
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
+from natsort import natsort_keygen, ns
 
 from vprbench.errors import DatasetError
 
@@ -21,22 +26,84 @@ from .base import Dataset, SplitSpec, load_image_files
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 
 
-def natural_key(path: Path) -> list:
-    """Sort key that orders embedded numbers numerically: ``a2`` < ``a10``."""
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
+_NATSORT_KEY = natsort_keygen(alg=ns.FLOAT | ns.NOEXP | ns.IGNORECASE)  # unsigned decimals, no exponent
+_DOTTED_NUMBERS = re.compile(r"\.?\d+(?:\.\d+)*")
+_NOT_A_DECIMAL_POINT = "\u2024"  # stands in for a dot that separates numbers (never a digit, never ".")
 
 
-def list_images(folder: Path) -> list[Path]:
-    return sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS and p.is_file()), key=natural_key)
+def _protect_dots(stem: str) -> str:
+    """Keep only dots that are decimal points: ``1700000000.25`` stays a decimal, while the dot of
+    ``image.10`` (no digit before it) and those of ``2023.01.15`` / ``v1.10.2`` (dotted chains) separate
+    whole numbers."""
+    def fix(m: re.Match) -> str:
+        text = m.group(0)
+        lead = ""
+        if text.startswith("."):
+            lead, text = _NOT_A_DECIMAL_POINT, text[1:]
+        if text.count(".") > 1:
+            text = text.replace(".", _NOT_A_DECIMAL_POINT)
+        return lead + text
+    return _DOTTED_NUMBERS.sub(fix, stem)
+
+
+def _integer_key(name: str) -> list:
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def natural_key(path: Path) -> tuple:
+    """Sort key that orders embedded numbers as numbers, case ignored.
+
+    ``img2`` < ``img10``; decimals count (``1700000000.25`` < ``1700000000.5``, ``frame_1`` <
+    ``frame_1.2`` < ``frame_2``); no sign or exponent is read (``images-00010`` is 10, ``1e5`` is 1, e, 5).
+    Ties (numbers beyond float precision, such as nanosecond stamps) fall back to exact integers, then the name.
+    """
+    path = Path(path)
+    return (_NATSORT_KEY(_protect_dots(path.stem)), _integer_key(path.name), path.name)
+
+
+def list_images(folder: Path, notes: list[str] | None = None) -> list[Path]:
+    """Image files of ``folder`` in :func:`natural_key` order.
+
+    Files whose name starts with ``.`` (hidden files, macOS ``._*`` AppleDouble files) are skipped.
+    Where ``notes`` is a list, notes on skipped files and on names without numbers are appended.
+    """
+    folder = Path(folder)
+    images, hidden = [], 0
+    for p in folder.iterdir():
+        if p.suffix.lower() not in IMAGE_EXTENSIONS or not p.is_file():
+            continue
+        if p.name.startswith("."):
+            hidden += 1
+        else:
+            images.append(p)
+    images.sort(key=natural_key)
+    if notes is not None:
+        if hidden:
+            notes.append(f"ignored {hidden} hidden image file{'s' if hidden != 1 else ''} (names starting with '.', "
+                         f"e.g. macOS ._* files) in {folder}")
+        if images and not any(ch.isdigit() for p in images for ch in p.stem):
+            notes.append(f"frame order of condition {folder.name!r}: its file names carry no numbers, so frames are in "
+                         f"alphabetical order (case ignored) — check that this is the route order ({folder})")
+    return images
 
 
 def as_int(value: Any, name: str) -> int | None:
+    """A whole number from a parameter value (``3``, ``"3"``, ``3.0``); ``None``/``""``/``"none"`` → ``None``."""
     if value is None or value == "" or (isinstance(value, str) and value.lower() == "none"):
         return None
-    try:
+    if isinstance(value, bool):
+        raise DatasetError(f"dataset parameter {name}={value!r} must be a whole number")
+    if isinstance(value, (int, np.integer)):
         return int(value)
+    if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
+        return int(value)
+    try:
+        number = float(value)
     except (TypeError, ValueError):
-        raise DatasetError(f"dataset parameter {name}={value!r} must be an integer") from None
+        number = float("nan")
+    if not math.isfinite(number) or not number.is_integer():
+        raise DatasetError(f"dataset parameter {name}={value!r} must be a whole number")
+    return int(number)
 
 
 def as_float(value: Any, name: str) -> float | None:
@@ -56,49 +123,69 @@ def as_list(value: Any) -> list[str] | None:
     return [str(v) for v in value]
 
 
+REFERENCE_PREFIXES = ("ref", "reference", "database", "db")
+QUERY_PREFIXES = ("query", "queries")
+
+
+def _folder_rank(name: str) -> int:
+    """0: looks like a reference/database folder, 2: looks like a query folder, 1: anything else."""
+    low = name.lower()
+    if low.startswith(REFERENCE_PREFIXES):
+        return 0
+    if low.startswith(QUERY_PREFIXES):
+        return 2
+    return 1
+
+
 class FolderDataset(Dataset):
     """One sub-folder of images per condition under ``root``.
+
+    Of two conditions, the earlier is the pair's reference (the paper's protocol), so the first
+    condition is the reference of every pair it is in. Order: ``reference``
+    first when given, then ``conditions`` in the given order; with neither, folders whose names start
+    with ``ref``/``reference``/``database``/``db`` come first, ``query``/``queries`` folders last, and
+    the others in between in natural order. ``order_notes`` says which rule chose the reference.
 
     Args:
         root: the dataset folder.
         conditions: condition folders to use, in order (the first is the reference); default
-            every sub-folder with images, sorted by name.
-        tolerance: frames either side that count as the same place (index-aligned ground truth).
-        radius: metres, for ``positions.csv`` ground truth.
+            every sub-folder with images (names starting with ``.`` are skipped), ordered as above.
+        reference: the condition to use as reference (put first); must be one of ``conditions``.
+        tolerance: frames either side that count as the same place (index-aligned ground truth); >= 0.
+        radius: metres, > 0, for ``positions.csv`` ground truth.
         train_frames, test_frames: split sizes (see :class:`~vprbench.datasets.base.SplitSpec`).
         name: dataset name in results (default: the folder name).
     """
 
-    def __init__(self, root: str | Path, *, conditions: Sequence[str] | str | None = None, tolerance: Any = 1,
-                 radius: Any = 10.0, train_frames: Any = None, test_frames: Any = None, name: str | None = None,
-                 **unknown: Any) -> None:
+    def __init__(self, root: str | Path, *, conditions: Sequence[str] | str | None = None, reference: str | None = None,
+                 tolerance: Any = 1, radius: Any = 10.0, train_frames: Any = None, test_frames: Any = None,
+                 name: str | None = None, **unknown: Any) -> None:
         super().__init__()
         if unknown:
             raise DatasetError(
                 f"folder dataset {root}: unknown parameter(s) {', '.join(sorted(unknown))}; known: conditions, "
-                "tolerance, radius, train_frames, test_frames, name"
+                "reference, tolerance, radius, train_frames, test_frames, name"
             )
         self.root = Path(root).expanduser()
         if not self.root.is_dir():
             raise DatasetError(f"dataset folder {self.root} does not exist; check the path (one sub-folder of images per condition)")
         self.name = name or self.root.name
-        available = sorted(p.name for p in self.root.iterdir() if p.is_dir() and list_images(p))
-        wanted = as_list(conditions) or available
-        missing = [c for c in wanted if c not in available]
-        if missing:
-            raise DatasetError(
-                f"dataset {self.name!r}: no image folder {', '.join(str(self.root / c) for c in missing)}; "
-                f"folders with images: {', '.join(available) or '(none)'}"
-            )
-        if len(wanted) < 2:
-            raise DatasetError(
-                f"dataset {self.name!r} at {self.root} needs at least two condition folders of images, found "
-                f"{', '.join(wanted) or 'none'}; put each traversal in its own sub-folder (e.g. summer/, winter/)"
-            )
-        self.conditions = list(wanted)
-        self.files = {c: list_images(self.root / c) for c in self.conditions}
+        available = sorted((p.name for p in self.root.iterdir()
+                            if p.is_dir() and not p.name.startswith(".") and list_images(p)),
+                           key=lambda n: natural_key(Path(n)))
+        self.conditions = self._order_conditions(available, as_list(conditions), reference)
+        self.files = {c: list_images(self.root / c, self.order_notes) for c in self.conditions}
         self.tolerance = as_int(tolerance, "tolerance") or 0
+        if self.tolerance < 0:
+            raise DatasetError(
+                f"dataset {self.name!r}: tolerance={self.tolerance} is negative; use 0 (only the same frame) or more "
+                "frames either side, e.g. --set dataset.tolerance=1"
+            )
         self.radius = as_float(radius, "radius")
+        if self.radius is not None and not self.radius > 0:
+            raise DatasetError(
+                f"dataset {self.name!r}: radius={self.radius} must be a positive distance in metres, e.g. --set dataset.radius=10"
+            )
         self.split = SplitSpec(as_int(train_frames, "train_frames"), as_int(test_frames, "test_frames"))
         self._positions = self._read_positions()
         self.description = f"folder traversals at {self.root}"
@@ -108,13 +195,70 @@ class FolderDataset(Dataset):
                 detail = ", ".join(f"{c}: {n}" for c, n in lengths.items())
                 raise DatasetError(
                     f"dataset {self.name!r}: traversals have unequal lengths ({detail}) but ground truth is "
-                    "index-aligned; give every condition folder the same frames, or add positions.csv (x,y in "
-                    "metres) to every condition folder"
+                    f"index-aligned; {self._name_differences()}; give every condition folder the same frames, or add "
+                    "positions.csv (x,y in metres) to every condition folder"
                 )
         for c in self.conditions:  # validate the split early, with the condition in the message
             self.indices(c, "test")
             if self.split.train_frames is not None:
                 self.indices(c, "train")
+
+    def _order_conditions(self, available: list[str], wanted: list[str] | None, reference: Any) -> list[str]:
+        """The conditions in order, reference first; notes which rule chose the reference."""
+        hint = "pass --set dataset.reference=NAME to choose"
+        if wanted:
+            repeated = sorted({c for c in wanted if wanted.count(c) > 1})
+            if repeated:
+                raise DatasetError(
+                    f"dataset {self.name!r}: conditions name {', '.join(repeated)} more than once; list each condition "
+                    "folder once"
+                )
+            missing = [c for c in wanted if c not in available]
+            if missing:
+                raise DatasetError(
+                    f"dataset {self.name!r}: no image folder {', '.join(str(self.root / c) for c in missing)}; "
+                    f"folders with images: {', '.join(available) or '(none)'}"
+                )
+            order = list(wanted)
+        else:
+            order = sorted(available, key=_folder_rank)  # stable: natural order within each group
+        if len(order) < 2:
+            raise DatasetError(
+                f"dataset {self.name!r} at {self.root} needs at least two condition folders of images, found "
+                f"{', '.join(order) or 'none'}; put each traversal in its own sub-folder (e.g. summer/, winter/)"
+            )
+        if reference is not None and str(reference).strip():
+            reference = str(reference).strip()
+            if reference not in order:
+                raise DatasetError(
+                    f"dataset {self.name!r}: reference={reference!r} is not one of its conditions "
+                    f"({', '.join(order)}); pass one of those"
+                )
+            order.remove(reference)
+            order.insert(0, reference)
+            self.order_notes.append(f"reference condition: {reference} (from reference=)")
+        elif wanted:
+            self.order_notes.append(f"reference condition: {order[0]} (first of the given conditions; {hint})")
+        elif any(_folder_rank(c) != 1 for c in order):
+            self.order_notes.append(f"reference condition: {order[0]} (recognised from the folder name; {hint})")
+        else:
+            self.order_notes.append(f"reference condition: {order[0]} (first folder in natural name order; {hint})")
+        return order
+
+    def _name_differences(self, shown: int = 3) -> str:
+        """Which file names (compared without extension) are not in every condition folder."""
+        stems = {c: {p.stem: p.name for p in f} for c, f in self.files.items()}
+        common = set.intersection(*(set(s) for s in stems.values()))
+        if not common:
+            return "the folders share no file names, so they cannot be compared by name"
+        parts = []
+        for c, by_stem in stems.items():
+            extra = [by_stem[s] for s in sorted(set(by_stem) - common, key=lambda n: natural_key(Path(n)))]
+            if extra:
+                more = f", … ({len(extra) - shown} more)" if len(extra) > shown else ""
+                label = f"only in {c}" if len(stems) == 2 else f"in {c} but not in every folder"
+                parts.append(f"{label} ({len(extra)}): {', '.join(extra[:shown])}{more}")
+        return "; ".join(parts) or "the file names differ only in extension"
 
     def n_frames(self, condition: str) -> int:
         self._check_condition(condition)
@@ -122,7 +266,7 @@ class FolderDataset(Dataset):
 
     def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         paths = [self.files[condition][i] for i in indices]
-        return load_image_files(paths, size, desc=f"load {self.name}/{condition}")
+        return load_image_files(paths, size, desc=f"load {self.name}/{condition}", notes=self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {
@@ -148,19 +292,41 @@ class FolderDataset(Dataset):
         out = {}
         for c, path in csvs.items():
             try:
-                table = pd.read_csv(path)
+                table = pd.read_csv(path, dtype={"filename": str})
             except Exception as exc:  # noqa: BLE001
                 raise DatasetError(f"cannot read {path}: {exc}; expected a CSV with columns x,y (metres)") from None
             if not {"x", "y"} <= set(table.columns):
-                raise DatasetError(f"{path} needs columns x and y (metres), has {', '.join(table.columns)}")
+                raise DatasetError(f"{path} needs columns x and y (metres), has {', '.join(map(str, table.columns))}")
+            coords = np.empty((len(table), 2), np.float64)
+            for k, col in enumerate(("x", "y")):
+                values = pd.to_numeric(table[col], errors="coerce").to_numpy(np.float64)
+                bad = np.flatnonzero(~np.isfinite(values))
+                if bad.size:
+                    i = int(bad[0])
+                    which = f" ({table['filename'].iloc[i]})" if "filename" in table.columns else ""
+                    raise DatasetError(
+                        f"{path}: row {i + 1}{which} has {col}={table[col].iloc[i]!r}, not a finite number "
+                        f"({bad.size} such row{'s' if bad.size != 1 else ''}); give every row numeric x,y in metres"
+                    )
+                coords[:, k] = values
             if "filename" in table.columns:
-                by_name = table.set_index("filename")
+                listed = table["filename"].astype(str).str.strip().tolist()
+                repeated = pd.Series(listed)[pd.Series(listed).duplicated()].unique().tolist()
+                if repeated:
+                    raise DatasetError(
+                        f"{path}: filename {repeated[0]} appears more than once ({len(repeated)} repeated "
+                        "name(s)); keep one row per image"
+                    )
+                row_of = {n: i for i, n in enumerate(listed)}
                 names = [p.name for p in self.files[c]]
-                missing = [n for n in names if n not in by_name.index]
+                missing = [n for n in names if n not in row_of]
                 if missing:
-                    raise DatasetError(f"{path} has no row for {missing[0]} (and {len(missing) - 1} more images)")
-                table = by_name.loc[names]
+                    raise DatasetError(
+                        f"{path} has no row for {missing[0]} (and {len(missing) - 1} more images); add one row per "
+                        "image of the folder"
+                    )
+                coords = coords[[row_of[n] for n in names]]
             elif len(table) != len(self.files[c]):
                 raise DatasetError(f"{path} has {len(table)} rows for {len(self.files[c])} images; one row per image in file order")
-            out[c] = table[["x", "y"]].to_numpy(np.float64)
+            out[c] = coords
         return out

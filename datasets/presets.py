@@ -57,6 +57,11 @@ def _preset(name: str, env: str, conditions: list[str], train: int, test: int, h
         )
     test_n = as_int(params.pop("test_frames", test), "test_frames")
     train_n = as_int(params.pop("train_frames", train), "train_frames")
+    if test_n is None or train_n is None:
+        raise DatasetError(
+            f"dataset {name!r}: the protocol preset needs whole numbers for train_frames and test_frames (got "
+            f"{train_n}, {test_n}); give both, or load the folder {path} by path for other splits"
+        )
     params.setdefault("tolerance", 10)
     ds = FolderDataset(path, conditions=params.pop("conditions", conditions), name=params.pop("name", name),
                        train_frames=train_n, test_frames=test_n, **params)

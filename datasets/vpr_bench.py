@@ -1,10 +1,14 @@
 """VPR-Bench format (Zaffar et al. 2021): ``query/``, ``ref/`` and ``ground_truth_new.npy``.
 
 ``ground_truth_new.npy`` is an object array of rows ``[query_index, [ref_indices…]]`` (loaded with
-``allow_pickle=True``). Images are taken in natural numeric order. There is no training split.
+``allow_pickle=True``), one row for every query; ``[q, []]`` says on purpose that query ``q`` has no
+true reference. Images are taken in natural numeric order. There is no training split.
 """
 from __future__ import annotations
 
+import hashlib
+import io
+import math
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +39,7 @@ class VprBenchDataset(Dataset):
             raise DatasetError(f"{self.root} is not a VPR-Bench dataset: it needs query/, ref/ and {GT_FILE}")
         self.name = name or self.root.name
         self.conditions = ["ref", "query"]
-        self.files = {c: list_images(self.root / c) for c in self.conditions}
+        self.files = {c: list_images(self.root / c, self.order_notes) for c in self.conditions}
         for c, f in self.files.items():
             if not f:
                 raise DatasetError(f"{self.root / c} holds no images")
@@ -48,12 +52,13 @@ class VprBenchDataset(Dataset):
         return len(self.files[condition])
 
     def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-        return load_image_files([self.files[condition][i] for i in indices], size, desc=f"load {self.name}/{condition}")
+        return load_image_files([self.files[condition][i] for i in indices], size, desc=f"load {self.name}/{condition}",
+                                notes=self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()),
                 "files": {c: [(p.name, p.stat().st_size) for p in f] for c, f in self.files.items()},
-                "gt_size": (self.root / GT_FILE).stat().st_size}
+                "gt_sha256": self._gt_sha256}
 
     def condition_pairs(self, ordered: bool = False) -> list[tuple[str, str]]:
         return [("ref", "query")]
@@ -69,25 +74,57 @@ class VprBenchDataset(Dataset):
         return out
 
     def _read_ground_truth(self) -> GroundTruth:
+        """Rows ``[query_index, [ref_indices…]]``, exactly one per query, indices whole numbers in range."""
         path = self.root / GT_FILE
         n_q, n_r = len(self.files["query"]), len(self.files["ref"])
         try:
-            raw = np.load(path, allow_pickle=True)
+            data = path.read_bytes()
+            raw = np.load(io.BytesIO(data), allow_pickle=True)
         except Exception as exc:  # noqa: BLE001
             raise DatasetError(f"cannot read {path}: {exc}") from None
-        lists: list[Any] = [[] for _ in range(n_q)]
+        self._gt_sha256 = hashlib.sha256(data).hexdigest()
+        lists: list[Any] = [None] * n_q
         try:
             for row in raw:
-                q = int(row[0])
-                refs = np.atleast_1d(np.asarray(row[1], dtype=np.int64))
+                q = _whole(row[0])
+                if q is None:
+                    raise DatasetError(f"{path}: query index {row[0]} is not a whole number; indices count images from 0")
+                refs = np.atleast_1d(np.asarray(row[1], dtype=np.float64)).ravel()
+                fractional = refs[~(np.isfinite(refs) & (refs == np.round(refs)))]
+                if fractional.size:
+                    raise DatasetError(
+                        f"{path}: row for query {q} has reference index {float(fractional[0]):g}, not a whole number; "
+                        "indices count images from 0"
+                    )
+                refs = refs.astype(np.int64)
                 if not 0 <= q < n_q or (refs.size and (refs.min() < 0 or refs.max() >= n_r)):
                     raise DatasetError(
                         f"{path}: row for query {q} points outside {n_q} queries / {n_r} references; "
                         "check that query/ and ref/ hold the images the ground truth was made for"
                     )
+                if lists[q] is not None:
+                    raise DatasetError(f"{path}: query {q} has more than one row; keep one row per query")
                 lists[q] = refs
         except DatasetError:
             raise
         except Exception as exc:  # noqa: BLE001
             raise DatasetError(f"{path}: expected rows [query_index, [ref_indices…]], got {exc}") from None
+        missing = [q for q, m in enumerate(lists) if m is None]
+        if missing:
+            shown = ", ".join(map(str, missing[:5])) + (", …" if len(missing) > 5 else "")
+            raise DatasetError(
+                f"{path}: no row for {len(missing)} of {n_q} queries ({shown}); add a row [q, [ref indices]] for "
+                "each query, [q, []] for a query with no true reference"
+            )
         return GroundTruth.explicit(lists, n_r)
+
+
+def _whole(value: Any) -> int | None:
+    """``value`` as an int when it is a whole number (``3``, ``3.0``), else ``None``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    if not math.isfinite(number) or not number.is_integer():
+        return None
+    return int(number)
