@@ -26,7 +26,9 @@ def oracle_seqslam(D: np.ndarray, *, R=10, ds=10, vmin=0.8, vmax=1.2, vstep=0.1,
     n_ref, n_q = D.shape
     DD = oracle_contrast_enhance(D, R) if enhance else D.astype(np.float64)
     ds = ds + ds % 2
-    moves = sorted({int(round(v * ds)) for v in np.arange(vmin, vmax + vstep / 2, vstep)})
+    # OpenSeqSLAM: move = move_min:move_max with move_min = vmin·ds, i.e. every integer trajectory
+    # length from floor(vmin·ds) to floor(vmax·ds) (vstep is not used by OpenSeqSLAM).
+    moves = list(range(math.floor(vmin * ds + 1e-9), math.floor(vmax * ds + 1e-9) + 1))
     best = np.full(n_q, -1)
     conf = np.full(n_q, np.nan)
     for n in range(ds // 2, n_q - ds // 2):

@@ -10,8 +10,8 @@ SeqSLAM follows OpenSeqSLAM (Milford & Wyeth, ICRA 2012; Sünderhauf et al. 2013
    over rows ``max(0, i - R/2) … min(n_ref - 1, i + R/2)`` of the same column (std with ``n - 1``),
    then ``DD -= DD.min()`` so the smallest value is 0.
 2. :func:`sequence_search` — for query ``n`` the trajectory covers queries ``n - ds/2 … n + ds/2``;
-   for a start reference ``s`` and speed ``v = m / ds`` (``m`` integer between ``v_min·ds`` and
-   ``v_max·ds``) it visits references ``s + floor(k·m / ds)``, ``k = 0 … ds``; references past the
+   for a start reference ``s`` and speed ``v = m / ds`` (``m`` every integer from
+   ``floor(v_min·ds)`` to ``floor(v_max·ds)``, as OpenSeqSLAM's ``move_min:move_max``) it visits references ``s + floor(k·m / ds)``, ``k = 0 … ds``; references past the
    end cost ``+inf``. ``score[s] = min_v Σ_k DD[s + floor(k·m/ds), n - ds/2 + k]``.
    The match is ``argmin_s score + ds/2`` (clipped to the last reference), and the ratio
    ``score_min / score_min2`` compares it with the best start outside ``argmin ± R_window/2``.
@@ -22,6 +22,7 @@ of ``D`` plus a few ``n_ref × block`` buffers.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,16 +30,23 @@ import numpy as np
 
 @dataclass
 class SeqSLAMConfig:
-    """SeqSLAM parameters (OpenSeqSLAM defaults).
+    """SeqSLAM parameters (OpenSeqSLAM defaults), validated on construction.
 
     Attributes:
         contrast_window: ``R``, reference rows in the local contrast-enhancement window (± R/2).
         ds: sequence length in queries (made even, as OpenSeqSLAM does).
-        v_min, v_max, v_step: trajectory speeds in references per query.
+        v_min, v_max: trajectory speeds in references per query.
+        v_step: speed step; used only with ``speeds = "stepped"``.
+        speeds: ``"integer"`` (OpenSeqSLAM): every integer trajectory length ``m`` from
+            ``floor(v_min·ds)`` to ``floor(v_max·ds)``; ``"stepped"``: ``m = round(v·ds)`` for
+            ``v = v_min, v_min + v_step, … ≤ v_max`` (coarser for ``ds > 10``).
         r_window: ``R_window``; starts within ``± R_window/2`` of the best are excluded when looking
             for the second-best score.
         block_size: queries processed at once (memory bound).
         enhance: apply local contrast enhancement (``False`` searches ``D`` directly).
+
+    Raises:
+        ConfigError: a value is out of range (names the parameter and the fix).
     """
 
     contrast_window: int = 10
@@ -46,19 +54,67 @@ class SeqSLAMConfig:
     v_min: float = 0.8
     v_max: float = 1.2
     v_step: float = 0.1
+    speeds: str = "integer"
     r_window: int = 10
     block_size: int = 256
     enhance: bool = True
 
+    def __post_init__(self) -> None:
+        from .errors import ConfigError
+
+        def bad(name: str, rule: str) -> ConfigError:
+            return ConfigError(f"matcher.{name}={getattr(self, name)!r} {rule}; e.g. --set matcher.{name}="
+                               f"{getattr(SeqSLAMConfig, name)!r} (the OpenSeqSLAM default)")
+
+        for name, kind in (("contrast_window", int), ("ds", int), ("r_window", int), ("block_size", int),
+                           ("v_min", float), ("v_max", float), ("v_step", float), ("enhance", bool),
+                           ("speeds", str)):
+            value = getattr(self, name)
+            ok = isinstance(value, kind) and not (kind is not bool and isinstance(value, bool))
+            if kind is float and isinstance(value, int) and not isinstance(value, bool):
+                setattr(self, name, float(value))
+                ok = True
+            if not ok or (kind is float and not math.isfinite(value)):
+                raise bad(name, f"must be {'a finite number' if kind is float else kind.__name__}")
+        if self.ds < 1:
+            raise bad("ds", "must be >= 1 (queries in a sequence)")
+        if self.contrast_window < 1:
+            raise bad("contrast_window", "must be >= 1")
+        if self.r_window < 0:
+            raise bad("r_window", "must be >= 0")
+        if self.block_size < 1:
+            raise bad("block_size", "must be >= 1")
+        if self.v_min <= 0:
+            raise bad("v_min", "must be > 0")
+        if self.v_max < self.v_min:
+            raise ConfigError(f"matcher.v_max={self.v_max} is below matcher.v_min={self.v_min}; "
+                              "give v_min <= v_max, e.g. --set matcher.v_min=0.8 --set matcher.v_max=1.2")
+        if self.speeds not in ("integer", "stepped"):
+            raise bad("speeds", "must be 'integer' (OpenSeqSLAM) or 'stepped'")
+        if self.speeds == "stepped" and self.v_step <= 0:
+            raise bad("v_step", "must be > 0")
+        if len(self.moves()) == 0:
+            raise ConfigError(f"matcher: no integer trajectory length between v_min·ds={self.v_min * self.even_ds:g} "
+                              f"and v_max·ds={self.v_max * self.even_ds:g}; widen v_min..v_max or raise ds")
+
     def moves(self) -> np.ndarray:
         """Integer trajectory lengths ``m = v·ds`` for every speed (unique, ascending)."""
         ds = self.even_ds
-        speeds = np.arange(self.v_min, self.v_max + self.v_step / 2, self.v_step)
+        eps = 1e-9  # 0.29·100 is 28.999999999999996 in floating point; it means 29
+        if self.speeds == "integer":
+            lo, hi = math.floor(self.v_min * ds + eps), math.floor(self.v_max * ds + eps)
+            return np.arange(max(lo, 0), hi + 1, dtype=np.int64)
+        n = int(math.floor((self.v_max - self.v_min) / self.v_step + eps))
+        speeds = self.v_min + self.v_step * np.arange(n + 1)
         return np.unique(np.round(speeds * ds).astype(np.int64))
 
     @property
     def even_ds(self) -> int:
         return int(self.ds) + int(self.ds) % 2
+
+    def min_queries(self) -> int:
+        """Fewest queries for which SeqSLAM scores at least one (it skips ``ds/2`` at each end)."""
+        return self.even_ds + 1
 
 
 @dataclass
