@@ -52,7 +52,8 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
         raise ValueError(f"{len(best_ref)} predictions for {gt.n_query} queries")
     correct = gt.is_correct(best_ref)
     n_pos = int(gt.has_match.sum())
-    scored = (best_ref >= 0) & np.isfinite(confidence)
+    # Only NaN means "not scored": +inf is the surest a matcher can be, -inf the least sure.
+    scored = (best_ref >= 0) & ~np.isnan(confidence)
     conf = confidence[scored]
     corr = correct[scored]
     order = np.argsort(-conf, kind="stable")
@@ -63,7 +64,8 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
     tp = np.cumsum(corr)
     fp = np.cumsum(~corr)
     # One point per distinct threshold: the last position of each run of equal confidences.
-    last = np.r_[np.flatnonzero(np.diff(conf) != 0), len(conf) - 1]
+    # (Compare neighbours directly: np.diff of two equal infinities is NaN, not 0.)
+    last = np.r_[np.flatnonzero(conf[1:] != conf[:-1]), len(conf) - 1]
     tp, fp = tp[last].astype(np.float64), fp[last].astype(np.float64)
     precision = tp / (tp + fp)
     recall = tp / n_pos if n_pos else np.zeros_like(tp)
