@@ -134,7 +134,9 @@ def test_descriptor_cache_is_reused(route, tmp_path, temp_methods):
     temp_methods("test-count", Counting)
     runner_mod.run(config(route, ["test-count"]), tmp_path / "a")
     runner_mod.run(config(route, ["test-count"]), tmp_path / "b")
-    assert counts == [40, 40, 40]  # three conditions described once, then read from the cache
+    # Three conditions described once, then read from the cache; the second run times describe()
+    # on a sample (here all 40 frames of the first condition) instead of reusing a cached timing.
+    assert counts == [40, 40, 40, 40]
 
 
 def test_unknown_method_fails_before_any_work(route, tmp_path):
@@ -199,7 +201,7 @@ def test_cli_train_caches_a_checkpoint_that_run_reuses(route, tmp_path, capsys, 
             self.mean, self.training_log = state["mean"], state["training_log"]
 
     temp_methods("test-mean", MeanCentred)
-    args = ["--dataset", str(route), "--set", "dataset.train_frames=20", "--set", "dataset.test_frames=20"]
+    args = ["--datasets", str(route), "--set", "dataset.train_frames=20", "--set", "dataset.test_frames=20"]
     assert main(["train", "test-mean", *args]) == 0
     out = capsys.readouterr().out
     assert "trained in" in out and ".pt" in out and fits == [60]  # 3 conditions × 20 training frames
@@ -211,5 +213,5 @@ def test_cli_train_caches_a_checkpoint_that_run_reuses(route, tmp_path, capsys, 
     assert fits == [60]  # the run loaded the checkpoint instead of fitting again
     log = pd.read_csv(summary.path / "training" / "route" / "test-mean.csv")
     assert log.to_dict("records") == [{"epoch": 1, "loss": 0.5}]
-    assert main(["train", "seqslam-sad", "--dataset", str(route)]) == 2
+    assert main(["train", "seqslam-sad", "--datasets", str(route)]) == 2
     assert "learns nothing" in capsys.readouterr().err

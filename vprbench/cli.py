@@ -29,26 +29,31 @@ resumed by running the same command again."""
 def _add_run_options(p: argparse.ArgumentParser, *, methods: bool = True) -> None:
     if methods:
         p.add_argument("--methods", help="'all' or comma-separated method names (see `vprbench list`); default all")
-    p.add_argument("--datasets", help=f"comma-separated dataset names or folders; default {DEFAULT_DATASET}")
+        p.add_argument("--datasets", help=f"comma-separated dataset names or folders; default {DEFAULT_DATASET}")
+    else:
+        p.add_argument("--datasets", default=DEFAULT_DATASET, metavar="DATASET",
+                       help=f"the dataset name or folder to train on (one; default {DEFAULT_DATASET})")
     p.add_argument("--config", metavar="RUN.toml", help="TOML file with the run configuration (see README)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter: METHOD.PARAM=V, dataset.PARAM=V, matcher.PARAM=V, seed=N (repeatable)")
     p.add_argument("--plugin", dest="plugins", action="append", default=None, metavar="FILE.py|MODULE[:CLASS]",
                    help="load extra methods from a Python file or module (repeatable)")
-    p.add_argument("--device", choices=["cpu", "cuda"], help="where torch methods run (default cpu)")
+    p.add_argument("--device", metavar="DEVICE",
+                   help="where torch methods run: cpu (default), cuda, cuda:N, or auto (cuda if available, else cpu)")
     p.add_argument("--seed", type=int, help="seed for learned methods and sampling (default 0)")
     p.add_argument("--data-root", help="folder holding the nordland/gtav data (presets only)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="vprbench",
+        prog="vprbench", allow_abbrev=False,
         description="Benchmark visual place recognition descriptors under changing conditions "
                     "(season, weather, day/night) with SeqSLAM sequence matching.",
     )
+    parser.add_argument("--version", action="version", version=f"vprbench {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p_run = sub.add_parser("run", help="describe, match and score datasets with methods",
+    p_run = sub.add_parser("run", allow_abbrev=False, help="describe, match and score datasets with methods",
                            description="Run methods on datasets: every condition pair, SeqSLAM and single-image "
                                        "matching, PR curves and AUC.",
                            epilog=EPILOG_RUN, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -59,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="score every ordered condition pair, not only first-named-as-reference")
     p_run.add_argument("--no-resume", action="store_true", help="start a new run even if a partial one matches")
 
-    p_report = sub.add_parser("report", help="tables and figures from finished runs",
+    p_report = sub.add_parser("report", allow_abbrev=False, help="tables and figures from finished runs",
                               description="Tables (Markdown, CSV, LaTeX), figures and report.html from run folders.")
     try:
         from .report import cli as report_cli
@@ -69,25 +74,36 @@ def build_parser() -> argparse.ArgumentParser:
         report_cli = None
         p_report.add_argument("runs", nargs="*")
 
-    sub.add_parser("list", help="registered methods (with status) and datasets",
+    sub.add_parser("list", allow_abbrev=False, help="registered methods (with status) and datasets",
                    description="List methods (with their source and whether they can run here) and datasets."
                    ).add_argument("--plugin", dest="plugins", action="append", default=[], metavar="FILE.py|MODULE[:CLASS]")
 
-    p_train = sub.add_parser("train", help="train a learned method on a dataset and cache the checkpoint",
+    p_train = sub.add_parser("train", allow_abbrev=False, help="train a learned method on a dataset and cache the checkpoint",
                              description="Train a learned method (e.g. mdfl, bigan) on a dataset's training split. "
                                          "The checkpoint goes to the cache that `vprbench run` reads.")
     p_train.add_argument("method", help="learned method name, e.g. mdfl")
-    p_train.add_argument("--dataset", default=DEFAULT_DATASET, help=f"dataset name or folder (default {DEFAULT_DATASET})")
     _add_run_options(p_train, methods=False)
     p_train.add_argument("--force", action="store_true", help="train again even if a checkpoint exists")
     return parser
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
+        return version("vprbench")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        from . import __version__
+
+        return f"{__version__} (not installed)"
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    # The configuration is checked before torch is imported (seconds): input errors come at once.
     cfg = build_config(args.config, args.overrides, methods=args.methods, datasets=args.datasets, plugins=args.plugins,
                        device=args.device, seed=args.seed, data_root=args.data_root, ordered_pairs=args.ordered_pairs)
+    from .runner import run
+
     command = "vprbench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = run(cfg, Path(args.out), run_id=args.run_id, resume=not args.no_resume, command=command)
     print(f"\nrun folder: {summary.path}")
@@ -135,11 +151,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .fitting import ensure_fitted
     from .registry import load_plugin
     from .runner import load_datasets, make_method
+    from .tensors import resolve_device
 
-    cfg = build_config(args.config, args.overrides, datasets=[args.dataset], plugins=args.plugins,
+    cfg = build_config(args.config, args.overrides, datasets=args.datasets, plugins=args.plugins,
                        device=args.device, seed=args.seed, data_root=args.data_root)
+    if len(cfg.datasets) != 1:
+        raise VprbenchError(f"vprbench train takes one dataset, got {', '.join(cfg.datasets)}; "
+                            "train once per dataset (or let `vprbench run` train every one)")
     for plugin in cfg.plugins:
         load_plugin(plugin)
+    cfg.device = str(resolve_device(cfg.device))
     (ds,) = load_datasets(cfg)
     method = make_method(args.method, cfg)
     if not method.learned:

@@ -28,6 +28,7 @@ TOML layout (every key optional)::
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,16 +71,57 @@ class RunConfig:
 
 SCALARS = {"seed": int, "device": str, "ordered_pairs": bool, "single_confidence": str, "data_root": str}
 LISTS = ("methods", "datasets", "plugins")
+CHOICES = {"single_confidence": ("ratio", "distance")}
+DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 
 
-def _bool(value: Any) -> bool:
+def _bool(value: Any, what: str = "value") -> bool:
     if isinstance(value, bool):
         return value
     if str(value).lower() in ("1", "true", "yes", "on"):
         return True
     if str(value).lower() in ("0", "false", "no", "off"):
         return False
-    raise ConfigError(f"expected true/false, got {value!r}")
+    raise ConfigError(f"{what}: expected true/false, got {value!r}")
+
+
+def _scalar(key: str, value: Any, source: str) -> Any:
+    """Type-check one top-level scalar (TOML value or ``--set`` string)."""
+    kind = SCALARS[key]
+    what = f"{source}: {key}"
+    if kind is bool:
+        return _bool(value, what)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, (int, str)):
+            raise ConfigError(f"{what} must be an integer, got {value!r}; e.g. {key} = 0")
+        try:
+            return int(value)
+        except ValueError:
+            raise ConfigError(f"{what} must be an integer, got {value!r}; e.g. --set {key}=0") from None
+    if not isinstance(value, str):
+        raise ConfigError(f"{what} must be a string, got {value!r}")
+    if key in CHOICES and value not in CHOICES[key]:
+        raise ConfigError(f"{what} must be one of {', '.join(CHOICES[key])}, got {value!r}")
+    if key == "device" and not DEVICE_PATTERN.match(value):
+        raise ConfigError(f"{what}: unknown device {value!r}; use cpu, cuda, cuda:N or auto")
+    return value
+
+
+def _name_list(key: str, value: Any, source: str) -> list[str]:
+    items = [value] if isinstance(value, str) else value
+    if not isinstance(items, (list, tuple)) or not all(isinstance(v, str) and v.strip() for v in items):
+        raise ConfigError(f"{source}: {key} must be a name or a list of names (strings), got {value!r}; "
+                          f'e.g. {key} = ["a", "b"]')
+    if not items and key != "plugins":
+        raise ConfigError(f"{source}: {key} is empty; name at least one (see `vprbench list`)")
+    return [v.strip() for v in items]
+
+
+def _table(key: str, value: Any, source: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ConfigError(f"{source}: {key} must be a table of parameters, got {value!r}; "
+                          f"e.g. [{key}] on its own line followed by name = value lines")
+    return value
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
@@ -93,19 +135,20 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 
 
 def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
-    """Apply a TOML-shaped mapping to ``cfg`` (unknown keys are errors)."""
+    """Apply a TOML-shaped mapping to ``cfg``; unknown keys and wrong types are one-line errors."""
     for key, value in data.items():
         if key in LISTS:
-            setattr(cfg, key, [value] if isinstance(value, str) else list(value))
+            setattr(cfg, key, _name_list(key, value, source))
         elif key in SCALARS:
-            setattr(cfg, key, _bool(value) if SCALARS[key] is bool else SCALARS[key](value))
+            setattr(cfg, key, _scalar(key, value, source))
         elif key == "matcher":
-            cfg.matcher = make_config(SeqSLAMConfig, {**dataclasses.asdict(cfg.matcher), **value}, "matcher")
+            cfg.matcher = make_config(SeqSLAMConfig, {**dataclasses.asdict(cfg.matcher), **_table(key, value, source)},
+                                      "matcher")
         elif key == "method":
-            for name, params in value.items():
-                cfg.method_config.setdefault(name, {}).update(params)
+            for name, params in _table(key, value, source).items():
+                cfg.method_config.setdefault(name, {}).update(_table(f"method.{name}", params, source))
         elif key == "dataset":
-            for name, params in value.items():
+            for name, params in _table(key, value, source).items():
                 if isinstance(params, dict):
                     cfg.dataset_config.setdefault(name, {}).update(params)
                 else:
@@ -148,18 +191,23 @@ def parse_set(items: list[str]) -> dict[str, Any]:
 
 
 def build_config(toml_path: str | None = None, overrides: list[str] | None = None, **cli: Any) -> RunConfig:
-    """Defaults ← TOML file ← CLI options (``cli`` values that are not ``None``) ← ``--set``."""
+    """Defaults ← TOML file ← CLI options (``cli`` values that are not ``None``) ← ``--set``.
+
+    Every value is type- and range-checked here, before anything is loaded or trained.
+    """
     cfg = RunConfig()
     if toml_path:
         apply_mapping(cfg, load_toml(toml_path), str(toml_path))
-    for key, value in cli.items():
-        if value is None:
-            continue
-        if key in LISTS and isinstance(value, str):
-            value = [v.strip() for v in value.split(",") if v.strip()]
-        setattr(cfg, key, value)
+    given = {k: v for k, v in cli.items() if v is not None}
+    unknown = sorted(set(given) - set(LISTS) - set(SCALARS))
+    if unknown:
+        raise TypeError(f"build_config: unknown option(s) {', '.join(unknown)}")
+    apply_mapping(cfg, {k: _split(v) if k in LISTS and isinstance(v, str) else v for k, v in given.items()},
+                  "command line")
     if overrides:
         apply_mapping(cfg, parse_set(overrides), "--set")
-    if cfg.single_confidence not in ("ratio", "distance"):
-        raise ConfigError(f"single_confidence must be 'ratio' or 'distance', got {cfg.single_confidence!r}")
     return cfg
+
+
+def _split(text: str) -> list[str]:
+    return [v.strip() for v in text.split(",") if v.strip()]

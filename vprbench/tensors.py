@@ -5,7 +5,8 @@ from typing import Callable
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+
+from .progress import progress
 
 
 def frames_to_tensor(
@@ -68,7 +69,7 @@ def batched_inference(
     """
     out = []
     starts = range(0, len(frames), batch_size)
-    bar = tqdm(starts, desc=desc, unit="batch", leave=False, disable=desc is None or len(starts) <= 1)
+    bar = progress(starts, desc=desc, unit="batch", leave=False, disable=desc is None or len(starts) <= 1)
     for start in bar:
         y = fn(to_tensor(frames[start : start + batch_size]))
         out.append(y.reshape(y.shape[0], -1).float().cpu().numpy())
@@ -78,9 +79,26 @@ def batched_inference(
 
 
 def resolve_device(device: str) -> torch.device:
-    """``"cpu"``, ``"cuda"`` or ``"cuda:N"``; a clear error where CUDA is missing."""
+    """``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"`` (CUDA if available, else CPU).
+
+    Raises:
+        ConfigError: CUDA is missing, or GPU ``N`` does not exist (names the GPUs there are).
+    """
     from .errors import ConfigError
 
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"--device {device}: CUDA is not available on this machine; use --device cpu")
-    return torch.device(device)
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise ConfigError(f"--device {device}: not a device; use cpu, cuda, cuda:N or auto") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"--device {device}: CUDA is not available on this machine; use --device cpu (or auto)")
+        count = torch.cuda.device_count()
+        if dev.index is not None and dev.index >= count:
+            raise ConfigError(f"--device {device}: this machine has {count} GPU(s) (cuda:0…cuda:{count - 1}); "
+                              "pick one of them or use --device cuda")
+    elif dev.type != "cpu":
+        raise ConfigError(f"--device {device}: only cpu and cuda devices are supported; use cpu, cuda, cuda:N or auto")
+    return dev
