@@ -17,10 +17,10 @@ from typing import Any, Literal, Sequence
 
 import cv2
 import numpy as np
-from tqdm.auto import tqdm
 
 from vprbench.cache import cache_root, fingerprint, load_array, save_array
 from vprbench.errors import DatasetError
+from vprbench.progress import progress
 from vprbench.method import TrainSet
 
 from .ground_truth import GroundTruth
@@ -258,7 +258,7 @@ def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | N
     workers = min(8, os.cpu_count() or 1)
     with ThreadPoolExecutor(workers) as pool:
         it = pool.map(one, enumerate(paths))
-        for i, img in enumerate(tqdm(it, total=len(paths), desc=desc, unit="img", leave=False,
+        for i, img in enumerate(progress(it, total=len(paths), desc=desc, unit="img", leave=False,
                                      disable=desc is None or len(paths) < 200)):
             out[i] = img
     counts = Counter(originals)
@@ -274,5 +274,6 @@ def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | N
 
 
 def pair_label(ref: str, query: str) -> str:
-    """The paper's short pair label: first three letters of each condition, e.g. ``spr-sum``."""
+    """The paper's short label of one pair, ignoring the other conditions (may collide: use
+    :func:`vprbench.pairs.pair_labels` with the dataset's conditions for labels that cannot)."""
     return f"{ref[:3]}-{query[:3]}"

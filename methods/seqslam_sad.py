@@ -44,6 +44,7 @@ class SeqSLAMSAD(Method):
     """Grayscale 64×32, 8-px patch normalisation, mean absolute difference."""
 
     metric = "l1"
+    device_dependent = False  # NumPy only: the same bytes on any device
     color = "gray"
     config_class = SeqSLAMSADConfig
 

@@ -164,7 +164,7 @@ def test_cost_table_units_and_values(run):
     rs = load_runs([str(run)], run.parent)
     table = cost_table(rs)
     assert list(table.display.columns) == ["ms / image", "bytes / descriptor", "dim × dtype",
-                                           "fit (s)"]
+                                           "fit (s)", "timed on"]
     methods = pd.read_csv(run / "methods.csv").set_index(["dataset", "method"])
     ms = methods.at[("gtav", "mdfl"), "ms_per_image"]
     assert table.display.at["mdfl — gtav", "ms / image"] == f"{ms:.3g}"

@@ -95,9 +95,12 @@ def _scalar(key: str, value: Any, source: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, str)):
             raise ConfigError(f"{what} must be an integer, got {value!r}; e.g. {key} = 0")
         try:
-            return int(value)
+            number = int(value)
         except ValueError:
             raise ConfigError(f"{what} must be an integer, got {value!r}; e.g. --set {key}=0") from None
+        if key == "seed" and not 0 <= number < 2**32:
+            raise ConfigError(f"{what} must be between 0 and 2**32 - 1 (NumPy's and torch's seed range), got {number}")
+        return number
     if not isinstance(value, str):
         raise ConfigError(f"{what} must be a string, got {value!r}")
     if key in CHOICES and value not in CHOICES[key]:

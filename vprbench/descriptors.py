@@ -1,14 +1,17 @@
-"""Describe a dataset's test frames with a method, cached on disk with the time it took.
+"""Describe a dataset's test frames with a method, cached on disk; time ``describe`` in every run.
 
-Cache: ``<cache>/descriptors/<dataset>-<dataset fp>/<method>-<method fp>[-<checkpoint>]/<condition>.npy``
-plus ``timing.json`` (seconds spent in ``describe`` per condition), so a resumed or repeated run
-reports the original ms per image instead of the time of reading a file.
+Cache: ``<cache>/descriptors/<dataset>-<dataset fp>/<method>-<method fp>[-<checkpoint>][-<device>]/<condition>.npy``
+(the device only for methods whose descriptors can depend on it). A cached entry is used only if
+it has one finite row per test frame; anything else is described again.
+
+Timings are never read from the cache: a descriptor cache carries no measurement. When every
+condition comes from the cache, ``describe`` is timed on a sample of the test frames in this run,
+on this run's device and thread count, and the sample size is recorded beside the figure.
 """
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,45 +19,107 @@ import numpy as np
 from .cache import cache_root, load_array, save_array
 from .method import Method, check_descriptors
 
+#: Frames timed when every descriptor came from the cache (at least one batch).
+TIMING_SAMPLE = 64
+
 
 @dataclass
 class Described:
-    descriptors: dict[str, np.ndarray]  # condition → (N, D) float32
-    seconds: float  # time spent in describe() over all conditions
+    """Descriptors of every condition's test frames, and how ``describe`` was timed in this run.
+
+    Attributes:
+        descriptors: condition → ``(N, D)`` float32.
+        seconds: wall time of the timed ``describe`` calls.
+        timed_frames: frames those calls described (all frames described now, or a sample).
+        n_frames: test frames over all conditions.
+        from_cache: conditions whose descriptors were read from the cache.
+    """
+
+    descriptors: dict[str, np.ndarray]
+    seconds: float
+    timed_frames: int
     n_frames: int
+    from_cache: list[str] = field(default_factory=list)
 
     @property
     def ms_per_image(self) -> float:
-        return 1000.0 * self.seconds / max(1, self.n_frames)
+        return 1000.0 * self.seconds / self.timed_frames if self.timed_frames else float("nan")
 
 
 def descriptor_dir(method: Method, dataset, checkpoint_tag: str = "") -> Path:
     tag = f"-{checkpoint_tag}" if checkpoint_tag else ""
+    if method.device_dependent:
+        tag += f"-{str(method.device).replace(':', '')}"
     return cache_root() / "descriptors" / f"{dataset.name}-{dataset.fingerprint()}" / f"{method.name}-{method.fingerprint()}{tag}"
 
 
+def _timed_describe(method: Method, frames: np.ndarray) -> tuple[np.ndarray, float]:
+    t0 = time.perf_counter()
+    desc = method.describe(frames)
+    return desc, time.perf_counter() - t0
+
+
 def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True) -> Described:
-    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``)."""
+    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``, D > 0)."""
     folder = descriptor_dir(method, dataset, checkpoint_tag)
-    timing_path = folder / "timing.json"
-    timing = json.loads(timing_path.read_text()) if use_cache and timing_path.is_file() else {}
     out: dict[str, np.ndarray] = {}
-    seconds, n = 0.0, 0
+    seconds, timed, n = 0.0, 0, 0
+    cached: list[str] = []
     for c in dataset.conditions:
-        cached = load_array(folder / f"{c}.npy") if use_cache and c in timing else None
-        if cached is not None:
-            out[c] = cached
-            seconds += timing[c]
+        n_test = len(dataset.indices(c, "test"))
+        entry = load_array(folder / f"{c}.npy") if use_cache else None
+        if entry is not None and entry.ndim == 2 and entry.shape[0] == n_test and entry.shape[1] > 0 \
+                and entry.dtype == np.float32 and np.isfinite(entry).all():
+            out[c] = entry
+            cached.append(c)
         else:
             frames = dataset.frames(c, "test", method.input_size, method.color)
-            t0 = time.perf_counter()
-            desc = method.describe(frames)
-            dt = time.perf_counter() - t0
+            desc, dt = _timed_describe(method, frames)
             out[c] = check_descriptors(desc, len(frames), method.name)
             seconds += dt
-            timing[c] = dt
+            timed += len(frames)
             if use_cache:
                 save_array(folder / f"{c}.npy", out[c])
-                timing_path.write_text(json.dumps(timing))
         n += len(out[c])
-    return Described(out, seconds, n)
+    if timed == 0 and out:
+        # Everything came from the cache: measure describe() on a sample now, never reuse a timing.
+        c = dataset.conditions[0]
+        sample = dataset.frames(c, "test", method.input_size, method.color)[: max(TIMING_SAMPLE, method.batch_size)]
+        _, seconds = _timed_describe(method, sample)
+        timed = len(sample)
+    return Described(out, seconds, timed, n, cached)
+
+
+def degenerate_warnings(descriptors: dict[str, np.ndarray], metric: str) -> list[str]:
+    """Why these descriptors cannot tell places apart, if they cannot (empty list otherwise).
+
+    Flags descriptors that are the same for every frame (all rows equal, or no dimension varying
+    across frames beyond float32 round-off), a condition whose frames all get one descriptor,
+    and all-zero rows under the cosine metric (their angle is undefined).
+    """
+    warnings: list[str] = []
+    stacked = np.concatenate([d for d in descriptors.values() if len(d)]) if descriptors else np.zeros((0, 0))
+    if len(stacked) < 2:
+        return warnings
+
+    def constant(x: np.ndarray) -> bool:
+        x = x.astype(np.float64)
+        spread = x.max(axis=0) - x.min(axis=0)
+        scale = np.abs(x).max() if x.size else 0.0
+        return bool(np.all(spread <= 1e-6 * max(scale, 1e-12)))
+
+    if constant(stacked):
+        warnings.append(f"all {len(stacked)} descriptors are identical (no dimension varies across frames): "
+                        "the method cannot tell places apart and its AUC is meaningless; check that it sees "
+                        "the frames it expects (colour mode, input size)")
+    else:
+        same = [c for c, d in descriptors.items() if len(d) >= 2 and constant(d)]
+        if same:
+            warnings.append(f"every frame of {', '.join(same)} gets the same descriptor: the method cannot "
+                            "tell places apart there")
+    if metric == "cosine":
+        zero = int((np.abs(stacked).max(axis=1) == 0).sum())
+        if zero:
+            warnings.append(f"{zero} of {len(stacked)} descriptors are all zeros: their cosine distance to "
+                            "everything is 1, so they match nothing")
+    return warnings

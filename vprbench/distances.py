@@ -5,8 +5,7 @@ import numpy as np
 import torch
 
 from .errors import ConfigError
-
-METRICS = ("l1", "l2", "cosine")
+from .method import METRICS
 
 
 def pairwise_distances(ref: np.ndarray, query: np.ndarray, metric: str, *, block: int = 1024) -> np.ndarray:

@@ -41,6 +41,8 @@ from .errors import ConfigError, MethodError
 
 Metric = Literal["l1", "l2", "cosine"]
 ColorMode = Literal["rgb", "gray"]
+METRICS = ("l1", "l2", "cosine")
+COLOR_MODES = ("rgb", "gray")
 
 
 @dataclass
@@ -104,9 +106,19 @@ class Method:
     learned: ClassVar[bool] = False
     color: ClassVar[ColorMode] = "rgb"
     batch_size: int = 64
+    #: Whether descriptors can differ between devices (float kernels on CPU vs CUDA); such
+    #: methods' descriptor caches are keyed by the device. Pure NumPy methods set ``False``.
+    device_dependent: ClassVar[bool] = True
 
     def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
-        self.config = make_config(self.config_class, config, self.name or type(self).__name__)
+        owner = self.name or type(self).__name__
+        if self.color not in COLOR_MODES:
+            raise MethodError(f"method {owner!r}: color = {self.color!r} is not supported; set color to "
+                              f"{' or '.join(map(repr, COLOR_MODES))} (frames are always delivered in RGB order)")
+        if self.metric not in METRICS:
+            raise MethodError(f"method {owner!r}: metric = {self.metric!r} is not supported; use one of "
+                              f"{', '.join(map(repr, METRICS))}")
+        self.config = make_config(self.config_class, config, owner)
         self.device = device
         self.seed = seed
         self.checkpoint_dir: Path | None = None
@@ -257,13 +269,23 @@ def check_descriptors(desc: Any, n_frames: int, method: str) -> np.ndarray:
     desc = np.asarray(desc)
     if desc.ndim != 2 or desc.shape[0] != n_frames:
         raise MethodError(f"method {method!r}: describe() must return ({n_frames}, D) descriptors, got shape {desc.shape}")
+    if desc.shape[1] == 0:
+        raise MethodError(f"method {method!r}: describe() returned empty descriptors (shape {desc.shape}, D = 0); "
+                          "return at least one value per frame")
+    if not (np.issubdtype(desc.dtype, np.floating) or np.issubdtype(desc.dtype, np.integer)
+            or desc.dtype == np.bool_):
+        raise MethodError(f"method {method!r}: describe() returned {desc.dtype} values; return float32 numbers")
+    if np.issubdtype(desc.dtype, np.floating) or np.issubdtype(desc.dtype, np.integer) or desc.dtype == np.bool_:
+        with np.errstate(over="ignore"):  # checked just below: 1e300 is inf in float32
+            desc = desc.astype(np.float32, copy=False)
     bad = ~np.isfinite(desc).all(axis=1)
     if bad.any():
         raise MethodError(
             f"method {method!r}: describe() returned NaN or inf in {int(bad.sum())} of {n_frames} descriptors "
-            f"(first at frame {int(np.flatnonzero(bad)[0])}); fix the method (e.g. guard divisions by zero) and rerun"
+            f"(first at frame {int(np.flatnonzero(bad)[0])}) as float32; fix the method (e.g. guard divisions by "
+            "zero, keep values within float32 range) and rerun"
         )
-    return desc.astype(np.float32, copy=False)
+    return desc
 
 
 @dataclass

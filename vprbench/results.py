@@ -19,12 +19,20 @@ from .metrics import PRCurve
 METRIC_COLUMNS = [
     "dataset", "method", "method_label", "ref_condition", "query_condition", "pair", "matcher",
     "auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision",
-    "n_queries", "n_queries_with_match", "n_unscored",
+    "n_queries", "n_queries_with_match", "n_unscored", "status", "reason",
 ]
 METHOD_COLUMNS = [
     "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image", "fit_seconds",
     "bytes_per_descriptor", "descriptor_dim", "descriptor_dtype", "n_described", "extra",
+    "timed_frames", "device", "threads", "batch_size", "warnings",
 ]
+
+#: Columns added after the first release: run folders written before them lack them, and
+#: readers fill in these defaults (an old row is an ordinary ``ok`` row without a timing context).
+LATER_COLUMNS = {
+    "metrics": {"status": "ok", "reason": ""},
+    "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": ""},
+}
 
 
 def new_run_id() -> str:

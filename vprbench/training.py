@@ -21,7 +21,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from .progress import progress, say
 
 EpochFn = Callable[[int, torch.Generator], dict[str, float]]
 
@@ -112,7 +112,7 @@ class EpochLoop:
         self.log = list(state["log"])
         done = int(state["epochs_done"])
         if self.verbose and done:
-            tqdm.write(f"[{self.name}] resuming after epoch {done}/{self.epochs} from {path}")
+            say(f"[{self.name}] resuming after epoch {done}/{self.epochs} from {path}")
         return done
 
     def _save(self, epochs_done: int) -> None:
@@ -134,7 +134,7 @@ class EpochLoop:
     def run(self, epoch_fn: EpochFn) -> list[dict[str, float]]:
         """Train the remaining epochs; returns the log (one dict per epoch, ``epoch`` 1-based)."""
         start = self._resume()
-        bar = tqdm(range(start, self.epochs), desc=f"train {self.name}", unit="epoch",
+        bar = progress(range(start, self.epochs), desc=f"train {self.name}", unit="epoch",
                    initial=start, total=self.epochs, disable=not self.verbose)
         for epoch in bar:
             torch.manual_seed(epoch_seed(self.seed, epoch))
@@ -149,7 +149,7 @@ class EpochLoop:
             self.log.append(row)
             if self.verbose:
                 terms = "  ".join(f"{k}={v:.4g}" for k, v in values.items())
-                tqdm.write(f"[{self.name}] epoch {epoch + 1}/{self.epochs}  {terms}")
+                say(f"[{self.name}] epoch {epoch + 1}/{self.epochs}  {terms}")
             if bad:
                 raise FloatingPointError(
                     f"{self.name}: training diverged at epoch {epoch + 1} ({', '.join(bad)} not finite); "

@@ -16,9 +16,9 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from vprbench.errors import DatasetError
+from vprbench.progress import progress
 
 from ..base import Dataset, SplitSpec, resize_frame
 from ..registry import register_dataset
@@ -116,7 +116,7 @@ class SyntheticRoute(Dataset):
 
         workers = min(2, os.cpu_count() or 1)
         with ThreadPoolExecutor(workers) as pool:
-            list(tqdm(pool.map(one, range(len(indices))), total=len(indices), unit="frame", leave=False,
+            list(progress(pool.map(one, range(len(indices))), total=len(indices), unit="frame", leave=False,
                       desc=f"render {self.name}/{condition}", disable=len(indices) < 100))
         return out
 

@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="put the paper's published Table 1 beside the run's values "
                              "(datasets named gtav/nordland only)")
     parser.add_argument("--paper-file", metavar="CSV",
-                        help="paper reference table (default: results/paper/table1.csv)")
+                        help="paper reference table (default: the copy shipped with vprbench)")
     parser.add_argument("--format", type=_csv_choices(OUTPUT_FORMATS),
                         default=OUTPUT_FORMATS, metavar=",".join(OUTPUT_FORMATS),
                         help="outputs to write, comma-separated (default: all)")

@@ -17,18 +17,14 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import VprbenchError
-from ..results import safe_name
+from ..pairs import pair_labels
+from ..results import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, safe_name
 
-METRICS_COLUMNS = (
-    "dataset", "method", "method_label", "ref_condition", "query_condition", "pair", "matcher",
-    "auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision",
-    "n_queries", "n_queries_with_match", "n_unscored",
-)
-METHODS_COLUMNS = (
-    "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image",
-    "fit_seconds", "bytes_per_descriptor", "descriptor_dim", "descriptor_dtype", "n_described",
-    "extra",
-)
+METRICS_COLUMNS = tuple(METRIC_COLUMNS)
+METHODS_COLUMNS = tuple(METHOD_COLUMNS)
+NUMERIC_COLUMNS = {"auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision", "n_queries",
+                   "n_queries_with_match", "n_unscored", "ms_per_image", "fit_seconds", "bytes_per_descriptor",
+                   "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size"}
 REQUIRED_FILES = ("run.json", "metrics.csv", "methods.csv")
 STATUSES = ("ok", "skipped", "failed")
 
@@ -101,9 +97,13 @@ class RunSet:
         return [r.run_id for r in self.runs]
 
 
-def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
+def _read_csv(path: Path, columns: tuple[str, ...], later: dict[str, object]) -> pd.DataFrame:
+    """Read one run CSV; ``later`` columns may be absent (older runs) and get their defaults."""
+    required = tuple(c for c in columns if c not in later)
     try:
-        frame = pd.read_csv(path, keep_default_na=True)
+        # Names stay strings (a condition folder may be called "NA" or "2019"); the rest are numbers
+        # where they parse, NaN where empty.
+        frame = pd.read_csv(path, keep_default_na=False, dtype=str)
     except pd.errors.EmptyDataError:
         raise RunFolderError(f"{path} is empty: the run did not finish writing it; "
                              "re-run `vprbench run` with the same --run-id to resume") from None
@@ -113,6 +113,14 @@ def _read_csv(path: Path, required: tuple[str, ...]) -> pd.DataFrame:
     if missing:
         raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} "
                              "(see docs/results-format.md); was it written by `vprbench run`?")
+    for col, default in later.items():
+        if col not in frame.columns:
+            frame[col] = default
+    for col in frame.columns:
+        if col in NUMERIC_COLUMNS:
+            frame[col] = pd.to_numeric(frame[col].replace("", None), errors="coerce")
+        elif col == "learned":
+            frame[col] = frame[col].map({"True": True, "False": False, "true": True, "false": False})
     return frame
 
 
@@ -143,9 +151,9 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
         raise RunFolderError(f"run {path} has status {record.get('status')!r}, not 'complete': "
                              "resume it with `vprbench run --run-id <id>`, or pass "
                              "--allow-partial to report what it has")
-    methods = _read_csv(path / "methods.csv", METHODS_COLUMNS)
+    methods = _read_csv(path / "methods.csv", METHODS_COLUMNS, LATER_COLUMNS["methods"])
     if (path / "metrics.csv").is_file():
-        metrics = _read_csv(path / "metrics.csv", METRICS_COLUMNS)
+        metrics = _read_csv(path / "metrics.csv", METRICS_COLUMNS, LATER_COLUMNS["metrics"])
     else:
         metrics = pd.DataFrame(columns=list(METRICS_COLUMNS))
     bad = sorted(set(methods["status"].dropna()) - set(STATUSES))
@@ -156,6 +164,9 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
         for col in ("dataset", "method", "method_label"):
             frame[col] = frame[col].astype(str)
     metrics["pair"] = metrics["pair"].astype(str)
+    metrics["status"] = metrics["status"].replace("", "ok").fillna("ok").astype(str)
+    metrics["reason"] = metrics["reason"].fillna("").astype(str)
+    methods["warnings"] = methods["warnings"].fillna("").astype(str)
     methods["reason"] = methods["reason"].astype(object).where(methods["reason"].notna(), None)
     return Run(str(record.get("run_id") or path.name), path, record, metrics, methods)
 
@@ -232,7 +243,7 @@ def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
                 frame["method"] = frame["method"] + "@" + run.run_id
                 frame["method_label"] = frame["method_label"] + " [" + run.run_id + "]"
             out.append(frame)
-    all_metrics = pd.concat(metrics, ignore_index=True)
+    all_metrics = _unique_pair_labels(pd.concat(metrics, ignore_index=True))
     all_methods = pd.concat(methods, ignore_index=True)
     labels = dict(zip(all_metrics["method"], all_metrics["method_label"]))
     labels.update(zip(all_methods["method"], all_methods["method_label"]))
@@ -242,6 +253,29 @@ def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
         dataset_order=list(dict.fromkeys([*all_methods["dataset"], *all_metrics["dataset"]])),
         labels=labels, notes=_merge_notes(runs) if not separate else [], separate=separate,
     )
+
+
+def _unique_pair_labels(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Make ``pair`` name exactly one (reference, query) per dataset, so that no table or figure
+    can merge two cells by label. Stored labels are kept where they already do; otherwise (runs
+    written before labels were made unique, or runs that disagree) they are rebuilt from the
+    condition names with :func:`vprbench.pairs.pair_labels`."""
+    if metrics.empty:
+        return metrics
+    metrics = metrics.copy()
+    for dataset, rows in metrics.groupby("dataset", sort=False):
+        keys = rows[["ref_condition", "query_condition", "pair"]].drop_duplicates()
+        per_pair = keys.groupby(["ref_condition", "query_condition"])["pair"].nunique()
+        per_label = keys.groupby("pair")[["ref_condition", "query_condition"]].apply(len)
+        if (per_pair == 1).all() and (per_label == 1).all():
+            continue
+        conditions = list(dict.fromkeys([*rows["ref_condition"], *rows["query_condition"]]))
+        pairs = list(dict.fromkeys(zip(rows["ref_condition"], rows["query_condition"])))
+        labels = pair_labels(conditions, pairs)
+        sel = metrics["dataset"] == dataset
+        metrics.loc[sel, "pair"] = [labels[(r, q)] for r, q in
+                                    zip(metrics.loc[sel, "ref_condition"], metrics.loc[sel, "query_condition"])]
+    return metrics
 
 
 def _fingerprints(runs: list[Run], section: str) -> dict[str, dict[str, str]]:

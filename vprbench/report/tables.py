@@ -37,7 +37,10 @@ class Table:
 
 
 def _fmt(mean: float, std: float, n: int, merged: bool, digits: int = 3) -> str:
-    """``0.790``; ``0.790 ± 0.012 (n=2)`` over runs; ``0.790 (n=1)`` in a merged report."""
+    """``0.790``; ``0.790 ± 0.012 (n=2)`` over runs; ``0.790 (n=1)`` in a merged report;
+    ``n/a`` where the value is undefined (see the table's notes)."""
+    if mean is None or not np.isfinite(mean):
+        return "n/a"
     if n > 1:
         return f"{mean:.{digits}f} ± {std:.{digits}f} (n={n})"
     return f"{mean:.{digits}f} (n=1)" if merged else f"{mean:.{digits}f}"
@@ -54,12 +57,38 @@ def fmt_quantity(value: float) -> str:
     return f"{value:.3g}"
 
 
+def _mean_or_nan(values: pd.Series) -> float:
+    """Mean that is NaN as soon as one value is: an undefined cell never drops out of a mean."""
+    return float(values.mean()) if values.notna().all() else float("nan")
+
+
 def _aggregate(frame: pd.DataFrame, keys: list[str], value: str) -> pd.DataFrame:
-    """Mean, std (ddof=1, 0 for one run) and n over runs of ``value`` per ``keys``."""
+    """Mean, std (ddof=1, 0 for one run) and n over runs of ``value`` per ``keys``
+    (the mean is NaN if any run's value is)."""
     grouped = frame.groupby(keys, sort=False)[value]
-    out = grouped.agg(mean="mean", std="std", n="count").reset_index()
+    out = grouped.agg(mean=_mean_or_nan, std="std", n="size").reset_index()
     out["std"] = out["std"].fillna(0.0)
     return out
+
+
+def undefined_notes(rs: RunSet, matcher: str, datasets: list[str]) -> list[str]:
+    """One note per reason why cells of ``matcher`` read n/a (e.g. SeqSLAM scored no query)."""
+    rows = rs.metrics[(rs.metrics["matcher"] == matcher) & rs.metrics["dataset"].isin(datasets)
+                      & (rs.metrics["status"] != "ok")]
+    notes = []
+    for (dataset, reason), sub in rows.groupby(["dataset", "reason"], sort=False):
+        cells = ", ".join(dict.fromkeys(f"{rs.labels.get(m, m)} {p}" for m, p in zip(sub["method"], sub["pair"])))
+        notes.append(f"n/a on {dataset} ({cells}): {reason or 'no value recorded'}")
+    return notes
+
+
+def warning_notes(rs: RunSet, datasets: list[str] | None = None) -> list[str]:
+    """The run's warnings about methods, e.g. descriptors that are the same for every frame."""
+    rows = rs.methods[rs.methods["warnings"].astype(str).str.len() > 0]
+    if datasets is not None:
+        rows = rows[rows["dataset"].isin(datasets)]
+    return [f"WARNING {rs.labels.get(r.method, r.method)} on {r.dataset}: {r.warnings}"
+            for r in rows.drop_duplicates(["dataset", "method", "warnings"]).itertuples()]
 
 
 def status_notes(rs: RunSet) -> tuple[dict[tuple[str, str], str], dict[tuple[str, str], str]]:
@@ -123,7 +152,7 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
     datasets = rs.dataset_order
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
     per_run = rows.groupby(["run_id", "dataset", "method"], sort=False).agg(
-        auc=("auc", "mean"), n_pairs=("pair", "nunique")).reset_index()
+        auc=("auc", _mean_or_nan), n_pairs=("pair", "nunique")).reset_index()
     agg = _aggregate(per_run, ["dataset", "method"], "auc")
     agg = agg.merge(per_run.groupby(["dataset", "method"])["n_pairs"].max().reset_index(),
                     on=["dataset", "method"])
@@ -152,6 +181,10 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
     data["reason"] = [notes.get((d, m), "") for d, m in zip(data["dataset"], data["method"])]
     data["method_label"] = data["method"].map(rs.labels)
     table_notes = [notes[k] for k in notes if k[0] in datasets and k[1] in methods]
+    table_notes += undefined_notes(rs, matcher, datasets) + warning_notes(rs, datasets)
+    if any(display.at[m, d] == "n/a" for m in methods for d in datasets):
+        table_notes.append("n/a: at least one condition pair has no defined AUC (reasons above), so the mean "
+                           "over pairs is not given.")
     if use_paper:
         base = dict(zip(rs.methods["method"], rs.methods["base_method"]))
         base.update(zip(rs.metrics["method"], rs.metrics["base_method"]))
@@ -207,15 +240,22 @@ def pair_auc_table(rs: RunSet, dataset: str, matcher: str = "seqslam") -> Table:
                        .itertuples(index=False))
     table_notes = [f"Pairs (reference → query): {legend}."] if legend else []
     table_notes += [notes[k] for k in notes if k[0] == dataset and k[1] in methods]
+    table_notes += undefined_notes(rs, matcher, [dataset]) + warning_notes(rs, [dataset])
     title = f"AUC per condition pair — {dataset}, {MATCHER_TITLES.get(matcher, matcher)}"
     return Table(f"auc_pairs_{safe_name(dataset)}_{matcher}", title, display, best, data, table_notes)
 
 
 def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
-    """R@1, R@5, R@100P and EP (means over pairs, then over runs) per method × dataset."""
+    """R@1, R@5, R@100P and EP (means over pairs, then over runs) per method × dataset.
+
+    Every column comes from ``matcher``: sequence matching yields one match per query, so its
+    table has R@1 (that match is correct) and no R@5.
+    """
     measures = ["r_at_1", "r_at_5", "r_at_100p", "extended_precision"]
+    if matcher == "seqslam":
+        measures.remove("r_at_5")
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
-    per_run = rows.groupby(["run_id", "dataset", "method"], sort=False)[measures].mean().reset_index()
+    per_run = rows.groupby(["run_id", "dataset", "method"], sort=False)[measures].agg(_mean_or_nan).reset_index()
     methods = _methods_in(rs, rs.dataset_order)
     cells, notes = status_notes(rs)
     columns = [(d, m) for d in rs.dataset_order for m in measures]
@@ -235,10 +275,15 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     display.index = best.index = [rs.labels.get(m, m) for m in methods]
     data = pd.concat(tidy, ignore_index=True).assign(matcher=matcher)
     data["method_label"] = data["method"].map(rs.labels)
-    table_notes = ["Means over condition pairs. R@1/R@5: single-image ranking"
-                   + ("; for sequence matching R@1 is the fraction of queries with a true match "
-                      "whose sequence match is correct." if matcher == "seqslam" else ".")]
+    table_notes = ["Means over condition pairs. " + (
+        "R@1: fraction of the queries with a true match whose SeqSLAM match is correct (queries it "
+        "cannot score count as misses); R@K for K > 1 is not defined for sequence matching, which "
+        "returns one match per query — see the single-image table for R@5."
+        if matcher == "seqslam" else
+        "R@1/R@5: fraction of the queries with a true match that have one among their 1/5 nearest "
+        "references.")]
     table_notes += [notes[k] for k in notes if k[1] in methods]
+    table_notes += undefined_notes(rs, matcher, rs.dataset_order)
     title = f"Retrieval measures — {MATCHER_TITLES.get(matcher, matcher)}"
     return Table(f"retrieval_{matcher}", title, display, best, data, table_notes)
 
@@ -253,9 +298,12 @@ def cost_table(rs: RunSet) -> Table:
     data = parts[0].merge(parts[1], on=keys, how="outer").merge(parts[2], on=keys, how="outer")
     dims = ok.groupby(keys, sort=False).agg(descriptor_dim=("descriptor_dim", "first"),
                                             descriptor_dtype=("descriptor_dtype", "first"))
+    timed = ok.assign(timed_on=[_timed_on(r) for r in ok.itertuples()]).groupby(keys, sort=False)["timed_on"].agg(
+        lambda v: "; ".join(dict.fromkeys(v)))
+    dims = dims.join(timed)
     data = data.merge(dims.reset_index(), on=keys, how="left")
     cells, notes = status_notes(rs)
-    columns = ["ms / image", "bytes / descriptor", "dim × dtype", "fit (s)"]
+    columns = ["ms / image", "bytes / descriptor", "dim × dtype", "fit (s)", "timed on"]
     index, lines = [], []
     by_key = {(r.dataset, r.method): r for r in data.itertuples()}
     for d in rs.dataset_order:
@@ -276,16 +324,32 @@ def cost_table(rs: RunSet) -> Table:
             dim = f"{int(r.descriptor_dim)} × {r.descriptor_dtype}" if pd.notna(
                 r.descriptor_dim) else "n/a"
             lines.append([cell("ms_per_image"), cell("bytes_per_descriptor"), dim,
-                          cell("fit_seconds")])
+                          cell("fit_seconds"), r.timed_on])
     display = pd.DataFrame(lines, index=index, columns=columns, dtype=object)
     best = pd.DataFrame(False, index=display.index, columns=display.columns)
     data["method_label"] = data["method"].map(rs.labels)
-    table_notes = ["ms / image: wall time of describe() per test frame on the run's device; "
+    table_notes = ["ms / image: wall time of describe() per frame, measured in the run itself (on all test "
+                   "frames it described, or on the sample in 'timed on' where its descriptors came from "
+                   "the cache), on the device, torch thread count and batch size in 'timed on'; "
                    "bytes / descriptor: stored size of one descriptor; fit (s): training "
                    "wall time of fit() as the run recorded it."]
     table_notes += [notes[k] for k in notes]
     return Table("cost", "Inference time, descriptor size and fit time", display, best, data,
                  table_notes)
+
+
+def _timed_on(row) -> str:
+    """``cpu, 2 threads, batch 64, 350 frames`` from a methods.csv row (older runs: ``n/a``)."""
+    if not isinstance(getattr(row, "device", None), str) or not row.device:
+        return "n/a"
+    parts = [row.device]
+    if pd.notna(row.threads):
+        parts.append(f"{int(row.threads)} threads")
+    if pd.notna(row.batch_size):
+        parts.append(f"batch {int(row.batch_size)}")
+    if pd.notna(row.timed_frames):
+        parts.append(f"{int(row.timed_frames)} frames")
+    return ", ".join(parts)
 
 
 def all_tables(rs: RunSet, paper: PaperTable | None = None) -> list[Table]:
