@@ -18,7 +18,8 @@ from typing import Any, Literal, Sequence
 import cv2
 import numpy as np
 
-from vprbench.cache import cache_root, fingerprint, load_array, save_array
+from vprbench.cache import cache_root, cache_writable, fingerprint, load_array, save_array
+from vprbench.storage import file_digests, locked
 from vprbench.errors import DatasetError
 from vprbench.progress import progress
 from vprbench.method import TrainSet
@@ -67,6 +68,12 @@ class SplitSpec:
                 f"(only {test_start} frames come before them); lower train_frames or test_frames"
             )
         return np.arange(0, train_n)
+
+
+def content_digests(paths: Sequence[Path]) -> list[str]:
+    """Content hashes (SHA-256) of image files, memoised in the cache by a stat signature that
+    any replacement of a file changes (see :func:`vprbench.storage.file_digests`)."""
+    return file_digests(list(paths), cache_root() / "file-hashes")
 
 
 def resize_frame(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -137,8 +144,11 @@ class Dataset:
 
     # ---------------------------------------------------------------------------------- derived
     def fingerprint(self) -> str:
-        return fingerprint({"source": self.source_fingerprint(), "split": vars(self.split),
-                            "conditions": self.conditions, "class": type(self).__name__})
+        """Identity of the frames, split and conditions (computed once per dataset object)."""
+        if getattr(self, "_fingerprint", None) is None:
+            self._fingerprint = fingerprint({"source": self.source_fingerprint(), "split": vars(self.split),
+                                             "conditions": self.conditions, "class": type(self).__name__})
+        return self._fingerprint
 
     def indices(self, condition: str, split: Split) -> np.ndarray:
         self._check_condition(condition)
@@ -150,27 +160,34 @@ class Dataset:
         except DatasetError:
             return False
 
-    def frames(self, condition: str, split: Split, size: tuple[int, int], color: str = "rgb",
-               progress: bool = True) -> np.ndarray:
+    def frames(self, condition: str, split: Split, size: tuple[int, int], color: str = "rgb") -> np.ndarray:
         """Frames of one traversal's split: ``(N, H, W, C)`` uint8, ``size=(W, H)``, C=3 rgb / 1 gray.
 
-        Cached in memory and under the cache folder (keyed by the dataset fingerprint).
+        Cached in memory and under the cache folder (keyed by the dataset fingerprint, which
+        covers the frames' content); a cached file of the wrong shape or dtype is recomputed.
         """
         key = (condition, split, tuple(size), color)
         if key in self._memory:
             return self._memory[key]
         path = cache_root() / "frames" / f"{self.name}-{self.fingerprint()}" / f"{condition}-{split}-{size[0]}x{size[1]}-{color}.npy"
-        arr = load_array(path) if self.use_disk_cache else None
-        if arr is None:
-            idx = self.indices(condition, split)
-            arr = self._load_frames(condition, idx, tuple(size))
-            if color == "gray":
-                arr = np.stack([to_color_mode(f, "gray") for f in arr]) if len(arr) else arr[..., :1]
-            arr = np.ascontiguousarray(arr, dtype=np.uint8)
-            if self.use_disk_cache:
-                save_array(path, arr)
+        idx = self.indices(condition, split)
+        expected = (len(idx), size[1], size[0], 1 if color == "gray" else 3)
+        if not self.use_disk_cache or not cache_writable():
+            arr = self._decode(condition, idx, size, color)
+        else:
+            with locked(path):  # two runs on one cache: the second waits and reads the first's frames
+                arr = load_array(path, shape=expected, dtype=np.uint8)
+                if arr is None:
+                    arr = self._decode(condition, idx, size, color)
+                    save_array(path, arr)
         self._memory[key] = arr
         return arr
+
+    def _decode(self, condition: str, idx: np.ndarray, size: tuple[int, int], color: str) -> np.ndarray:
+        arr = self._load_frames(condition, idx, tuple(size))
+        if color == "gray":
+            arr = np.stack([to_color_mode(f, "gray") for f in arr]) if len(arr) else arr[..., :1]
+        return np.ascontiguousarray(arr, dtype=np.uint8)
 
     def ground_truth(self, ref: str, query: str) -> GroundTruth:
         """Ground truth between the test splits of ``ref`` and ``query``."""

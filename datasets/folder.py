@@ -20,8 +20,9 @@ import pandas as pd
 from natsort import natsort_keygen, ns
 
 from vprbench.errors import DatasetError
+from vprbench.storage import sha256_bytes
 
-from .base import Dataset, SplitSpec, load_image_files
+from .base import Dataset, SplitSpec, content_digests, load_image_files
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 
@@ -269,11 +270,14 @@ class FolderDataset(Dataset):
         return load_image_files(paths, size, desc=f"load {self.name}/{condition}", notes=self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
+        """File names in frame order with their content hashes, positions and ground-truth settings."""
         return {
             "root": str(self.root.resolve()),
-            "files": {c: [(p.name, p.stat().st_size) for p in f] for c, f in self.files.items()},
+            "files": {c: list(zip((p.name for p in f), content_digests(f))) for c, f in self.files.items()},
             "tolerance": self.tolerance,
             "radius": self.radius if self._positions is not None else None,
+            "positions": None if self._positions is None else {
+                c: sha256_bytes(np.ascontiguousarray(pos).tobytes()) for c, pos in self._positions.items()},
         }
 
     def positions(self, condition: str) -> np.ndarray | None:

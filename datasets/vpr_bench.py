@@ -16,7 +16,7 @@ import numpy as np
 
 from vprbench.errors import DatasetError
 
-from .base import Dataset, SplitSpec, load_image_files
+from .base import Dataset, SplitSpec, content_digests, load_image_files
 from .folder import list_images
 from .ground_truth import GroundTruth
 
@@ -57,7 +57,7 @@ class VprBenchDataset(Dataset):
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()),
-                "files": {c: [(p.name, p.stat().st_size) for p in f] for c, f in self.files.items()},
+                "files": {c: list(zip((p.name for p in f), content_digests(f))) for c, f in self.files.items()},
                 "gt_sha256": self._gt_sha256}
 
     def condition_pairs(self, ordered: bool = False) -> list[tuple[str, str]]:

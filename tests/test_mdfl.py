@@ -245,7 +245,7 @@ def test_training_on_builtin_data_lowers_loss_and_learns_conditions():
     m.fit(train)
     log = m.training_log
     assert log[-1]["joint"] < log[0]["joint"]
-    test = {c: ds.frames(c, "test", (64, 64), "rgb", progress=False) for c in ds.conditions}
+    test = {c: ds.frames(c, "test", (64, 64), "rgb") for c in ds.conditions}
     acc = m.test_metrics(test)["condition_accuracy"]
     assert acc > 1.0 / len(ds.conditions) + 0.15, acc
 

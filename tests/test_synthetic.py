@@ -61,9 +61,9 @@ def test_bad_params_name_the_parameter(params, fragment):
 
 def test_shapes_dtype_and_gray(seasons):
     for size in [(64, 32), (96, 96)]:
-        f = seasons.frames("summer", "test", size, "rgb", progress=False)
+        f = seasons.frames("summer", "test", size, "rgb")
         assert f.shape == (40, size[1], size[0], 3) and f.dtype == np.uint8
-    g = seasons.frames("summer", "test", (64, 32), "gray", progress=False)
+    g = seasons.frames("summer", "test", (64, 32), "gray")
     assert g.shape == (40, 32, 64, 1) and g.dtype == np.uint8
     assert seasons.native_frame("fall", 0).shape == (96, 160, 3)
 
@@ -74,10 +74,10 @@ def test_deterministic_from_seed():
     c = get_dataset("synthetic-seasons", **SMALL, seed=1)
     for ds in (a, b, c):
         ds.use_disk_cache = False
-    fa = a.frames("winter", "train", (64, 48), progress=False)
-    np.testing.assert_array_equal(fa, b.frames("winter", "train", (64, 48), progress=False))
+    fa = a.frames("winter", "train", (64, 48))
+    np.testing.assert_array_equal(fa, b.frames("winter", "train", (64, 48)))
     np.testing.assert_array_equal(a.positions("fall"), b.positions("fall"))
-    assert np.abs(fa.astype(int) - c.frames("winter", "train", (64, 48), progress=False)).mean() > 5
+    assert np.abs(fa.astype(int) - c.frames("winter", "train", (64, 48))).mean() > 5
     assert a.fingerprint() == b.fingerprint() != c.fingerprint()
 
 
@@ -142,13 +142,13 @@ def test_train_places_correspond_across_conditions(seasons):
 @pytest.mark.parametrize("fixture", ["seasons", "weather"])
 def test_conditions_differ_in_appearance_but_not_in_place(fixture, request):
     ds = request.getfixturevalue(fixture)
-    frames = {c: ds.frames(c, "test", (64, 48), progress=False).astype(np.float32) for c in ds.conditions}
+    frames = {c: ds.frames(c, "test", (64, 48)).astype(np.float32) for c in ds.conditions}
     means = {c: f.reshape(-1, 3).mean(0) for c, f in frames.items()}
     for a, b in ds.condition_pairs():
         assert np.abs(means[a] - means[b]).max() > 4, (a, b)  # colour / brightness changes
     # In structure, a place looks more like itself under another condition than like a place
     # 40 m away (patch-normalised grayscale, as SeqSLAM's SAD feature sees it).
-    gray = {c: ds.frames(c, "test", (64, 32), "gray", progress=False)[..., 0] for c in ds.conditions}
+    gray = {c: ds.frames(c, "test", (64, 32), "gray")[..., 0] for c in ds.conditions}
     feat = {c: patch_normalize(g, 8).reshape(len(g), -1) for c, g in gray.items()}
     for a, b in ds.condition_pairs():
         d = np.abs(feat[a][:, None] - feat[b][None]).mean(-1)  # (ref, query)
@@ -158,8 +158,8 @@ def test_conditions_differ_in_appearance_but_not_in_place(fixture, request):
 
 
 def test_winter_has_snow_and_is_desaturated(seasons):
-    summer = seasons.frames("summer", "test", (64, 48), progress=False).astype(np.float32)
-    winter = seasons.frames("winter", "test", (64, 48), progress=False).astype(np.float32)
+    summer = seasons.frames("summer", "test", (64, 48)).astype(np.float32)
+    winter = seasons.frames("winter", "test", (64, 48)).astype(np.float32)
     bottom = slice(30, 48)  # ground rows: snow-covered road and verges are brighter
     assert winter[:, bottom].mean() > summer[:, bottom].mean() + 30
     sat = lambda f: (f.max(-1) - f.min(-1)).mean()  # noqa: E731

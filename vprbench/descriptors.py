@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import cache_root, load_array, save_array
+from .cache import cache_root, cache_writable, fingerprint, load_array, save_array
+from .storage import locked
 from .method import Method, check_descriptors
 
 #: Frames timed when every descriptor came from the cache (at least one batch).
@@ -48,8 +49,8 @@ class Described:
 
 def descriptor_dir(method: Method, dataset, checkpoint_tag: str = "") -> Path:
     tag = f"-{checkpoint_tag}" if checkpoint_tag else ""
-    if method.device_dependent:
-        tag += f"-{str(method.device).replace(':', '')}"
+    if method.device_dependent:  # torch version, threads and device can change the float results
+        tag += f"-{fingerprint(method.runtime_identity(), 8)}"
     return cache_root() / "descriptors" / f"{dataset.name}-{dataset.fingerprint()}" / f"{method.name}-{method.fingerprint()}{tag}"
 
 
@@ -60,16 +61,26 @@ def _timed_describe(method: Method, frames: np.ndarray) -> tuple[np.ndarray, flo
 
 
 def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True) -> Described:
-    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``, D > 0)."""
+    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``, D > 0).
+
+    Two runs describing the same entry at once take turns (a lock on the entry's folder): the
+    second waits and reads what the first wrote.
+    """
     folder = descriptor_dir(method, dataset, checkpoint_tag)
+    if use_cache and cache_writable():
+        with locked(folder):
+            return _describe(method, dataset, folder, use_cache)
+    return _describe(method, dataset, folder, use_cache)
+
+
+def _describe(method: Method, dataset, folder: Path, use_cache: bool) -> Described:
     out: dict[str, np.ndarray] = {}
     seconds, timed, n = 0.0, 0, 0
     cached: list[str] = []
     for c in dataset.conditions:
         n_test = len(dataset.indices(c, "test"))
-        entry = load_array(folder / f"{c}.npy") if use_cache else None
-        if entry is not None and entry.ndim == 2 and entry.shape[0] == n_test and entry.shape[1] > 0 \
-                and entry.dtype == np.float32 and np.isfinite(entry).all():
+        entry = load_array(folder / f"{c}.npy", rows=n_test, dtype=np.float32, finite=True) if use_cache else None
+        if entry is not None and entry.ndim == 2 and entry.shape[1] > 0:
             out[c] = entry
             cached.append(c)
         else:

@@ -1,22 +1,25 @@
 """Train learned methods once and cache their checkpoints.
 
-Checkpoint path: ``<cache>/checkpoints/<dataset>-<dataset fp>/<method>-<method fp>.pt``, so a
-changed config, seed or training set trains anew and an unchanged one is reused. Per-epoch
-partial checkpoints (for resuming an interrupted training) live beside it in a folder of the
-same name.
+Checkpoint path: ``<cache>/checkpoints/<dataset>-<dataset fp>/<method>-<training fp>[-<runtime>].pt``.
+The training fingerprint covers config, seed and code; ``<runtime>`` (torch methods) covers the
+torch version, thread count and device, which change the learned weights. A changed anything
+trains anew; an unchanged one is reused. Per-epoch partial checkpoints (for resuming an
+interrupted training) live beside it in a folder of the same name. Two runs needing the same
+checkpoint take turns (a lock): the second waits and loads what the first saved. A checkpoint that
+cannot be loaded is reported, deleted and trained again.
 """
 from __future__ import annotations
 
-import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 
-
-from .cache import cache_root
+from .cache import cache_root, cache_writable, damaged, fingerprint
 from .method import Method
+from .storage import atomic_write, locked
 
 
 @dataclass
@@ -24,16 +27,35 @@ class FitOutcome:
     checkpoint: Path | None
     fit_seconds: float | None  # None: the method has nothing to fit
     from_cache: bool
+    #: How the weights were made: torch version, threads, device (recorded in run.json).
+    provenance: dict[str, Any] = field(default_factory=dict)
 
 
 def checkpoint_path(method: Method, dataset) -> Path:
-    return cache_root() / "checkpoints" / f"{dataset.name}-{dataset.fingerprint()}" / f"{method.name}-{method.training_fingerprint()}.pt"
+    runtime = method.runtime_identity()
+    tag = f"-{fingerprint(runtime, 8)}" if runtime else ""
+    return (cache_root() / "checkpoints" / f"{dataset.name}-{dataset.fingerprint()}"
+            / f"{method.name}-{method.training_fingerprint()}{tag}.pt")
+
+
+def _load(method: Method, path: Path) -> FitOutcome | None:
+    """The cached checkpoint at ``path`` loaded into ``method``, or ``None`` (absent or damaged)."""
+    if not path.is_file():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        method.load_state_dict(state["method"])
+    except Exception as exc:  # noqa: BLE001 - truncated, empty, or not ours: train again
+        damaged(path, f"cannot be loaded: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+        return None
+    return FitOutcome(path, float(state.get("fit_seconds", 0.0)), True, dict(state.get("provenance") or {}))
 
 
 def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome:
     """Load the cached checkpoint of ``method`` on ``dataset``, or fit and store it.
 
     Methods that learn nothing still get ``fit`` called (a no-op by default) and no checkpoint.
+    ``fit_seconds`` of a training resumed after an interruption includes the earlier part.
     """
     if not method.learned:
         # Not checkpointed; a plugin may still override fit() (e.g. a PCA projection) without
@@ -44,21 +66,27 @@ def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome
         method.fit(dataset.train_set(method.input_size, method.color))
         return FitOutcome(None, time.perf_counter() - t0, False)
     path = checkpoint_path(method, dataset)
-    if path.is_file() and not force:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        method.load_state_dict(state["method"])
-        return FitOutcome(path, float(state.get("fit_seconds", 0.0)), True)
-    method.checkpoint_dir = path.with_suffix("")
+    if not cache_writable():
+        return _fit(method, dataset, None)
+    with locked(path):  # a second run on this cache waits here, then loads the first's checkpoint
+        loaded = None if force else _load(method, path)
+        return loaded or _fit(method, dataset, path)
+
+
+def _fit(method: Method, dataset, path: Path | None) -> FitOutcome:
+    method.checkpoint_dir = path.with_suffix("") if path is not None else None
     train = dataset.train_set(method.input_size, method.color)
     t0 = time.perf_counter()
     method.fit(train)
-    seconds = time.perf_counter() - t0
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    torch.save({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
-                "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed}, tmp)
-    os.replace(tmp, path)
+    seconds = time.perf_counter() - t0 + float(getattr(method, "resumed_fit_seconds", 0.0))
+    provenance = {**method.runtime_identity(), "fit_seconds": seconds}
+    if path is None:
+        return FitOutcome(None, seconds, False, provenance)
+    with atomic_write(path) as fh:
+        torch.save({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
+                    "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed,
+                    "provenance": provenance}, fh)
     partial = method.checkpoint_dir / "partial.pt"
     if partial.is_file():
         partial.unlink()
-    return FitOutcome(path, seconds, False)
+    return FitOutcome(path, seconds, False, provenance)

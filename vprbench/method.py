@@ -29,6 +29,7 @@ Writing a method takes a few lines::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -124,6 +125,9 @@ class Method:
         self.checkpoint_dir: Path | None = None
         #: One dict per epoch (loss terms, accuracies); written to ``training/`` by the runner.
         self.training_log: list[dict[str, float]] = []
+        #: Seconds of training done before an interruption that :meth:`fit` resumed from (the
+        #: runner adds them to the fit time it records).
+        self.resumed_fit_seconds = 0.0
 
     # ----------------------------------------------------------------------------------- contract
     @property
@@ -199,6 +203,7 @@ class Method:
             "config": {k: v for k, v in self.config_dict().items() if k not in exclude},
             "seed": self.seed if self.learned else None,
             "version": getattr(self, "version", 1),
+            "code": code_identity(type(self)),
         }
         blob = json.dumps(payload, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
@@ -211,8 +216,57 @@ class Method:
         """Key of the checkpoint cache: everything that determines the learned weights."""
         return self.fingerprint(exclude=self.describe_only_params)
 
+    def runtime_identity(self) -> dict[str, Any]:
+        """What besides config and code can change this method's numbers: for torch methods
+        (``device_dependent``) the torch version, its thread count and the device. Keys the
+        descriptor and checkpoint caches; recorded in ``run.json``."""
+        if not self.device_dependent:
+            return {}
+        import torch
+
+        return {"torch": torch.__version__, "threads": torch.get_num_threads(), "device": str(self.device)}
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, config={self.config!r})"
+
+
+@functools.lru_cache(maxsize=None)
+def code_identity(cls: type) -> dict[str, Any]:
+    """What identifies a method's code: the installed vprbench version and a hash of the source
+    files the class and its bases come from (for built-ins every ``.py`` file under ``methods/``,
+    which they share; for a plugin its file, or its package), so that editing a plugin file or an
+    editable install keys new caches. Computed once per class.
+    """
+    import inspect
+    import sys
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        pkg_version = version("vprbench")
+    except PackageNotFoundError:
+        pkg_version = None
+    files: set[Path] = set()
+    for klass in cls.__mro__:  # the class and the method classes it builds on (e.g. a shared CNN base)
+        if klass is Method or klass is object or klass.__module__ == "builtins":
+            continue
+        try:
+            source = Path(inspect.getsourcefile(klass) or "")
+        except (TypeError, OSError):
+            continue
+        if not source.is_file():
+            continue
+        files.add(source)
+        if klass.__module__.startswith("vprbench.methods."):
+            # Built-ins share code (adversarial blocks, CNN trunks): any edit under methods/ counts.
+            root = Path(sys.modules["vprbench.methods"].__file__).parent
+            files.update(root.rglob("*.py"))
+        elif source.name == "__init__.py":  # a plugin package: its own modules
+            files.update(source.parent.rglob("*.py"))
+    digest = hashlib.sha256()
+    for f in sorted(files):
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    return {"vprbench": pkg_version, "source": digest.hexdigest()[:16] if files else None}
 
 
 def make_config(config_class: type, config: Any, owner: str) -> Any:

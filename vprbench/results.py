@@ -6,20 +6,22 @@ so an interrupted run keeps everything it finished and a rerun picks up where it
 from __future__ import annotations
 
 import json
-import os
 import secrets
 import time
 from pathlib import Path
 from typing import Any, Iterable
 
+import numpy as np
 import pandas as pd
 
+from .errors import RunFolderError
 from .metrics import PRCurve
+from .storage import atomic_write_text as _atomic_write_text
 
 METRIC_COLUMNS = [
     "dataset", "method", "method_label", "ref_condition", "query_condition", "pair", "matcher",
     "auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision",
-    "n_queries", "n_queries_with_match", "n_unscored", "status", "reason",
+    "n_queries", "n_queries_with_match", "n_unscored", "status", "reason", "inputs_fingerprint",
 ]
 METHOD_COLUMNS = [
     "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image", "fit_seconds",
@@ -30,7 +32,7 @@ METHOD_COLUMNS = [
 #: Columns added after the first release: run folders written before them lack them, and
 #: readers fill in these defaults (an old row is an ordinary ``ok`` row without a timing context).
 LATER_COLUMNS = {
-    "metrics": {"status": "ok", "reason": ""},
+    "metrics": {"status": "ok", "reason": "", "inputs_fingerprint": ""},
     "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": ""},
 }
 
@@ -39,16 +41,23 @@ def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S", time.gmtime()) + "-" + secrets.token_hex(3)
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def safe_name(name: str) -> str:
     """A file-system-safe version of a dataset/method/condition name."""
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+
+
+def as_text(row: dict[str, Any]) -> dict[str, str]:
+    """A row as the strings the CSV holds (floats ``%.6g``, NaN/None empty), so rows read back on
+    resume and rows computed now are written byte for byte alike."""
+    out = {}
+    for k, v in row.items():
+        if v is None or (isinstance(v, float) and v != v):
+            out[k] = ""
+        elif isinstance(v, (float, np.floating)):
+            out[k] = f"{float(v):.6g}"
+        else:
+            out[k] = str(v)
+    return out
 
 
 class RunFolder:
@@ -58,11 +67,30 @@ class RunFolder:
         self.path = Path(path)
         self.metrics: list[dict[str, Any]] = []
         self.methods: dict[tuple[str, str], dict[str, Any]] = {}
-        if (self.path / "metrics.csv").is_file():
-            self.metrics = pd.read_csv(self.path / "metrics.csv", keep_default_na=False).to_dict("records")
-        if (self.path / "methods.csv").is_file():
-            for row in pd.read_csv(self.path / "methods.csv", keep_default_na=False).to_dict("records"):
-                self.methods[(row["dataset"], row["method"])] = row
+        self.metrics = self._read("metrics.csv", METRIC_COLUMNS)
+        for row in self._read("methods.csv", METHOD_COLUMNS):
+            self.methods[(row["dataset"], row["method"])] = as_text(row)
+
+    def _read(self, name: str, columns: list[str]) -> list[dict[str, Any]]:
+        """Rows of one of the folder's CSVs as strings (``[]`` if absent).
+
+        Raises:
+            RunFolderError: the file is unreadable or lacks columns (it was not written by this
+                version of vprbench, or was damaged outside it).
+        """
+        path = self.path / name
+        if not path.is_file():
+            return []
+        try:
+            frame = pd.read_csv(path, keep_default_na=False, dtype=str)
+        except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+            raise RunFolderError(f"cannot read {path} ({type(exc).__name__}); this run folder cannot be resumed: "
+                                 "start a new run (another --run-id, or no --run-id)") from None
+        later = LATER_COLUMNS["metrics" if name == "metrics.csv" else "methods"]
+        missing = [c for c in columns if c not in frame.columns and c not in later]
+        if missing:
+            raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)}; start a new run (another --run-id)")
+        return frame.to_dict("records")
 
     @property
     def run_id(self) -> str:
@@ -86,7 +114,7 @@ class RunFolder:
         """Store one cell: its metric rows (one per matcher) and PR curves, then rewrite metrics.csv."""
         for matcher, curve in curves.items():
             self.write_curve(dataset, method, ref, query, matcher, curve)
-        self.metrics.extend(rows)
+        self.metrics.extend(as_text(r) for r in rows)
         frame = pd.DataFrame(self.metrics, columns=METRIC_COLUMNS)
         _atomic_write_text(self.path / "metrics.csv", frame.to_csv(index=False, float_format="%.6g"))
 
@@ -103,7 +131,7 @@ class RunFolder:
     def set_method_row(self, row: dict[str, Any]) -> None:
         if isinstance(row.get("extra"), dict):
             row = {**row, "extra": json.dumps(row["extra"], sort_keys=True)}
-        self.methods[(row["dataset"], row["method"])] = row
+        self.methods[(row["dataset"], row["method"])] = as_text(row)
         frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
         _atomic_write_text(self.path / "methods.csv", frame.to_csv(index=False, float_format="%.6g"))
 
@@ -115,18 +143,3 @@ class RunFolder:
         cols = ["epoch"] + [c for c in frame.columns if c not in ("epoch", "seconds")] + (["seconds"] if "seconds" in frame else [])
         _atomic_write_text(path, frame[cols].to_csv(index=False, float_format="%.6g"))
         return path
-
-
-def find_resumable(out_dir: Path, config_fingerprint: str) -> Path | None:
-    """Newest run folder under ``out_dir`` that is ``partial`` and has the same config fingerprint."""
-    if not out_dir.is_dir():
-        return None
-    candidates = sorted((p for p in out_dir.iterdir() if (p / "run.json").is_file()), reverse=True)
-    for p in candidates:
-        try:
-            rec = json.loads((p / "run.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if rec.get("status") == "partial" and rec.get("config_fingerprint") == config_fingerprint:
-            return p
-    return None

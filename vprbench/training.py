@@ -14,7 +14,6 @@ epoch's mean loss terms and health measures. :class:`EpochLoop` runs it ``epochs
 from __future__ import annotations
 
 import math
-import os
 import time
 from pathlib import Path
 from typing import Callable, Iterator
@@ -22,6 +21,7 @@ from typing import Callable, Iterator
 import numpy as np
 import torch
 from .progress import progress, say
+from .storage import atomic_write
 
 EpochFn = Callable[[int, torch.Generator], dict[str, float]]
 
@@ -90,6 +90,8 @@ class EpochLoop:
         self.fingerprint = fingerprint
         self.verbose = verbose
         self.log: list[dict[str, float]] = []
+        #: Wall time of the epochs a resumed loop took over from its partial checkpoint (s).
+        self.resumed_seconds = 0.0
 
     @property
     def partial_path(self) -> Path | None:
@@ -101,7 +103,9 @@ class EpochLoop:
             return 0
         try:
             state = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception:  # noqa: BLE001 - a torn file from a crash: start again
+        except Exception as exc:  # noqa: BLE001 - a damaged file: report, remove, start again
+            say(f"[{self.name}] partial checkpoint {path} is damaged ({type(exc).__name__}); training from epoch 1")
+            path.unlink(missing_ok=True)
             return 0
         if state.get("fingerprint") != self.fingerprint:
             return 0
@@ -110,6 +114,7 @@ class EpochLoop:
         for k, o in self.optimizers.items():
             o.load_state_dict(state["optimizers"][k])
         self.log = list(state["log"])
+        self.resumed_seconds = float(sum(row.get("seconds", 0.0) for row in self.log))
         done = int(state["epochs_done"])
         if self.verbose and done:
             say(f"[{self.name}] resuming after epoch {done}/{self.epochs} from {path}")
@@ -127,9 +132,8 @@ class EpochLoop:
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "log": self.log,
         }
-        tmp = path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, path)
+        with atomic_write(path) as fh:  # a unique temporary name: concurrent trainings never collide
+            torch.save(state, fh)
 
     def run(self, epoch_fn: EpochFn) -> list[dict[str, float]]:
         """Train the remaining epochs; returns the log (one dict per epoch, ``epoch`` 1-based)."""

@@ -135,6 +135,7 @@ class BiGAN(Method):
                          epochs=cfg["epochs"], seed=self.seed, checkpoint_dir=self.checkpoint_dir,
                          fingerprint=self._partial_fingerprint(train))
         self.training_log = loop.run(epoch_fn)
+        self.resumed_fit_seconds = loop.resumed_seconds
         loop.clear()
 
     def _partial_fingerprint(self, train: TrainSet) -> str:

@@ -133,6 +133,7 @@ class MDFL(Method):
                          epochs=self.config.epochs, seed=self.seed, checkpoint_dir=self.checkpoint_dir,
                          fingerprint=self._training_fingerprint(train))
         self.training_log = loop.run(lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
+        self.resumed_fit_seconds = loop.resumed_seconds
         self.net.eval()
 
     def _training_fingerprint(self, train: TrainSet) -> str:

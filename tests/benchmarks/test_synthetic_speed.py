@@ -35,7 +35,7 @@ def test_full_default_seasons_train_and_test_at_64x32(benchmark):
         ds = get_dataset("synthetic-seasons")
         ds.use_disk_cache = False
         for c in ds.conditions:
-            ds.frames(c, "train", (64, 32), "gray", progress=False)
-            ds.frames(c, "test", (64, 32), "gray", progress=False)
+            ds.frames(c, "train", (64, 32), "gray")
+            ds.frames(c, "test", (64, 32), "gray")
 
     benchmark.pedantic(run, rounds=1, iterations=1)
