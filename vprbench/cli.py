@@ -150,7 +150,7 @@ def _method_status(cls) -> str:
 def cmd_train(args: argparse.Namespace) -> int:
     from .fitting import ensure_fitted
     from .registry import load_plugin
-    from .runner import load_datasets, make_method
+    from .preflight import load_datasets, make_method
     from .tensors import resolve_device
 
     cfg = build_config(args.config, args.overrides, datasets=args.datasets, plugins=args.plugins,

@@ -28,3 +28,7 @@ class MethodUnavailable(MethodError):
 
 class ConfigError(VprbenchError):
     """A run configuration (TOML file or ``--set`` override) is invalid."""
+
+
+class RunFolderError(VprbenchError):
+    """A run folder is missing, incomplete or does not follow ``docs/results-format.md``."""

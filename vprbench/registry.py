@@ -107,7 +107,7 @@ def load_plugin(spec: str) -> list[str]:
         MethodError: the plugin cannot be found or imported (names the plugin and the error).
     """
     ensure_loaded()
-    before = set(_REGISTRY)
+    before = dict(_REGISTRY)
     target, _, attr = spec.partition(":") if not _looks_like_windows_path(spec) else (spec, "", "")
     try:
         if target.endswith(".py") or Path(target).is_file():
@@ -136,7 +136,8 @@ def load_plugin(spec: str) -> list[str]:
             f"plugin {spec!r} failed to import: {type(exc).__name__}: {exc} "
             "(fix the plugin or leave it out of --plugin)"
         ) from None
-    added = sorted(set(_REGISTRY) - before)
+    # New names, and names the plugin registered again (loading it a second time, e.g. after an edit).
+    added = sorted(n for n, cls in _REGISTRY.items() if before.get(n) is not cls)
     for name in added:
         _SOURCES[name] = f"plugin {spec}"
     if not added and not attr:

@@ -15,26 +15,23 @@ from typing import Any
 import numpy as np
 import torch
 
-from vprbench.datasets import Dataset, get_dataset
+from vprbench.datasets import Dataset
 
 from .cache import fingerprint
 from .config import RunConfig
 from .descriptors import degenerate_warnings, describe_dataset
 from .distances import pairwise_distances
-from .errors import ConfigError, MethodError, MethodUnavailable, VprbenchError
+from .errors import MethodError, MethodUnavailable, VprbenchError
 from .evaluate import evaluate_cell
 from .fitting import ensure_fitted
-from .method import Method
 from .pairs import pair_labels
+from .preflight import dataset_notes, describe_conditions, load_datasets, make_method, prepare_run
 from .progress import logging_to, progress, say
 from .provenance import git_commit, machine, source_info, versions
-from .registry import create_method, list_methods, load_plugin, method_class, method_source
-from .results import RunFolder, find_resumable, new_run_id
-from .tensors import resolve_device
-
-#: Presets that read a user-supplied root (``--data-root``).
-ROOTED_PRESETS = ("nordland", "gtav")
-
+from .registry import method_source
+from .results import RunFolder
+from .storage import OutputError
+from .resume import cell_inputs, inputs_fingerprint, open_run_folder
 
 @dataclass
 class RunSummary:
@@ -42,126 +39,6 @@ class RunSummary:
     failed: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     resumed: bool = False
-
-
-def resolve_method_names(cfg: RunConfig) -> list[str]:
-    """Expand ``all`` and check every name (plugins must be loaded first)."""
-    names: list[str] = []
-    for name in cfg.methods:
-        for n in (list_methods() if name == "all" else [name]):
-            method_class(n)  # raises MethodError with the known names
-            if n not in names:
-                names.append(n)
-    unknown_cfg = sorted(set(cfg.method_config) - set(list_methods()))
-    if unknown_cfg:
-        raise ConfigError(f"parameters given for unknown method(s) {', '.join(unknown_cfg)}; known: {', '.join(list_methods())}")
-    return names
-
-
-def load_datasets(cfg: RunConfig) -> list[Dataset]:
-    out = []
-    for spec in cfg.datasets:
-        params = cfg.dataset_params(spec)
-        if spec in ROOTED_PRESETS and cfg.data_root and "root" not in params:
-            params["root"] = cfg.data_root
-        out.append(get_dataset(spec, **params))
-    names = [d.name for d in out]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"two datasets share a name ({', '.join(names)}); give one a name with --set dataset.<spec>.name=…")
-    known = {*cfg.datasets, *(Path(s).name for s in cfg.datasets), *names}
-    stray = sorted(k for k in cfg.dataset_config if k != "*" and k not in known)
-    if stray:  # a typo here would silently leave the dataset at its defaults
-        raise ConfigError(f"parameters given for dataset(s) {', '.join(stray)}, which this run does not use; "
-                          f"its datasets are {', '.join(cfg.datasets)} (a section names a dataset by name, "
-                          "folder name or spec)")
-    return out
-
-
-def make_method(name: str, cfg: RunConfig) -> Method:
-    return create_method(name, cfg.method_config.get(name), device=cfg.device, seed=cfg.seed)
-
-
-def largest_ds(n_queries: int) -> int:
-    """Largest ``ds`` for which SeqSLAM scores a query of ``n_queries`` (odd ``ds`` is made even)."""
-    return max((n_queries - 1) // 2 * 2, 0)
-
-
-def check_matcher_fits(cfg: RunConfig, datasets: list[Dataset]) -> None:
-    """SeqSLAM scores a query only with ``ds/2`` queries either side: refuse test splits too short."""
-    need = cfg.matcher.min_queries()
-    for ds in datasets:
-        for ref, query in ds.condition_pairs(cfg.ordered_pairs):
-            n = len(ds.indices(query, "test"))
-            if n < need:
-                raise ConfigError(
-                    f"dataset {ds.name!r}: the test split of {query!r} has {n} frames, but SeqSLAM with ds={cfg.matcher.ds} "
-                    f"needs at least {need} to score any query; lower --set matcher.ds=… (at most {largest_ds(n)}) "
-                    "or use more test frames"
-                )
-
-
-#: Ground truth under which a query's true matches cover more than this share of the references
-#: makes every method look good (a tolerance or radius as wide as the split).
-MAX_TRUE_SHARE = 0.5
-
-
-def check_ground_truth(cfg: RunConfig, datasets: list[Dataset]) -> None:
-    """Refuse ground truth that cannot separate methods: true matches covering most references."""
-    for ds in datasets:
-        for ref, query in ds.condition_pairs(cfg.ordered_pairs):
-            gt = ds.ground_truth(ref, query)
-            share = float(np.mean([len(m) for m in gt.matches])) / max(gt.n_ref, 1) if gt.n_query else 0.0
-            if share > MAX_TRUE_SHARE:
-                raise ConfigError(
-                    f"dataset {ds.name!r} ({ref} → {query}): each query has on average {share:.0%} of the "
-                    f"{gt.n_ref} references as true matches, so any method would score near-perfectly; lower "
-                    "the tolerance (--set dataset.tolerance=…) or radius, or use more test frames"
-                )
-
-
-def prepare_run(cfg: RunConfig) -> tuple[list[str], list[Dataset]]:
-    """Everything that can be checked before work starts: plugins, device, method names and
-    parameters (also of methods given parameters but not selected), datasets, matcher vs. splits.
-
-    Returns the method names and the loaded datasets; ``cfg.device`` is resolved (``auto``).
-    """
-    for plugin in cfg.plugins:
-        load_plugin(plugin)
-    cfg.device = str(resolve_device(cfg.device))
-    names = resolve_method_names(cfg)
-    for n in dict.fromkeys([*names, *cfg.method_config]):  # bad values surface now, not mid-run
-        make_method(n, cfg)
-    datasets = load_datasets(cfg)
-    check_matcher_fits(cfg, datasets)
-    check_ground_truth(cfg, datasets)
-    return names, datasets
-
-
-def describe_conditions(ds: Dataset, cfg: RunConfig) -> list[str]:
-    """Lines for the run log: which condition is the reference, in which order frames are taken."""
-    pairs = ds.condition_pairs(cfg.ordered_pairs)
-    labels = pair_labels(ds.conditions, pairs)
-    if cfg.ordered_pairs:
-        order = f"conditions {', '.join(ds.conditions)} (every ordered pair)"
-    elif len(ds.conditions) == 2:
-        order = f"reference {ds.conditions[0]}, query {ds.conditions[1]}"
-    else:
-        order = f"conditions {', '.join(ds.conditions)} (in each pair the earlier-named one is the reference)"
-    lines = [f"[{ds.name}] {order}; pairs: " + ", ".join(f"{labels[p]} = {p[0]} → {p[1]}" for p in pairs)]
-    for ref, query in pairs:
-        gt = ds.ground_truth(ref, query)
-        missing = gt.n_query - int(gt.has_match.sum())
-        if missing:
-            lines.append(f"[{ds.name}] {labels[(ref, query)]}: {missing} of {gt.n_query} queries have no true match "
-                         "(they stay in the PR curve as possible false positives)")
-    return lines
-
-
-def dataset_notes(ds: Dataset, shown: set[str]) -> list[str]:
-    """The dataset's notes (reference, frame order, ignored files, mixed sizes) not yet shown."""
-    new = [n for n in getattr(ds, "order_notes", []) if n not in shown]
-    shown.update(new)
-    return [f"[{ds.name}] {n}" for n in new]
 
 
 def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: bool = True, command: str = "") -> RunSummary:
@@ -178,12 +55,9 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     config_dict = cfg.to_dict()
     config_dict["methods"] = names
     config_fp = fingerprint(config_dict)
-    out_dir = Path(out_dir)
-    path = out_dir / run_id if run_id else (find_resumable(out_dir, config_fp) if resume else None)
-    resumed = path is not None and (path / "run.json").is_file()
-    path = path or out_dir / new_run_id()
-    path.mkdir(parents=True, exist_ok=True)
-    folder = RunFolder(path)
+    inputs = {f"{ds.name}/{n}": cell_inputs(ds, make_method(n, cfg)) for ds in datasets for n in names}
+    folder, resumed = open_run_folder(Path(out_dir), run_id, resume, config_dict, inputs)
+    path = folder.path
     record = folder.read_record() if resumed else {}
     record.update({
         "run_id": folder.run_id,
@@ -193,7 +67,9 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
         "config": config_dict,
         "config_fingerprint": config_fp,
         "seed": cfg.seed,
-        "datasets": {d.name: d.info() for d in datasets},
+        "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)]}
+                     for d in datasets},
+        "inputs": inputs,
         "methods": record.get("methods", {}),
         "versions": versions(),
         "git_commit": git_commit(),
@@ -207,25 +83,34 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
         say(f"run {folder.run_id}: {command or 'vprbench run'}")
         if resumed:
             say(f"resuming run {folder.run_id} ({len(folder.done_cells())} cells already done)")
-        t_start = time.perf_counter()
+        clock = time.perf_counter()
+
+        def write_record() -> None:  # total_seconds adds up every segment of a resumed run
+            nonlocal clock
+            now = time.perf_counter()
+            record["timings"]["total_seconds"] = record["timings"].get("total_seconds", 0.0) + now - clock
+            clock = now
+            folder.write_record(record)
+
         for ds in datasets:
             shown: set[str] = set()
             for line in describe_conditions(ds, cfg) + dataset_notes(ds, shown):
                 say(line)
             for name in names:
-                _run_method(name, ds, cfg, folder, record, summary)
-                folder.write_record(record)
+                try:
+                    _run_method(name, ds, cfg, folder, record, summary, inputs[f"{ds.name}/{name}"])
+                finally:
+                    write_record()
                 for line in dataset_notes(ds, shown):  # e.g. mixed image sizes, seen when frames load
                     say(line)
-        record["timings"]["total_seconds"] = record["timings"].get("total_seconds", 0.0) + time.perf_counter() - t_start
         record["status"] = "complete"
         record["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        folder.write_record(record)
+        write_record()
     return summary
 
 
 def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, record: dict[str, Any],
-                summary: RunSummary) -> None:
+                summary: RunSummary, inputs: dict[str, Any]) -> None:
     key = f"{ds.name}/{name}"
     pairs = ds.condition_pairs(cfg.ordered_pairs)
     done = folder.done_cells()
@@ -244,6 +129,9 @@ def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, recor
         fit = ensure_fitted(method, ds)
         if fit.checkpoint is not None:
             say(f"[{ds.name}] {name}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
+        if fit.provenance:
+            record["methods"][key]["checkpoint"] = {"path": str(fit.checkpoint) if fit.checkpoint else None,
+                                                    "from_cache": fit.from_cache, **fit.provenance}
         folder.write_training_log(ds.name, name, method.training_log)
         tag = fingerprint([fit.checkpoint.stat().st_mtime_ns, fit.checkpoint.stat().st_size], 8) if fit.checkpoint else ""
         described = describe_dataset(method, ds, checkpoint_tag=tag)
@@ -273,7 +161,8 @@ def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, recor
                 raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
                                   f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
             rows, curves = evaluate_cell(D, ds.ground_truth(ref, query), cfg.matcher, cfg.single_confidence)
-            cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)]}
+            cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
+                    "inputs_fingerprint": inputs_fingerprint(inputs)}
             folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query)
             for m, vals in rows.items():
                 if vals["status"] != "ok":
@@ -289,8 +178,8 @@ def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, recor
         _record_problem(folder, record, base, key, "skipped", str(exc))
         summary.skipped.append(f"{key}: {exc}")
         say(f"[{ds.name}] {name}: skipped — {exc}")
-    except (KeyboardInterrupt, SystemExit):
-        raise
+    except (KeyboardInterrupt, SystemExit, OutputError):
+        raise  # an output that cannot be written stops the run (finished cells are kept)
     except Exception as exc:  # noqa: BLE001 - one method's failure must not lose the others' work
         reason = str(exc) if isinstance(exc, VprbenchError) else f"{type(exc).__name__}: {exc}"
         _record_problem(folder, record, base, key, "failed", reason)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..errors import VprbenchError
+from ..errors import RunFolderError
 from ..pairs import pair_labels
 from ..results import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, safe_name
 
@@ -27,10 +27,6 @@ NUMERIC_COLUMNS = {"auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision",
                    "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size"}
 REQUIRED_FILES = ("run.json", "metrics.csv", "methods.csv")
 STATUSES = ("ok", "skipped", "failed")
-
-
-class RunFolderError(VprbenchError):
-    """A run folder is missing, incomplete or does not follow ``docs/results-format.md``."""
 
 
 @dataclass
@@ -107,8 +103,9 @@ def _read_csv(path: Path, columns: tuple[str, ...], later: dict[str, object]) ->
     except pd.errors.EmptyDataError:
         raise RunFolderError(f"{path} is empty: the run did not finish writing it; "
                              "re-run `vprbench run` with the same --run-id to resume") from None
-    except (OSError, pd.errors.ParserError) as exc:
-        raise RunFolderError(f"cannot read {path}: {exc}") from None
+    except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                             "it is not a CSV written by `vprbench run` — rerun the run into a new folder") from None
     missing = [c for c in required if c not in frame.columns]
     if missing:
         raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} "
@@ -118,7 +115,14 @@ def _read_csv(path: Path, columns: tuple[str, ...], later: dict[str, object]) ->
             frame[col] = default
     for col in frame.columns:
         if col in NUMERIC_COLUMNS:
-            frame[col] = pd.to_numeric(frame[col].replace("", None), errors="coerce")
+            text = frame[col].fillna("").astype(str).str.strip()
+            numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
+            bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
+            if bad.any():
+                row = int(bad.idxmax())
+                raise RunFolderError(f"{path}: column {col} holds {text[row]!r} in row {row + 2}, not a number; "
+                                     "the file was edited or damaged — rerun the run into a new folder")
+            frame[col] = numbers
         elif col == "learned":
             frame[col] = frame[col].map({"True": True, "False": False, "true": True, "false": False})
     return frame
@@ -168,7 +172,36 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     metrics["reason"] = metrics["reason"].fillna("").astype(str)
     methods["warnings"] = methods["warnings"].fillna("").astype(str)
     methods["reason"] = methods["reason"].astype(object).where(methods["reason"].notna(), None)
+    _check_rows(path, record, metrics, methods)
     return Run(str(record.get("run_id") or path.name), path, record, metrics, methods)
+
+
+MATCHERS_PER_CELL = 2  # seqslam and single rows
+
+
+def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.DataFrame) -> None:
+    """Every finished (dataset, method) has one row per pair and matcher, each with its values.
+
+    A ``metrics.csv`` cut short (a copy interrupted, a disk that filled outside vprbench) would
+    otherwise give a mean over the pairs that happen to remain.
+    """
+    incomplete = metrics[(metrics["status"] == "ok") & metrics["auc"].isna()]
+    if not incomplete.empty:
+        raise RunFolderError(f"{path / 'metrics.csv'}: row {int(incomplete.index[0]) + 2} has status ok but no AUC "
+                             "(the file is cut short or edited); rerun the run into a new folder")
+    if record.get("status") != "complete":
+        return
+    datasets = record.get("datasets") or {}
+    for r in methods[methods["status"] == "ok"].itertuples():
+        pairs = (datasets.get(r.dataset) or {}).get("pairs")
+        if pairs is None:  # runs written before pairs were recorded
+            continue
+        have = int(((metrics["dataset"] == r.dataset) & (metrics["method"] == r.method)).sum())
+        want = len(pairs) * MATCHERS_PER_CELL
+        if have != want:
+            raise RunFolderError(f"{path / 'metrics.csv'} has {have} rows for {r.dataset}/{r.method}, run.json "
+                                 f"expects {want} ({len(pairs)} pairs × {MATCHERS_PER_CELL} matchers): the file is "
+                                 "cut short or edited; rerun the run into a new folder")
 
 
 def _no_method_ok(path: Path) -> bool:
@@ -228,11 +261,36 @@ def resolve_run_paths(runs: list[str], results: str | Path) -> list[Path]:
     return paths
 
 
+#: Settings that change what a cell's number means: runs that differ in them are never averaged.
+SCORING_KEYS = ("matcher", "single_confidence", "ordered_pairs")
+
+
+def _scoring_differences(runs: list[Run]) -> list[str]:
+    """``key: run=value, …`` for every scoring setting on which runs sharing a dataset disagree."""
+    out = []
+    for key in SCORING_KEYS:
+        values = {r.run_id: json.dumps((r.record.get("config") or {}).get(key), sort_keys=True) for r in runs}
+        shared = [r for r in runs if set(r.record.get("datasets") or {}) & set().union(
+            *[set(o.record.get("datasets") or {}) for o in runs if o is not r])]
+        if len({values[r.run_id] for r in shared}) > 1:
+            out.append(f"{key}: " + ", ".join(f"{r.run_id}={values[r.run_id]}" for r in shared))
+    return out
+
+
 def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
-    """Concatenate runs into a :class:`RunSet` (see its docstring for the columns added)."""
+    """Concatenate runs into a :class:`RunSet` (see its docstring for the columns added).
+
+    Raises:
+        RunFolderError: runs that share a dataset were scored with different matcher or metric
+            settings (unless ``separate``: then each run is shown apart).
+    """
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):
         raise RunFolderError(f"runs share a run_id ({', '.join(ids)}); merge distinct runs")
+    differing = [] if separate else _scoring_differences(runs)
+    if differing:
+        raise RunFolderError("these runs were scored with different settings, so their numbers cannot be averaged "
+                             f"({'; '.join(differing)}); pass --separate-runs to show each run apart")
     metrics, methods = [], []
     for run in runs:
         for frame, out in ((run.metrics, metrics), (run.methods, methods)):

@@ -1,0 +1,146 @@
+"""Everything a run checks before it starts work (DESIGN.md invariant 5: wrong input fails before
+work starts, in one line that names the thing and the fix).
+
+:func:`prepare_run` loads plugins, resolves the device, builds every selected method and every
+method given parameters (so a bad value of an unselected method is still caught), loads the
+datasets, and refuses a matcher that cannot score any query of a test split or ground truth
+under which every method would look perfect. Nothing here decodes a frame or trains a model.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vprbench.datasets import Dataset, get_dataset
+
+from .config import RunConfig
+from .errors import ConfigError
+from .method import Method
+from .pairs import pair_labels
+from .registry import create_method, list_methods, load_plugin, method_class
+
+#: Presets that read a user-supplied root (``--data-root``).
+ROOTED_PRESETS = ("nordland", "gtav")
+
+
+def resolve_method_names(cfg: RunConfig) -> list[str]:
+    """Expand ``all`` and check every name (plugins must be loaded first)."""
+    names: list[str] = []
+    for name in cfg.methods:
+        for n in (list_methods() if name == "all" else [name]):
+            method_class(n)  # raises MethodError with the known names
+            if n not in names:
+                names.append(n)
+    unknown_cfg = sorted(set(cfg.method_config) - set(list_methods()))
+    if unknown_cfg:
+        raise ConfigError(f"parameters given for unknown method(s) {', '.join(unknown_cfg)}; known: {', '.join(list_methods())}")
+    return names
+
+
+def load_datasets(cfg: RunConfig) -> list[Dataset]:
+    out = []
+    for spec in cfg.datasets:
+        params = cfg.dataset_params(spec)
+        if spec in ROOTED_PRESETS and cfg.data_root and "root" not in params:
+            params["root"] = cfg.data_root
+        out.append(get_dataset(spec, **params))
+    names = [d.name for d in out]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"two datasets share a name ({', '.join(names)}); give one a name with --set dataset.<spec>.name=…")
+    known = {*cfg.datasets, *(Path(s).name for s in cfg.datasets), *names}
+    stray = sorted(k for k in cfg.dataset_config if k != "*" and k not in known)
+    if stray:  # a typo here would silently leave the dataset at its defaults
+        raise ConfigError(f"parameters given for dataset(s) {', '.join(stray)}, which this run does not use; "
+                          f"its datasets are {', '.join(cfg.datasets)} (a section names a dataset by name, "
+                          "folder name or spec)")
+    return out
+
+
+def make_method(name: str, cfg: RunConfig) -> Method:
+    return create_method(name, cfg.method_config.get(name), device=cfg.device, seed=cfg.seed)
+
+
+def largest_ds(n_queries: int) -> int:
+    """Largest ``ds`` for which SeqSLAM scores a query of ``n_queries`` (odd ``ds`` is made even)."""
+    return max((n_queries - 1) // 2 * 2, 0)
+
+
+def check_matcher_fits(cfg: RunConfig, datasets: list[Dataset]) -> None:
+    """SeqSLAM scores a query only with ``ds/2`` queries either side: refuse test splits too short."""
+    need = cfg.matcher.min_queries()
+    for ds in datasets:
+        for ref, query in ds.condition_pairs(cfg.ordered_pairs):
+            n = len(ds.indices(query, "test"))
+            if n < need:
+                raise ConfigError(
+                    f"dataset {ds.name!r}: the test split of {query!r} has {n} frames, but SeqSLAM with ds={cfg.matcher.ds} "
+                    f"needs at least {need} to score any query; lower --set matcher.ds=… (at most {largest_ds(n)}) "
+                    "or use more test frames"
+                )
+
+
+#: Ground truth under which a query's true matches cover more than this share of the references
+#: makes every method look good (a tolerance or radius as wide as the split).
+MAX_TRUE_SHARE = 0.5
+
+
+def check_ground_truth(cfg: RunConfig, datasets: list[Dataset]) -> None:
+    """Refuse ground truth that cannot separate methods: true matches covering most references."""
+    for ds in datasets:
+        for ref, query in ds.condition_pairs(cfg.ordered_pairs):
+            gt = ds.ground_truth(ref, query)
+            share = float(np.mean([len(m) for m in gt.matches])) / max(gt.n_ref, 1) if gt.n_query else 0.0
+            if share > MAX_TRUE_SHARE:
+                raise ConfigError(
+                    f"dataset {ds.name!r} ({ref} → {query}): each query has on average {share:.0%} of the "
+                    f"{gt.n_ref} references as true matches, so any method would score near-perfectly; lower "
+                    "the tolerance (--set dataset.tolerance=…) or radius, or use more test frames"
+                )
+
+
+def prepare_run(cfg: RunConfig) -> tuple[list[str], list[Dataset]]:
+    """Everything that can be checked before work starts: plugins, device, method names and
+    parameters (also of methods given parameters but not selected), datasets, matcher vs. splits.
+
+    Returns the method names and the loaded datasets; ``cfg.device`` is resolved (``auto``).
+    """
+    from .tensors import resolve_device  # torch: only once the configuration itself is valid
+
+    for plugin in cfg.plugins:
+        load_plugin(plugin)
+    cfg.device = str(resolve_device(cfg.device))
+    names = resolve_method_names(cfg)
+    for n in dict.fromkeys([*names, *cfg.method_config]):  # bad values surface now, not mid-run
+        make_method(n, cfg)
+    datasets = load_datasets(cfg)
+    check_matcher_fits(cfg, datasets)
+    check_ground_truth(cfg, datasets)
+    return names, datasets
+
+
+def describe_conditions(ds: Dataset, cfg: RunConfig) -> list[str]:
+    """Lines for the run log: which condition is the reference, in which order frames are taken."""
+    pairs = ds.condition_pairs(cfg.ordered_pairs)
+    labels = pair_labels(ds.conditions, pairs)
+    if cfg.ordered_pairs:
+        order = f"conditions {', '.join(ds.conditions)} (every ordered pair)"
+    elif len(ds.conditions) == 2:
+        order = f"reference {ds.conditions[0]}, query {ds.conditions[1]}"
+    else:
+        order = f"conditions {', '.join(ds.conditions)} (in each pair the earlier-named one is the reference)"
+    lines = [f"[{ds.name}] {order}; pairs: " + ", ".join(f"{labels[p]} = {p[0]} → {p[1]}" for p in pairs)]
+    for ref, query in pairs:
+        gt = ds.ground_truth(ref, query)
+        missing = gt.n_query - int(gt.has_match.sum())
+        if missing:
+            lines.append(f"[{ds.name}] {labels[(ref, query)]}: {missing} of {gt.n_query} queries have no true match "
+                         "(they stay in the PR curve as possible false positives)")
+    return lines
+
+
+def dataset_notes(ds: Dataset, shown: set[str]) -> list[str]:
+    """The dataset's notes (reference, frame order, ignored files, mixed sizes) not yet shown."""
+    new = [n for n in getattr(ds, "order_notes", []) if n not in shown]
+    shown.update(new)
+    return [f"[{ds.name}] {n}" for n in new]
