@@ -1,10 +1,26 @@
 """Dataset loaders and presets (imported as ``vprbench.datasets``).
 
 ``get_dataset(name_or_path, **params)`` returns a :class:`Dataset`; ``list_datasets()`` the names.
+The registry itself is core (:mod:`vprbench.dataset_registry`): it names the modules here as
+strings, so nothing in this package registers on import and nothing is imported until needed
+(``import vprbench.datasets.configs`` stays free of OpenCV).
 """
-from .base import Dataset, SplitSpec, pair_label, read_image, resize_frame
-from .ground_truth import GroundTruth
-from .registry import get_dataset, list_datasets, register_dataset
+from __future__ import annotations
 
-__all__ = ["Dataset", "GroundTruth", "SplitSpec", "get_dataset", "list_datasets", "pair_label",
-           "read_image", "register_dataset", "resize_frame"]
+from typing import Any
+
+from vprbench.dataset_registry import get_dataset, list_datasets, register_dataset
+from vprbench.ground_truth import GroundTruth
+
+_LAZY = {"Dataset": ".base", "SplitSpec": ".base", "read_image": ".base", "resize_frame": ".base"}
+
+__all__ = ["Dataset", "GroundTruth", "SplitSpec", "get_dataset", "list_datasets", "read_image", "register_dataset",
+           "resize_frame"]
+
+
+def __getattr__(name: str) -> Any:  # PEP 562: the OpenCV-backed base module loads on first use
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

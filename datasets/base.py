@@ -24,7 +24,7 @@ from vprbench.errors import DatasetError
 from vprbench.progress import progress
 from vprbench.method import TrainSet
 
-from .ground_truth import GroundTruth
+from vprbench.ground_truth import GroundTruth
 
 Split = Literal["train", "test"]
 
@@ -288,9 +288,3 @@ def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | N
         if note not in notes:
             notes.append(note)
     return out
-
-
-def pair_label(ref: str, query: str) -> str:
-    """The paper's short label of one pair, ignoring the other conditions (may collide: use
-    :func:`vprbench.pairs.pair_labels` with the dataset's conditions for labels that cannot)."""
-    return f"{ref[:3]}-{query[:3]}"

@@ -10,7 +10,6 @@ mixed image sizes) are collected in ``order_notes``.
 """
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 from typing import Any, Sequence
@@ -19,10 +18,12 @@ import numpy as np
 import pandas as pd
 from natsort import natsort_keygen, ns
 
-from vprbench.errors import DatasetError
+from vprbench.errors import ConfigError, DatasetError
+from vprbench.params import build
 from vprbench.storage import sha256_bytes
 
 from .base import Dataset, SplitSpec, content_digests, load_image_files
+from .configs import FolderConfig
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 
@@ -88,42 +89,6 @@ def list_images(folder: Path, notes: list[str] | None = None) -> list[Path]:
     return images
 
 
-def as_int(value: Any, name: str) -> int | None:
-    """A whole number from a parameter value (``3``, ``"3"``, ``3.0``); ``None``/``""``/``"none"`` → ``None``."""
-    if value is None or value == "" or (isinstance(value, str) and value.lower() == "none"):
-        return None
-    if isinstance(value, bool):
-        raise DatasetError(f"dataset parameter {name}={value!r} must be a whole number")
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, str) and value.strip().lstrip("+-").isdigit():
-        return int(value)
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = float("nan")
-    if not math.isfinite(number) or not number.is_integer():
-        raise DatasetError(f"dataset parameter {name}={value!r} must be a whole number")
-    return int(number)
-
-
-def as_float(value: Any, name: str) -> float | None:
-    if value is None or (isinstance(value, str) and value.lower() == "none"):
-        return None
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise DatasetError(f"dataset parameter {name}={value!r} must be a number") from None
-
-
-def as_list(value: Any) -> list[str] | None:
-    if value is None:
-        return None
-    if isinstance(value, str):
-        return [v.strip() for v in value.split(",") if v.strip()]
-    return [str(v) for v in value]
-
-
 REFERENCE_PREFIXES = ("ref", "reference", "database", "db")
 QUERY_PREFIXES = ("query", "queries")
 
@@ -158,15 +123,16 @@ class FolderDataset(Dataset):
         name: dataset name in results (default: the folder name).
     """
 
-    def __init__(self, root: str | Path, *, conditions: Sequence[str] | str | None = None, reference: str | None = None,
-                 tolerance: Any = 1, radius: Any = 10.0, train_frames: Any = None, test_frames: Any = None,
-                 name: str | None = None, **unknown: Any) -> None:
+    def __init__(self, root: str | Path, *, conditions: Sequence[str] | None = None, reference: str | None = None,
+                 tolerance: int = 1, radius: float | None = 10.0, train_frames: int | None = None,
+                 test_frames: int | None = None, name: str | None = None) -> None:
         super().__init__()
-        if unknown:
-            raise DatasetError(
-                f"folder dataset {root}: unknown parameter(s) {', '.join(sorted(unknown))}; known: conditions, "
-                "reference, tolerance, radius, train_frames, test_frames, name"
-            )
+        if isinstance(conditions, str):  # Python callers may pass "a,b,c" like --set does
+            conditions = [c.strip() for c in conditions.split(",") if c.strip()]
+        checked = typed_folder_config(root, conditions=conditions, reference=reference, tolerance=tolerance,
+                                      radius=radius, train_frames=train_frames, test_frames=test_frames, name=name)
+        conditions, reference, tolerance, radius = checked.conditions, checked.reference, checked.tolerance, checked.radius
+        train_frames, test_frames, name = checked.train_frames, checked.test_frames, checked.name
         self.root = Path(root).expanduser()
         if not self.root.is_dir():
             raise DatasetError(f"dataset folder {self.root} does not exist; check the path (one sub-folder of images per condition)")
@@ -174,20 +140,20 @@ class FolderDataset(Dataset):
         available = sorted((p.name for p in self.root.iterdir()
                             if p.is_dir() and not p.name.startswith(".") and list_images(p)),
                            key=lambda n: natural_key(Path(n)))
-        self.conditions = self._order_conditions(available, as_list(conditions), reference)
+        self.conditions = self._order_conditions(available, list(conditions) if conditions else None, reference)
         self.files = {c: list_images(self.root / c, self.order_notes) for c in self.conditions}
-        self.tolerance = as_int(tolerance, "tolerance") or 0
+        self.tolerance = int(tolerance)
         if self.tolerance < 0:
             raise DatasetError(
                 f"dataset {self.name!r}: tolerance={self.tolerance} is negative; use 0 (only the same frame) or more "
                 "frames either side, e.g. --set dataset.tolerance=1"
             )
-        self.radius = as_float(radius, "radius")
+        self.radius = None if radius is None else float(radius)
         if self.radius is not None and not self.radius > 0:
             raise DatasetError(
                 f"dataset {self.name!r}: radius={self.radius} must be a positive distance in metres, e.g. --set dataset.radius=10"
             )
-        self.split = SplitSpec(as_int(train_frames, "train_frames"), as_int(test_frames, "test_frames"))
+        self.split = SplitSpec(train_frames, test_frames)
         self._positions = self._read_positions()
         self.description = f"folder traversals at {self.root}"
         if self._positions is None:
@@ -334,3 +300,21 @@ class FolderDataset(Dataset):
                 raise DatasetError(f"{path} has {len(table)} rows for {len(self.files[c])} images; one row per image in file order")
             out[c] = coords
         return out
+
+
+def typed_folder_config(root: Any, **values: Any) -> FolderConfig:
+    """The values as a checked :class:`FolderConfig` (types and ranges, as ``--set`` gets them)."""
+    try:
+        return build(FolderConfig, values, "dataset", label=f"dataset {Path(str(root)).name}")
+    except ConfigError as exc:
+        raise DatasetError(str(exc)) from None
+
+
+def looks_like_folder(path: Path) -> bool:
+    """Any folder can be read as one sub-folder of images per condition (the fallback layout)."""
+    return Path(path).is_dir()
+
+
+def open_folder(spec: str, config) -> FolderDataset:
+    """The :class:`FolderDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.FolderConfig`."""
+    return FolderDataset(spec, **vars(config))

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from dataclasses import replace
 from typing import Any
 
 from vprbench.errors import DatasetError
 
-from .folder import FolderDataset, as_int, list_images
-from .registry import register_dataset
+from .folder import FolderDataset, list_images
 
 NORDLAND_HELP = (
     "Nordland (NRK 'Nordlandsbanen' recordings, CC BY 3.0; cite Sünderhauf et al. 2013): extract the four "
@@ -40,9 +40,9 @@ def _resolve_root(name: str, env: str, root: Any) -> Path | None:
     return None
 
 
-def _preset(name: str, env: str, conditions: list[str], train: int, test: int, help_text: str,
-            root: Any, params: dict[str, Any]) -> FolderDataset:
-    path = _resolve_root(name, env, root)
+def _preset(name: str, env: str, conditions: list[str], help_text: str, config: Any) -> FolderDataset:
+    """Open a protocol preset; ``config`` is a :class:`~vprbench.datasets.configs.NordlandConfig`-like."""
+    path = _resolve_root(name, env, config.root)
     layout = ", ".join(f"{c}/" for c in conditions)
     if path is None or not path.is_dir():
         where = f"{path} does not exist" if path is not None else "no data root given"
@@ -55,16 +55,15 @@ def _preset(name: str, env: str, conditions: list[str], train: int, test: int, h
         raise DatasetError(
             f"dataset {name!r} at {path}: missing image folder(s) {', '.join(missing)}; expected {layout}. Data: {help_text}"
         )
-    test_n = as_int(params.pop("test_frames", test), "test_frames")
-    train_n = as_int(params.pop("train_frames", train), "train_frames")
+    train_n, test_n = config.train_frames, config.test_frames
     if test_n is None or train_n is None:
         raise DatasetError(
             f"dataset {name!r}: the protocol preset needs whole numbers for train_frames and test_frames (got "
             f"{train_n}, {test_n}); give both, or load the folder {path} by path for other splits"
         )
-    params.setdefault("tolerance", 10)
-    ds = FolderDataset(path, conditions=params.pop("conditions", conditions), name=params.pop("name", name),
-                       train_frames=train_n, test_frames=test_n, **params)
+    folder = {k: v for k, v in vars(replace(config, conditions=config.conditions or conditions,
+                                            name=config.name or name)).items() if k != "root"}
+    ds = FolderDataset(path, **folder)
     n = min(ds.n_frames(c) for c in ds.conditions)
     if n < train_n + test_n:
         raise DatasetError(f"dataset {name!r} at {path}: {n} frames per condition, the protocol needs {train_n + test_n}")
@@ -75,14 +74,11 @@ def _preset(name: str, env: str, conditions: list[str], train: int, test: int, h
     return ds
 
 
-@register_dataset("nordland", doc="Nordland four seasons, MDFL protocol (user-supplied; --data-root)")
-def nordland(root: Any = None, **params: Any) -> FolderDataset:
+def nordland(spec: str, config: Any) -> FolderDataset:
     """Nordland four seasons, MDFL protocol (user-supplied data; ``--data-root``)."""
-    return _preset("nordland", "VPRBENCH_NORDLAND", ["spring", "summer", "fall", "winter"], 16885, 1000,
-                   NORDLAND_HELP, root, params)
+    return _preset("nordland", "VPRBENCH_NORDLAND", ["spring", "summer", "fall", "winter"], NORDLAND_HELP, config)
 
 
-@register_dataset("gtav", doc="GTAV sunny/rainy/foggy, MDFL protocol (user-supplied; --data-root)")
-def gtav(root: Any = None, **params: Any) -> FolderDataset:
+def gtav(spec: str, config: Any) -> FolderDataset:
     """GTAV sunny/rainy/foggy, MDFL protocol (user-supplied data; ``--data-root``)."""
-    return _preset("gtav", "VPRBENCH_GTAV", ["sunny", "rainy", "foggy"], 9000, 1000, GTAV_HELP, root, params)
+    return _preset("gtav", "VPRBENCH_GTAV", ["sunny", "rainy", "foggy"], GTAV_HELP, config)

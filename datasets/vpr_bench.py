@@ -18,7 +18,7 @@ from vprbench.errors import DatasetError
 
 from .base import Dataset, SplitSpec, content_digests, load_image_files
 from .folder import list_images
-from .ground_truth import GroundTruth
+from vprbench.ground_truth import GroundTruth
 
 GT_FILE = "ground_truth_new.npy"
 
@@ -30,10 +30,8 @@ def looks_like_vpr_bench(root: Path) -> bool:
 class VprBenchDataset(Dataset):
     """A VPR-Bench dataset folder; conditions are ``ref`` (reference) and ``query``."""
 
-    def __init__(self, root: str | Path, *, name: str | None = None, **unknown: Any) -> None:
+    def __init__(self, root: str | Path, *, name: str | None = None) -> None:
         super().__init__()
-        if unknown:
-            raise DatasetError(f"VPR-Bench dataset {root}: unknown parameter(s) {', '.join(sorted(unknown))}; known: name")
         self.root = Path(root).expanduser()
         if not looks_like_vpr_bench(self.root):
             raise DatasetError(f"{self.root} is not a VPR-Bench dataset: it needs query/, ref/ and {GT_FILE}")
@@ -128,3 +126,8 @@ def _whole(value: Any) -> int | None:
     if not math.isfinite(number) or not number.is_integer():
         return None
     return int(number)
+
+
+def open_vpr_bench(spec: str, config) -> VprBenchDataset:
+    """The :class:`VprBenchDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.VprBenchConfig`."""
+    return VprBenchDataset(spec, **vars(config))

@@ -245,11 +245,11 @@ def test_fingerprint_follows_profile_values(monkeypatch):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ({"profile": "huge"}, "unknown profile"),
+    ({"profile": "huge"}, "is not 'quick' or 'paper'"),
     ({"prior": "cauchy"}, "prior"),
     ({"epochs": "many"}, "epochs"),
     ({"betas": "0.5"}, "betas"),
-    ({"latent_dim": 0}, "positive"),
+    ({"latent_dim": 0}, "must be >= 1"),
     ({"colour": 1}, "unknown parameter"),
 ])
 def test_bad_config_raises_config_error(bad, match):

@@ -45,7 +45,7 @@ def test_toml_errors(tmp_path, text, match):
 def test_set_errors():
     with pytest.raises(ConfigError, match="expected KEY=VALUE"):
         parse_set(["mdfl.epochs"])
-    with pytest.raises(ConfigError, match="cannot read 'x' as int"):
+    with pytest.raises(ConfigError, match="matcher.ds='x' is not an integer"):
         build_config(None, ["matcher.ds=x"])
     with pytest.raises(ConfigError, match="does not exist"):
         build_config("/no/such/run.toml")

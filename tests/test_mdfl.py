@@ -236,9 +236,9 @@ def test_interrupted_training_resumes_to_the_same_model(tmp_path, monkeypatch):
 
 def test_training_on_builtin_data_lowers_loss_and_learns_conditions():
     """A short run on a slice of ``synthetic-seasons``: joint loss falls, condition accuracy > chance."""
-    from vprbench.datasets.registry import get_dataset
+    from vprbench.datasets import get_dataset
 
-    ds = get_dataset("synthetic-seasons", n_train=24, n_test=12, width=128, height=80)
+    ds = get_dataset("synthetic-seasons", train_frames=24, test_frames=12, width=128, height=80)
     ds.use_disk_cache = False
     train = ds.train_set((64, 64), "rgb")
     m = MDFL({**TINY, "epochs": 6}, seed=0)

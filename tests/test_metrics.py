@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from vprbench.datasets.ground_truth import GroundTruth
+from vprbench.ground_truth import GroundTruth
 from vprbench.metrics import auc, extended_precision, pr_curve, recall_at_1, recall_at_100_precision, recall_at_k
 
 

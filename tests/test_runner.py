@@ -166,7 +166,7 @@ def test_cli_run_with_toml_and_list(route, tmp_path, capsys):
     assert main(["run", "--config", str(toml), "--out", str(tmp_path / "out")]) == 0
     (folder,) = (tmp_path / "out").iterdir()
     rec = json.loads((folder / "run.json").read_text())
-    assert rec["config"]["matcher"]["ds"] == 6 and rec["config"]["dataset_config"]["*"]["tolerance"] == 2
+    assert rec["config"]["matcher"]["ds"] == 6 and rec["config"]["dataset_config"][str(route)]["tolerance"] == 2
     assert (pd.read_csv(folder / "metrics.csv").query("matcher == 'seqslam'").n_unscored == 6).all()
     assert main(["list"]) == 0
     out = capsys.readouterr().out

@@ -13,7 +13,7 @@ from vprbench.datasets.synthetic.render import render_frame
 from vprbench.errors import DatasetError
 from vprbench.methods.seqslam_sad import patch_normalize
 
-SMALL = dict(n_train=40, n_test=40, gap=10, width=160, height=96)
+SMALL = dict(train_frames=40, test_frames=40, gap=10, width=160, height=96)
 
 
 @pytest.fixture(scope="module")
@@ -39,19 +39,19 @@ def test_registered_with_conditions_in_order(seasons, weather):
 
 
 def test_string_params_from_cli_are_coerced():
-    ds = get_dataset("synthetic-seasons", n_train="30", n_test="20", gap="5", spacing_m="2.5", width="128",
+    ds = get_dataset("synthetic-seasons", train_frames="30", test_frames="20", gap="5", spacing_m="2.5", width="128",
                      height="64")
     assert ds.n_frames("spring") == 55
     assert len(ds.indices("winter", "test")) == 20 and len(ds.indices("winter", "train")) == 30
     assert ds.spacing_m == 2.5 and ds.render_size == (128, 64)
-    alias = get_dataset("synthetic-weather", train_frames="30", test_frames=20, name="weather-b")
-    assert alias.name == "weather-b" and len(alias.indices("fog", "test")) == 20
+    named = get_dataset("synthetic-weather", train_frames="30", test_frames=20, name="weather-b")
+    assert named.name == "weather-b" and len(named.indices("fog", "test")) == 20
 
 
 @pytest.mark.parametrize("params, fragment", [
-    ({"n_tset": 5}, "no parameter 'n_tset'"),
-    ({"n_test": "many"}, "n_test='many' is not an integer"),
-    ({"n_test": 0}, "n_test=0"),
+    ({"n_tset": 5}, "unknown parameter.s. n_tset; known parameters: train_frames, test_frames"),
+    ({"test_frames": "many"}, "test_frames='many' is not an integer"),
+    ({"test_frames": 0}, "test_frames=0 must be >= 1"),
     ({"spacing_m": -1}, "spacing_m"),
 ])
 def test_bad_params_name_the_parameter(params, fragment):
@@ -90,8 +90,8 @@ def test_frame_pixels_do_not_depend_on_render_order():
     np.testing.assert_array_equal(later, b.native_frame("rain", 30))
 
 
-@pytest.mark.parametrize("change", [{"seed": 3}, {"n_test": 41}, {"width": 128}, {"spacing_m": 3.0},
-                                    {"viewpoint_scale": 2.0}, {"radius_frames": 2.0}])
+@pytest.mark.parametrize("change", [{"seed": 3}, {"test_frames": 41}, {"width": 128}, {"spacing_m": 3.0},
+                                    {"viewpoint_scale": 2.0}, {"tolerance": 2.0}])
 def test_fingerprint_changes_with_params(seasons, change):
     assert get_dataset("synthetic-seasons", **{**SMALL, **change}).fingerprint() != seasons.fingerprint()
 

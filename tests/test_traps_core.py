@@ -17,7 +17,7 @@ import vprbench.runner as runner_mod
 from vprbench import Method, registry, register_method
 from vprbench.cli import main
 from vprbench.config import build_config
-from vprbench.datasets.ground_truth import GroundTruth
+from vprbench.ground_truth import GroundTruth
 from vprbench.errors import ConfigError, MethodError
 from vprbench.matching import SeqSLAMConfig, seqslam
 from vprbench.metrics import auc, pr_curve
@@ -97,14 +97,16 @@ def test_test_split_too_short_for_the_sequence_fails_before_work(tmp_path):
 
 def test_a_cell_without_true_matches_is_na_not_zero(tmp_path, temp_methods):
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
-    real_gt = runner_mod.Dataset.ground_truth
+    from vprbench.datasets.base import Dataset
+
+    real_gt = Dataset.ground_truth
 
     def no_match(self, ref, query):
         gt = real_gt(self, ref, query)
         return GroundTruth([np.zeros(0, np.int64)] * gt.n_query, gt.n_ref)
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(runner_mod.Dataset, "ground_truth", no_match)
+    mp.setattr(Dataset, "ground_truth", no_match)
     try:
         summary = runner_mod.run(run_cfg(route, ["seqslam-sad"]), tmp_path / "out")
     finally:
@@ -357,7 +359,7 @@ def test_device_choices(device, ok, tmp_path):
     ("matcher.ds=0", "ds=0 must be >= 1"), ("matcher.ds=-4", "must be >= 1"),
     ("matcher.v_min=1.5", "v_max=1.2 is below matcher.v_min=1.5"), ("matcher.v_step=0", "v_step=0.0 must be > 0"),
     ("matcher.block_size=0", "block_size=0 must be >= 1"),
-    ("matcher.contrast_window=0", "contrast_window=0 must be >= 1"), ("matcher.r_window=-1", "r_window=-1 must be >= 0"), ("matcher.speeds=fast", "must be 'integer' (OpenSeqSLAM) or 'stepped'"),
+    ("matcher.contrast_window=0", "contrast_window=0 must be >= 1"), ("matcher.r_window=-1", "r_window=-1 must be >= 0"), ("matcher.speeds=fast", "matcher.speeds='fast' is not 'integer' or 'stepped'"),
 ])
 def test_matcher_values_are_checked_when_the_config_is_built(override, match):
     extra = ["matcher.speeds=stepped"] if "v_step" in override else []
@@ -383,9 +385,9 @@ def test_bad_matcher_fails_before_any_method_describes(tmp_path, temp_methods):
 # --------------------------------------------------------------------- 16. tracebacks on config
 @pytest.mark.parametrize("text,match", [
     ("methods = 5\n", "methods must be a name or a list"), ('matcher = "fast"\n', "matcher must be a table"),
-    ('seed = "abc"\n', "seed must be an integer"), ("datasets = [1, 2]\n", "datasets must be a name or a list"),
-    ("seed = true\n", "seed must be an integer"), ("[method]\nmdfl = 3\n", "method.mdfl must be a table"),
-    ('device = "gpu"\n', "unknown device"), ('single_confidence = "max"\n', "single_confidence"),
+    ('seed = "abc"\n', "seed='abc' is not an integer"), ("datasets = [1, 2]\n", "datasets must be a name or a list"),
+    ("seed = true\n", "seed=True is not an integer"), ("[method]\nmdfl = 3\n", "method.mdfl must be a table"),
+    ('device = "gpu"\n', "unknown device"), ('single_confidence = "max"\n', "single_confidence='max' is not 'ratio' or 'distance'"),
     ("methods = []\n", "methods is empty"),
 ])
 def test_bad_toml_is_one_line(tmp_path, text, match, capsys):
@@ -400,7 +402,7 @@ def test_bad_toml_is_one_line(tmp_path, text, match, capsys):
 
 def test_set_seed_abc_is_one_line(capsys, tmp_path):
     assert main(["run", "--set", "seed=abc", "--out", str(tmp_path / "o")]) == 2
-    assert "seed must be an integer" in capsys.readouterr().err
+    assert "seed='abc' is not an integer" in capsys.readouterr().err
 
 
 def test_parameters_of_unselected_methods_are_checked(tmp_path):
@@ -472,7 +474,7 @@ def test_report_keeps_a_condition_called_NA(tmp_path):
     assert report_main(report_args(summary.path, tmp_path, "--no-figures")) == 0
 
 
-@pytest.mark.parametrize("override,match", [("seed=-1", "between 0 and 2**32 - 1"), ("seed=4294967296", "2**32")])
+@pytest.mark.parametrize("override,match", [("seed=-1", "seed=-1 must be >= 0"), ("seed=4294967296", "must be < 4294967296")])
 def test_seed_out_of_range_is_one_line(override, match):
     with pytest.raises(ConfigError, match=re.escape(match)):
         build_config(None, [override])

@@ -116,7 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from vprbench.datasets import list_datasets
+    from .dataset_registry import list_datasets
 
     from .registry import list_methods, load_plugin, method_class, method_source, plugin_errors
 

@@ -30,13 +30,16 @@ from __future__ import annotations
 import dataclasses
 import re
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from .errors import ConfigError
 from .matching import SeqSLAMConfig
 from .method import make_config
+from .params import check_value as params_check_value
+from .params import param
 
 DEFAULT_DATASET = "synthetic-seasons"
 
@@ -47,10 +50,10 @@ class RunConfig:
 
     methods: list[str] = field(default_factory=lambda: ["all"])
     datasets: list[str] = field(default_factory=lambda: [DEFAULT_DATASET])
-    seed: int = 0
+    seed: int = param(0, ge=0, lt=2**32, doc="seed for learned methods and sampling (NumPy's and torch's range)")
     device: str = "cpu"
     ordered_pairs: bool = False
-    single_confidence: str = "ratio"
+    single_confidence: Literal["ratio", "distance"] = "ratio"
     data_root: str | None = None
     plugins: list[str] = field(default_factory=list)
     matcher: SeqSLAMConfig = field(default_factory=SeqSLAMConfig)
@@ -69,45 +72,22 @@ class RunConfig:
         return dataclasses.asdict(self)
 
 
-SCALARS = {"seed": int, "device": str, "ordered_pairs": bool, "single_confidence": str, "data_root": str}
+SCALARS = ("seed", "device", "ordered_pairs", "single_confidence", "data_root")
 LISTS = ("methods", "datasets", "plugins")
-CHOICES = {"single_confidence": ("ratio", "distance")}
 DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 
 
-def _bool(value: Any, what: str = "value") -> bool:
-    if isinstance(value, bool):
-        return value
-    if str(value).lower() in ("1", "true", "yes", "on"):
-        return True
-    if str(value).lower() in ("0", "false", "no", "off"):
-        return False
-    raise ConfigError(f"{what}: expected true/false, got {value!r}")
-
-
 def _scalar(key: str, value: Any, source: str) -> Any:
-    """Type-check one top-level scalar (TOML value or ``--set`` string)."""
-    kind = SCALARS[key]
-    what = f"{source}: {key}"
-    if kind is bool:
-        return _bool(value, what)
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, (int, str)):
-            raise ConfigError(f"{what} must be an integer, got {value!r}; e.g. {key} = 0")
-        try:
-            number = int(value)
-        except ValueError:
-            raise ConfigError(f"{what} must be an integer, got {value!r}; e.g. --set {key}=0") from None
-        if key == "seed" and not 0 <= number < 2**32:
-            raise ConfigError(f"{what} must be between 0 and 2**32 - 1 (NumPy's and torch's seed range), got {number}")
-        return number
-    if not isinstance(value, str):
-        raise ConfigError(f"{what} must be a string, got {value!r}")
-    if key in CHOICES and value not in CHOICES[key]:
-        raise ConfigError(f"{what} must be one of {', '.join(CHOICES[key])}, got {value!r}")
-    if key == "device" and not DEVICE_PATTERN.match(value):
-        raise ConfigError(f"{what}: unknown device {value!r}; use cpu, cuda, cuda:N or auto")
-    return value
+    """Type- and range-check one top-level scalar (TOML value or ``--set`` string), from the
+    :class:`RunConfig` annotations like every other parameter (:mod:`vprbench.params`)."""
+    f = next(f for f in dataclasses.fields(RunConfig) if f.name == key)
+    try:
+        typed = params_check_value(key, value, typing.get_type_hints(RunConfig)[key], f)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    if key == "device" and not DEVICE_PATTERN.match(typed):
+        raise ConfigError(f"{source}: unknown device {typed!r}; use cpu, cuda, cuda:N or auto")
+    return typed
 
 
 def _name_list(key: str, value: Any, source: str) -> list[str]:

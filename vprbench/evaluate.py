@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from vprbench.datasets.ground_truth import GroundTruth
+from .ground_truth import GroundTruth
 
 from .matching import SeqSLAMConfig, seqslam, single_image, top_k
 from .metrics import PRCurve, auc, extended_precision, pr_curve, recall_at_1, recall_at_100_precision, recall_at_k

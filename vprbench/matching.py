@@ -18,14 +18,18 @@ SeqSLAM follows OpenSeqSLAM (Milford & Wyeth, ICRA 2012; Sünderhauf et al. 2013
    Confidence is ``1 - ratio`` ∈ [0, 1].
 
 Vectorised over references and a block of queries at a time: extra memory is one enhanced copy
-of ``D`` plus a few ``n_ref × block`` buffers.
+of ``D`` plus a few ``n_ref × block`` buffers. :mod:`vprbench.seqslam_tiled` gives the same results
+without holding ``D`` or its enhanced copy (query chunks streamed from the descriptors).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
+
+from .params import param
 
 
 @dataclass
@@ -49,50 +53,24 @@ class SeqSLAMConfig:
         ConfigError: a value is out of range (names the parameter and the fix).
     """
 
-    contrast_window: int = 10
-    ds: int = 10
-    v_min: float = 0.8
-    v_max: float = 1.2
-    v_step: float = 0.1
-    speeds: str = "integer"
-    r_window: int = 10
-    block_size: int = 256
+    contrast_window: int = param(10, ge=1, doc="R: reference rows in the contrast-enhancement window")
+    ds: int = param(10, ge=1, doc="sequence length in queries (odd values are made even)")
+    v_min: float = param(0.8, gt=0, doc="slowest trajectory speed (references per query)")
+    v_max: float = param(1.2, gt=0, doc="fastest trajectory speed")
+    v_step: float = param(0.1, gt=0, doc="speed step, for speeds = stepped")
+    speeds: Literal["integer", "stepped"] = "integer"
+    r_window: int = param(10, ge=0, doc="starts within ±r_window/2 of the best are not second best")
+    block_size: int = param(256, ge=1, doc="queries processed at once (memory bound)")
     enhance: bool = True
 
     def __post_init__(self) -> None:
         from .errors import ConfigError
+        from .params import check
 
-        def bad(name: str, rule: str) -> ConfigError:
-            return ConfigError(f"matcher.{name}={getattr(self, name)!r} {rule}; e.g. --set matcher.{name}="
-                               f"{getattr(SeqSLAMConfig, name)!r} (the OpenSeqSLAM default)")
-
-        for name, kind in (("contrast_window", int), ("ds", int), ("r_window", int), ("block_size", int),
-                           ("v_min", float), ("v_max", float), ("v_step", float), ("enhance", bool),
-                           ("speeds", str)):
-            value = getattr(self, name)
-            ok = isinstance(value, kind) and not (kind is not bool and isinstance(value, bool))
-            if kind is float and isinstance(value, int) and not isinstance(value, bool):
-                setattr(self, name, float(value))
-                ok = True
-            if not ok or (kind is float and not math.isfinite(value)):
-                raise bad(name, f"must be {'a finite number' if kind is float else kind.__name__}")
-        if self.ds < 1:
-            raise bad("ds", "must be >= 1 (queries in a sequence)")
-        if self.contrast_window < 1:
-            raise bad("contrast_window", "must be >= 1")
-        if self.r_window < 0:
-            raise bad("r_window", "must be >= 0")
-        if self.block_size < 1:
-            raise bad("block_size", "must be >= 1")
-        if self.v_min <= 0:
-            raise bad("v_min", "must be > 0")
+        check(self, "matcher")
         if self.v_max < self.v_min:
             raise ConfigError(f"matcher.v_max={self.v_max} is below matcher.v_min={self.v_min}; "
                               "give v_min <= v_max, e.g. --set matcher.v_min=0.8 --set matcher.v_max=1.2")
-        if self.speeds not in ("integer", "stepped"):
-            raise bad("speeds", "must be 'integer' (OpenSeqSLAM) or 'stepped'")
-        if self.speeds == "stepped" and self.v_step <= 0:
-            raise bad("v_step", "must be > 0")
         if len(self.moves()) == 0:
             raise ConfigError(f"matcher: no integer trajectory length between v_min·ds={self.v_min * self.even_ds:g} "
                               f"and v_max·ds={self.v_max * self.even_ds:g}; widen v_min..v_max or raise ds")
@@ -134,21 +112,25 @@ class MatchResult:
         return self.best_ref >= 0
 
 
-def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 64, pad_rows: int = 0) -> np.ndarray:
-    """Local contrast enhancement along the reference axis (OpenSeqSLAM), then shift to min 0.
+def local_contrast(D: np.ndarray, window: int = 10, *, block: int = 64, out: np.ndarray | None = None) -> np.ndarray:
+    """Local contrast enhancement along the reference axis (OpenSeqSLAM), without the shift to min 0.
+
+    Every column is computed from that column alone, so any range of columns gives the same float32
+    values as the whole matrix (what :mod:`vprbench.seqslam_tiled` relies on).
 
     Args:
         D: ``(n_ref, n_query)`` difference matrix.
         window: ``R``; row ``i`` is normalised by the mean/std of rows ``i - R/2 … i + R/2``.
-        pad_rows: extra rows of ``+inf`` appended below (used by :func:`sequence_search`).
+        block: columns converted to float64 at a time.
+        out: ``(n_ref, n_query)`` float32 array (a view is fine) to write into; allocated if None.
 
     Returns:
-        ``(n_ref + pad_rows, n_query)`` float32; rows whose window has zero spread become 0.
+        ``out``; rows whose window has zero spread are 0.
     """
     n_ref, n_q = D.shape
+    if out is None:
+        out = np.empty((n_ref, n_q), np.float32)
     half = int(window) // 2
-    out = np.empty((n_ref + pad_rows, n_q), np.float32)
-    out[n_ref:] = np.inf
     rows = np.arange(n_ref)
     lo = np.maximum(0, rows - half)
     hi = np.minimum(n_ref - 1, rows + half) + 1  # exclusive
@@ -166,8 +148,25 @@ def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 64, pad_ro
         d -= mean
         # Zero spread (e.g. a constant column): the row carries no contrast, call it 0.
         ok = std > 1e-12 * (1 + np.abs(mean))
-        out[:n_ref, c0 : c0 + block] = np.divide(d, std, out=np.zeros_like(d), where=ok)
-    finite = out[:n_ref]
+        out[:, c0 : c0 + block] = np.divide(d, std, out=np.zeros_like(d), where=ok)
+    return out
+
+
+def contrast_enhance(D: np.ndarray, window: int = 10, *, block: int = 64, pad_rows: int = 0) -> np.ndarray:
+    """Local contrast enhancement along the reference axis (OpenSeqSLAM), then shift to min 0.
+
+    Args:
+        D: ``(n_ref, n_query)`` difference matrix.
+        window: ``R``; row ``i`` is normalised by the mean/std of rows ``i - R/2 … i + R/2``.
+        pad_rows: extra rows of ``+inf`` appended below (used by :func:`sequence_search`).
+
+    Returns:
+        ``(n_ref + pad_rows, n_query)`` float32; rows whose window has zero spread become 0.
+    """
+    n_ref, n_q = D.shape
+    out = np.empty((n_ref + pad_rows, n_q), np.float32)
+    out[n_ref:] = np.inf
+    finite = local_contrast(D, window, block=block, out=out[:n_ref])
     if finite.size:
         finite -= finite.min()
     return out
@@ -212,12 +211,17 @@ def sequence_search(DD: np.ndarray, n_ref: int, config: SeqSLAMConfig) -> MatchR
         valid = (win >= 0) & (win < n_start)
         score[np.where(valid, win, idx[None, :]), np.broadcast_to(cols, win.shape)] = np.inf
         min2 = score.min(axis=0).astype(np.float64)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(min2 > 0, min1 / min2, 1.0)
-        ratio = np.where(np.isfinite(min1), ratio, 1.0)
         best[cen] = np.minimum(idx + half, n_ref - 1)
-        conf[cen] = 1.0 - np.clip(ratio, 0.0, 1.0)
+        conf[cen] = ratio_confidence(min1, min2)
     return MatchResult(best, conf)
+
+
+def ratio_confidence(min1: np.ndarray, min2: np.ndarray) -> np.ndarray:
+    """SeqSLAM's confidence ``1 - min1 / min2`` clipped to [0, 1] (float64; 0 where ``min1`` is inf)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(min2 > 0, min1 / min2, 1.0)
+    ratio = np.where(np.isfinite(min1), ratio, 1.0)
+    return 1.0 - np.clip(ratio, 0.0, 1.0)
 
 
 def seqslam(D: np.ndarray, config: SeqSLAMConfig | None = None) -> MatchResult:

@@ -270,48 +270,24 @@ def code_identity(cls: type) -> dict[str, Any]:
 
 
 def make_config(config_class: type, config: Any, owner: str) -> Any:
-    """Build a config dataclass from ``None``, a dict of overrides, or an instance.
+    """Build a config dataclass from ``None``, a mapping of raw values, or an instance.
+
+    Values are typed from the dataclass annotations (see :mod:`vprbench.params`).
 
     Raises:
-        ConfigError: a key is not a field of ``config_class``.
+        ConfigError: a key is not a field, or a value has the wrong type or is out of range.
     """
+    from .params import build, check
+
     if config is None:
-        return config_class()
+        return build(config_class, {}, owner)
     if isinstance(config, config_class):
+        if dataclasses.is_dataclass(config):
+            check(config, owner)
         return config
     if isinstance(config, dict):
-        fields = {f.name: f for f in dataclasses.fields(config_class)}
-        unknown = sorted(set(config) - set(fields))
-        if unknown:
-            raise ConfigError(
-                f"{owner}: unknown parameter(s) {', '.join(unknown)}; "
-                f"known parameters: {', '.join(fields) or '(none)'}"
-            )
-        return config_class(**{k: coerce(v, fields[k], owner) for k, v in config.items()})
+        return build(config_class, config, owner)
     raise ConfigError(f"{owner}: config must be a {config_class.__name__} or a dict, got {type(config).__name__}")
-
-
-def coerce(value: Any, f: dataclasses.Field, owner: str) -> Any:
-    """Convert a string from ``--set`` to the type of the field's default."""
-    default = f.default if f.default is not dataclasses.MISSING else None
-    if not isinstance(value, str) or default is None or isinstance(default, str):
-        if isinstance(default, tuple) and isinstance(value, list):
-            return tuple(value)
-        return value
-    try:
-        if isinstance(default, bool):
-            if value.lower() in ("1", "true", "yes", "on"):
-                return True
-            if value.lower() in ("0", "false", "no", "off"):
-                return False
-            raise ValueError(value)
-        if isinstance(default, (int, float)):
-            return type(default)(value)
-        if isinstance(default, tuple):
-            return tuple(type(default[0])(v) for v in value.split(",")) if default else tuple(value.split(","))
-    except ValueError:
-        raise ConfigError(f"{owner}.{f.name}: cannot read {value!r} as {type(default).__name__}") from None
-    return value
 
 
 def check_descriptors(desc: Any, n_frames: int, method: str) -> np.ndarray:

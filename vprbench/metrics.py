@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vprbench.datasets.ground_truth import GroundTruth
+from .ground_truth import GroundTruth
 
 
 @dataclass

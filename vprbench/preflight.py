@@ -8,17 +8,21 @@ under which every method would look perfect. Nothing here decodes a frame or tra
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vprbench.datasets import Dataset, get_dataset
-
 from .config import RunConfig
+from .dataset_registry import dataset_config, get_dataset
 from .errors import ConfigError
 from .method import Method
 from .pairs import pair_labels
 from .registry import create_method, list_methods, load_plugin, method_class
+
+if TYPE_CHECKING:
+    from vprbench.datasets.base import Dataset
 
 #: Presets that read a user-supplied root (``--data-root``).
 ROOTED_PRESETS = ("nordland", "gtav")
@@ -38,12 +42,17 @@ def resolve_method_names(cfg: RunConfig) -> list[str]:
     return names
 
 
-def load_datasets(cfg: RunConfig) -> list[Dataset]:
-    out = []
+def load_datasets(cfg: RunConfig) -> list["Dataset"]:
+    """Open every dataset of the run with its typed parameters; afterwards ``cfg.dataset_config``
+    holds, per dataset spec, the typed values given for it (what ``run.json`` and the resume key
+    record), whether they came from TOML, ``--set`` or the ``[dataset]`` defaults."""
+    out, typed = [], {}
     for spec in cfg.datasets:
         params = cfg.dataset_params(spec)
         if spec in ROOTED_PRESETS and cfg.data_root and "root" not in params:
             params["root"] = cfg.data_root
+        config = dataset_config(spec, params)
+        typed[spec] = {k: getattr(config, k) for k in params}
         out.append(get_dataset(spec, **params))
     names = [d.name for d in out]
     if len(set(names)) != len(names):
@@ -54,6 +63,7 @@ def load_datasets(cfg: RunConfig) -> list[Dataset]:
         raise ConfigError(f"parameters given for dataset(s) {', '.join(stray)}, which this run does not use; "
                           f"its datasets are {', '.join(cfg.datasets)} (a section names a dataset by name, "
                           "folder name or spec)")
+    cfg.dataset_config = typed
     return out
 
 
@@ -66,7 +76,7 @@ def largest_ds(n_queries: int) -> int:
     return max((n_queries - 1) // 2 * 2, 0)
 
 
-def check_matcher_fits(cfg: RunConfig, datasets: list[Dataset]) -> None:
+def check_matcher_fits(cfg: RunConfig, datasets: list["Dataset"]) -> None:
     """SeqSLAM scores a query only with ``ds/2`` queries either side: refuse test splits too short."""
     need = cfg.matcher.min_queries()
     for ds in datasets:
@@ -85,7 +95,7 @@ def check_matcher_fits(cfg: RunConfig, datasets: list[Dataset]) -> None:
 MAX_TRUE_SHARE = 0.5
 
 
-def check_ground_truth(cfg: RunConfig, datasets: list[Dataset]) -> None:
+def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"]) -> None:
     """Refuse ground truth that cannot separate methods: true matches covering most references."""
     for ds in datasets:
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
@@ -99,7 +109,7 @@ def check_ground_truth(cfg: RunConfig, datasets: list[Dataset]) -> None:
                 )
 
 
-def prepare_run(cfg: RunConfig) -> tuple[list[str], list[Dataset]]:
+def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
     """Everything that can be checked before work starts: plugins, device, method names and
     parameters (also of methods given parameters but not selected), datasets, matcher vs. splits.
 
@@ -112,14 +122,16 @@ def prepare_run(cfg: RunConfig) -> tuple[list[str], list[Dataset]]:
     cfg.device = str(resolve_device(cfg.device))
     names = resolve_method_names(cfg)
     for n in dict.fromkeys([*names, *cfg.method_config]):  # bad values surface now, not mid-run
-        make_method(n, cfg)
+        method = make_method(n, cfg)
+        if n in cfg.method_config and dataclasses.is_dataclass(method.config):  # typed, as run.json records
+            cfg.method_config[n] = {k: getattr(method.config, k) for k in cfg.method_config[n]}
     datasets = load_datasets(cfg)
     check_matcher_fits(cfg, datasets)
     check_ground_truth(cfg, datasets)
     return names, datasets
 
 
-def describe_conditions(ds: Dataset, cfg: RunConfig) -> list[str]:
+def describe_conditions(ds: "Dataset", cfg: RunConfig) -> list[str]:
     """Lines for the run log: which condition is the reference, in which order frames are taken."""
     pairs = ds.condition_pairs(cfg.ordered_pairs)
     labels = pair_labels(ds.conditions, pairs)
@@ -139,7 +151,7 @@ def describe_conditions(ds: Dataset, cfg: RunConfig) -> list[str]:
     return lines
 
 
-def dataset_notes(ds: Dataset, shown: set[str]) -> list[str]:
+def dataset_notes(ds: "Dataset", shown: set[str]) -> list[str]:
     """The dataset's notes (reference, frame order, ignored files, mixed sizes) not yet shown."""
     new = [n for n in getattr(ds, "order_notes", []) if n not in shown]
     shown.update(new)

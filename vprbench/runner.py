@@ -10,12 +10,10 @@ import traceback
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-
-from vprbench.datasets import Dataset
 
 from .cache import fingerprint
 from .config import RunConfig
@@ -30,8 +28,12 @@ from .progress import logging_to, progress, say
 from .provenance import git_commit, machine, source_info, versions
 from .registry import method_source
 from .results import RunFolder
-from .storage import OutputError
 from .resume import cell_inputs, inputs_fingerprint, open_run_folder
+from .storage import OutputError
+
+if TYPE_CHECKING:
+    from vprbench.datasets.base import Dataset
+
 
 @dataclass
 class RunSummary:
@@ -109,7 +111,7 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     return summary
 
 
-def _run_method(name: str, ds: Dataset, cfg: RunConfig, folder: RunFolder, record: dict[str, Any],
+def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, record: dict[str, Any],
                 summary: RunSummary, inputs: dict[str, Any]) -> None:
     key = f"{ds.name}/{name}"
     pairs = ds.condition_pairs(cfg.ordered_pairs)

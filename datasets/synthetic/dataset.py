@@ -21,7 +21,6 @@ from vprbench.errors import DatasetError
 from vprbench.progress import progress
 
 from ..base import Dataset, SplitSpec, resize_frame
-from ..registry import register_dataset
 from .looks import SEASONS, WEATHER, Look
 from .render import render_frame
 from .trajectory import Jitter, Traversal, make_traversal
@@ -147,72 +146,35 @@ class SyntheticRoute(Dataset):
 
 
 # ------------------------------------------------------------------------------------ presets
-_INT_PARAMS = ("n_train", "n_test", "gap", "seed", "width", "height")
-_FLOAT_PARAMS = ("spacing_m", "radius_frames", "viewpoint_scale", "native_cache_mb")
-_ALIASES = {"train_frames": "n_train", "test_frames": "n_test"}  # the names folder datasets use
-
-
-def _coerce(name: str, params: dict[str, Any]) -> dict[str, Any]:
-    """Check and convert factory parameters (CLI ``--set dataset.n_test=200`` gives strings)."""
-    allowed = _INT_PARAMS + _FLOAT_PARAMS + tuple(_ALIASES) + ("name",)
-    out: dict[str, Any] = {}
-    for key, val in params.items():
-        if key not in allowed:
-            raise DatasetError(f"dataset {name!r} has no parameter {key!r}; it takes {', '.join(allowed)}")
-        if key == "name":
-            out[key] = str(val)
-            continue
-        key = _ALIASES.get(key, key)
-        try:
-            if key in _INT_PARAMS:
-                f = float(val)
-                if f != int(f):
-                    raise ValueError
-                out[key] = int(f)
-            else:
-                out[key] = float(val)
-        except (TypeError, ValueError):
-            kind = "an integer" if key in _INT_PARAMS else "a number"
-            raise DatasetError(f"dataset {name!r}: {key}={val!r} is not {kind}; pass e.g. {key}=100") from None
-    return out
-
-
-def _build(name: str, looks: dict[str, Look], jitter: Jitter, defaults: dict[str, Any], description: str,
-           params: dict[str, Any]) -> SyntheticRoute:
-    p = {**defaults, **_coerce(name, params)}
-    scale = p.pop("viewpoint_scale", 1.0)
-    if scale < 0:
-        raise DatasetError(f"dataset {name!r}: viewpoint_scale={scale} must be >= 0")
+def _build(name: str, looks: dict[str, Look], jitter: Jitter, description: str, config: Any) -> SyntheticRoute:
+    """A route from a :class:`~vprbench.datasets.configs.SyntheticConfig` (typed, range-checked)."""
+    scale = config.viewpoint_scale
     if scale != 1.0:
         jitter = Jitter(jitter.position_frames, jitter.correlation_frames, jitter.lateral_m * scale,
                         jitter.yaw_deg * scale, jitter.pitch_deg * scale, jitter.height_m * scale)
-    size = (p.pop("width"), p.pop("height"))
-    return SyntheticRoute(p.pop("name", name), looks, jitter, render_size=size, description=description, **p)
+    return SyntheticRoute(config.name or name, looks, jitter, n_train=config.train_frames, n_test=config.test_frames,
+                          gap=config.gap, seed=config.seed, spacing_m=config.spacing_m,
+                          render_size=(config.width, config.height), radius_frames=config.tolerance,
+                          native_cache_mb=config.native_cache_mb, description=description)
 
 
-_DEFAULTS = {"n_train": 600, "n_test": 350, "gap": 20, "seed": 0, "spacing_m": 2.0, "width": 320, "height": 192,
-             "radius_frames": 1.5}
-
-
-@register_dataset("synthetic-seasons", doc="procedural road route under spring/summer/fall/winter (built-in default; no files)")
-def synthetic_seasons(**params: Any) -> SyntheticRoute:
+def synthetic_seasons(spec: str, config: Any) -> SyntheticRoute:
     """Procedural route under four seasons (snow, foliage, light), small viewpoint/speed jitter.
 
-    Params: n_train (600; alias train_frames), n_test (350; alias test_frames), gap (20), seed (0),
-    spacing_m (2.0), width/height of the native render (320×192), radius_frames (1.5),
-    viewpoint_scale (1.0, scales lateral/yaw/pitch/height jitter), native_cache_mb (512), name.
+    Parameters: :class:`~vprbench.datasets.configs.SyntheticConfig` (``train_frames`` 600,
+    ``test_frames`` 350, ``gap`` 20, ``seed`` 0, ``spacing_m`` 2.0, native ``width``×``height``
+    320×192, ``tolerance`` 1.5 frame spacings, ``viewpoint_scale`` 1.0, ``native_cache_mb`` 512, ``name``).
     """
-    return _build("synthetic-seasons", SEASONS, SEASONS_JITTER, _DEFAULTS,
+    return _build("synthetic-seasons", SEASONS, SEASONS_JITTER,
                   "procedurally rendered road route (buildings, trees, poles, skyline) under four seasons; "
-                  "Nordland-like: same route, small viewpoint and speed jitter", params)
+                  "Nordland-like: same route, small viewpoint and speed jitter", config)
 
 
-@register_dataset("synthetic-weather", doc="procedural road route under overcast/rain/fog with strong viewpoint change (GTAV-like)")
-def synthetic_weather(**params: Any) -> SyntheticRoute:
+def synthetic_weather(spec: str, config: Any) -> SyntheticRoute:
     """Procedural route under overcast, rain and fog, with stronger viewpoint change (GTAV-like).
 
     Same parameters as ``synthetic-seasons``.
     """
-    return _build("synthetic-weather", WEATHER, WEATHER_JITTER, _DEFAULTS,
+    return _build("synthetic-weather", WEATHER, WEATHER_JITTER,
                   "procedurally rendered road route under three weathers (overcast, rain, fog) with lane, "
-                  "heading and camera-height changes between traversals; GTAV-like", params)
+                  "heading and camera-height changes between traversals; GTAV-like", config)

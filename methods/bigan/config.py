@@ -1,16 +1,16 @@
 """BiGAN configuration: one dataclass, two profiles, resolved in one place.
 
 Every hyper-parameter field defaults to ``None`` = "take it from the profile". :func:`resolve`
-fills them from :data:`PROFILES` (coercing ``--set`` strings to the profile value's type), so the
+fills them from :data:`PROFILES` (``--set`` strings are typed by :mod:`vprbench.params`), so the
 method's fingerprint is computed from the *resolved* values and changes whenever a profile does.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
-from vprbench.errors import ConfigError
+from vprbench.params import check, param
 
 #: Profile name → every hyper-parameter. ``quick`` trains in about 2 minutes on 2 CPU cores on
 #: ``synthetic-seasons`` (2400 frames); ``paper`` is the DCGAN-sized model for a GPU.
@@ -26,14 +26,6 @@ PROFILES: dict[str, dict[str, Any]] = {
         encoder_norm="batch", d_norm="spectral", d_dropout=0.2, probe_frames=1024,
     ),
 }
-
-CHOICES = {
-    "prior": ("gaussian", "uniform"),
-    "loss": ("flipped", "minimax"),
-    "encoder_norm": ("batch", "instance", "none"),
-    "d_norm": ("spectral", "batch", "none"),
-}
-
 
 @dataclass
 class BiGANConfig:
@@ -57,69 +49,32 @@ class BiGANConfig:
         probe_frames: training frames used for the per-epoch health probe.
     """
 
-    profile: str = "quick"
-    latent_dim: int | None = None
-    width: int | None = None
-    d_hidden: int | None = None
-    epochs: int | None = None
-    batch_size: int | None = None
-    lr: float | None = None
+    profile: Literal["quick", "paper"] = "quick"
+    latent_dim: int | None = param(None, ge=1)
+    width: int | None = param(None, ge=1)
+    d_hidden: int | None = param(None, ge=1)
+    epochs: int | None = param(None, ge=0)
+    batch_size: int | None = param(None, ge=1)
+    lr: float | None = param(None, gt=0)
     betas: tuple[float, float] | None = None
-    weight_decay: float | None = None
-    prior: str | None = None
-    loss: str | None = None
-    encoder_norm: str | None = None
-    d_norm: str | None = None
-    d_dropout: float | None = None
-    probe_frames: int | None = None
+    weight_decay: float | None = param(None, ge=0)
+    prior: Literal["gaussian", "uniform"] | None = None
+    loss: Literal["flipped", "minimax"] | None = None
+    encoder_norm: Literal["batch", "instance", "none"] | None = None
+    d_norm: Literal["spectral", "batch", "none"] | None = None
+    d_dropout: float | None = param(None, ge=0, lt=1)
+    probe_frames: int | None = param(None, ge=1)
 
     def __post_init__(self) -> None:
-        resolved = resolve(self)
-        for k, v in resolved.items():
-            if k != "profile" and getattr(self, k) is not None:
-                setattr(self, k, v)  # keep coerced overrides, leave profile-taken fields None
+        check(self, "bigan")  # types and ranges; fields left None take the profile's value
 
 
 def resolve(config: BiGANConfig) -> dict[str, Any]:
-    """Every field's effective value: the override where set, else the profile's.
-
-    Raises:
-        ConfigError: unknown profile, a value of the wrong type, or an invalid choice.
-    """
-    if config.profile not in PROFILES:
-        raise ConfigError(f"bigan.profile: unknown profile {config.profile!r}; choose one of {', '.join(PROFILES)}")
+    """Every field's effective value: the override where set, else the profile's."""
     base = PROFILES[config.profile]
     out: dict[str, Any] = {"profile": config.profile}
     for f in dataclasses.fields(config):
-        if f.name == "profile":
-            continue
-        value = getattr(config, f.name)
-        out[f.name] = base[f.name] if value is None else _coerce(f.name, value, base[f.name])
-    for key, allowed in CHOICES.items():
-        if out[key] not in allowed:
-            raise ConfigError(f"bigan.{key}: {out[key]!r} is not one of {', '.join(allowed)}")
-    for key in ("latent_dim", "width", "d_hidden", "epochs", "batch_size", "probe_frames"):
-        if out[key] < (0 if key == "epochs" else 1):
-            raise ConfigError(f"bigan.{key}: must be positive, got {out[key]}")
-    if not 0.0 <= out["d_dropout"] < 1.0:
-        raise ConfigError(f"bigan.d_dropout: must be in [0, 1), got {out['d_dropout']}")
+        if f.name != "profile":
+            value = getattr(config, f.name)
+            out[f.name] = base[f.name] if value is None else value
     return out
-
-
-def _coerce(name: str, value: Any, like: Any) -> Any:
-    """Convert ``value`` (maybe a ``--set`` string) to the type of the profile value ``like``."""
-    try:
-        if isinstance(like, tuple):
-            parts = value.split(",") if isinstance(value, str) else list(value)
-            result = tuple(type(like[0])(p) for p in parts)
-            if len(result) != len(like):
-                raise ValueError(value)
-            return result
-        if isinstance(like, str):
-            return str(value)
-        if isinstance(like, int) and isinstance(value, float) and not value.is_integer():
-            raise ValueError(value)
-        return type(like)(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"bigan.{name}: cannot read {value!r} as {type(like).__name__} "
-                          f"(e.g. {name}={','.join(map(str, like)) if isinstance(like, tuple) else like})") from None

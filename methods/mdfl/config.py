@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from vprbench.errors import ConfigError
+from vprbench.params import check, param
 
 #: Schedule per profile. ``quick``: ≤ 5 min on 2 CPU cores on ``synthetic-seasons`` (2400 frames at
 #: 64×64). ``paper``: a longer schedule meant for ``--device cuda`` (the paper gives no schedule;
@@ -25,11 +26,6 @@ PROFILES: dict[str, dict[str, Any]] = {
     "paper": {"epochs": 100, "batch_size": 64, "max_train_frames": 0},
 }
 
-DESCRIPTORS = ("z_G", "z")
-SQUASHES = ("sabour", "unit", "none")
-NORMS = ("instance", "batch", "none")
-FEATURE_LOSSES = ("mse", "cosine", "l1")
-IMAGE_LOSSES = ("mse", "l1")
 
 
 @dataclass
@@ -81,62 +77,45 @@ class MDFLConfig:
             (all capsule outputs, for the ablation).
     """
 
-    profile: str = "quick"
+    profile: Literal["quick", "paper"] = "quick"
     # schedule (profile)
-    epochs: int | None = None
-    batch_size: int | None = None
-    max_train_frames: int | None = None
+    epochs: int | None = param(None, ge=1)
+    batch_size: int | None = param(None, ge=1)
+    max_train_frames: int | None = param(None, ge=0)
     # optimisation
-    lr: float = 1e-3
-    beta1: float = 0.5
-    beta2: float = 0.999
-    d_steps: int = 1
+    lr: float = param(1e-3, gt=0)
+    beta1: float = param(0.5, ge=0, lt=1)
+    beta2: float = param(0.999, ge=0, lt=1)
+    d_steps: int = param(1, ge=1)
     # loss weights (Eq. 14)
-    w_feature: float = 1.0
-    w_gan: float = 1.0
-    w_cond: float = 1.0
-    w_image: float = 1.0
-    feature_loss: str = "mse"
+    w_feature: float = param(1.0, ge=0)
+    w_gan: float = param(1.0, ge=0)
+    w_cond: float = param(1.0, ge=0)
+    w_image: float = param(1.0, ge=0)
+    feature_loss: Literal["mse", "cosine", "l1"] = "mse"
     feature_detach: bool = True
-    image_loss: str = "mse"
+    image_loss: Literal["mse", "l1"] = "mse"
     # architecture
-    stem_width: int = 32
-    primary_types: int = 2
-    primary_dim: int = 16
-    n_capsules: int = 16
-    capsule_dim: int = 16
-    routing_iters: int = 3
-    squash: str = "sabour"
-    norm: str = "instance"
-    decoder_width: int = 16
-    disc_width: int = 16
-    n_conditions: int = 0
-    cond_scale: float = 10.0
+    stem_width: int = param(32, ge=1)
+    primary_types: int = param(2, ge=1)
+    primary_dim: int = param(16, ge=1)
+    n_capsules: int = param(16, ge=1)
+    capsule_dim: int = param(16, ge=1)
+    routing_iters: int = param(3, ge=1)
+    squash: Literal["sabour", "unit", "none"] = "sabour"
+    norm: Literal["instance", "batch", "none"] = "instance"
+    decoder_width: int = param(16, ge=1)
+    disc_width: int = param(16, ge=1)
+    n_conditions: int = param(0, ge=0)
+    cond_scale: float = param(10.0, gt=0)
     # descriptor
-    descriptor: str = "z_G"
+    descriptor: Literal["z_G", "z"] = "z_G"
 
     def __post_init__(self) -> None:
-        if self.profile not in PROFILES:
-            raise ConfigError(f"mdfl.profile: unknown profile {self.profile!r}; choose one of {', '.join(PROFILES)}")
+        check(self, "mdfl")  # types and ranges (also of values set in Python)
         for name, value in PROFILES[self.profile].items():
-            current = getattr(self, name)
-            setattr(self, name, value if current is None else _coerce(name, current, type(value)))
-        self._check()
-
-    def _check(self) -> None:
-        choices = {"descriptor": DESCRIPTORS, "squash": SQUASHES, "norm": NORMS,
-                   "feature_loss": FEATURE_LOSSES, "image_loss": IMAGE_LOSSES}
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"mdfl.{name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
-        positive = ("epochs", "batch_size", "primary_types", "primary_dim", "n_capsules", "capsule_dim",
-                    "routing_iters", "stem_width", "decoder_width", "disc_width", "d_steps")
-        for name in positive:
-            if int(getattr(self, name)) < 1:
-                raise ConfigError(f"mdfl.{name}: must be ≥ 1, got {getattr(self, name)}")
-        for name in ("w_feature", "w_gan", "w_cond", "w_image", "max_train_frames", "n_conditions"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"mdfl.{name}: must be ≥ 0, got {getattr(self, name)}")
+            if getattr(self, name) is None:
+                setattr(self, name, value)
         if not any(getattr(self, w) > 0 for w in ("w_feature", "w_gan", "w_cond", "w_image")):
             raise ConfigError("mdfl: every loss weight is 0, nothing would be trained; keep at least one of "
                               "w_feature, w_gan, w_cond, w_image above 0")
@@ -155,12 +134,3 @@ class MDFLConfig:
         """All values, profile applied (what the fingerprint hashes and ``run.json`` records)."""
         return dataclasses.asdict(self)
 
-
-def _coerce(name: str, value: Any, kind: type) -> Any:
-    """``--set`` values of profile fields arrive as strings (their dataclass default is ``None``)."""
-    if isinstance(value, kind) and not isinstance(value, bool):
-        return value
-    try:
-        return kind(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"mdfl.{name}: cannot read {value!r} as {kind.__name__}") from None

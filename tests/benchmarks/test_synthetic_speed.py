@@ -16,7 +16,7 @@ FRAMES = 40
                                              ("synthetic-weather", "rain"), ("synthetic-weather", "fog")])
 def test_render_frames(benchmark, name, condition):
     def setup():
-        ds = get_dataset(name, n_train=200, n_test=100, native_cache_mb=0)
+        ds = get_dataset(name, train_frames=200, test_frames=100, native_cache_mb=0)
         ds.native_frame(condition, 0)  # warm the per-look precipitation bank and noise field
         return (ds,), {}
 

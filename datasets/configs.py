@@ -1,0 +1,72 @@
+"""The parameters of every dataset kind, as typed dataclasses (see :mod:`vprbench.params`).
+
+Kinds share names where they mean the same thing: ``train_frames`` / ``test_frames`` (split sizes
+in frames per traversal), ``tolerance`` (frames either side that count as the same place),
+``reference`` / ``conditions`` (which condition is the reference, and the order), ``seed``,
+``name``. A parameter a kind does not have is an error that lists the ones it has. This module
+imports nothing heavy: the registry reads it to check parameters before any dataset is opened.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from vprbench.params import param
+
+
+@dataclass
+class FolderConfig:
+    """A folder with one sub-folder of images per condition (``vprbench run --datasets PATH``)."""
+
+    conditions: list[str] | None = param(None, doc="condition folders to use, in order (first = reference)")
+    reference: str | None = param(None, doc="the reference condition (put first)")
+    tolerance: int = param(1, ge=0, doc="frames either side that count as the same place")
+    radius: float | None = param(10.0, gt=0, doc="metres, for positions.csv ground truth")
+    train_frames: int | None = param(None, ge=0, doc="first frames of every traversal for training")
+    test_frames: int | None = param(None, ge=1, doc="last frames of every traversal for testing (default all)")
+    name: str | None = param(None, doc="dataset name in results (default: the folder name)")
+
+
+@dataclass
+class VprBenchConfig:
+    """A VPR-Bench folder: ``query/``, ``ref/`` and ``ground_truth_new.npy`` (test only)."""
+
+    name: str | None = param(None, doc="dataset name in results (default: the folder name)")
+
+
+@dataclass
+class NordlandConfig(FolderConfig):
+    """Nordland with the MDFL paper's protocol (first 16885 train, last 1000 test, ±10 frames)."""
+
+    root: str | None = param(None, doc="folder holding spring/ summer/ fall/ winter/ (or --data-root)")
+    conditions: list[str] | None = param(None, doc="default spring, summer, fall, winter")
+    tolerance: int = param(10, ge=0)
+    train_frames: int | None = param(16885, ge=0)
+    test_frames: int | None = param(1000, ge=1)
+
+
+@dataclass
+class GTAVConfig(FolderConfig):
+    """GTAV with the MDFL paper's protocol (first 9000 train, next 1000 test)."""
+
+    root: str | None = param(None, doc="folder holding sunny/ rainy/ foggy/ (or --data-root)")
+    conditions: list[str] | None = param(None, doc="default sunny, rainy, foggy")
+    tolerance: int = param(10, ge=0)
+    train_frames: int | None = param(9000, ge=0)
+    test_frames: int | None = param(1000, ge=1)
+
+
+@dataclass
+class SyntheticConfig:
+    """A procedurally rendered route (``synthetic-seasons``, ``synthetic-weather``)."""
+
+    train_frames: int = param(600, ge=0, doc="frames of every traversal for training")
+    test_frames: int = param(350, ge=1, doc="frames of every traversal for testing")
+    gap: int = param(20, ge=0, doc="unused frames between the splits")
+    seed: int = param(0, ge=0, doc="route, camera paths, cars, clouds and noise")
+    spacing_m: float = param(2.0, gt=0, doc="nominal distance between frames (m)")
+    width: int = param(320, ge=16, doc="native render width (px)")
+    height: int = param(192, ge=16, doc="native render height (px)")
+    tolerance: float = param(1.5, gt=0, doc="ground-truth radius in nominal frame spacings")
+    viewpoint_scale: float = param(1.0, ge=0, doc="scales the lateral/yaw/pitch/height jitter")
+    native_cache_mb: float = param(512.0, ge=0, doc="memory for rendered native frames")
+    name: str | None = param(None, doc="dataset name in results")
