@@ -30,6 +30,9 @@ BUILTIN_MODULES = (
     "vprbench.methods.vgg16",
     "vprbench.methods.mdfl",
     "vprbench.methods.bigan",
+    "vprbench.methods.netvlad",
+    "vprbench.methods.cosplace",
+    "vprbench.methods.mixvpr",
 )
 ENTRY_POINT_GROUP = "vprbench.methods"
 
