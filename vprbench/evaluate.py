@@ -7,47 +7,60 @@ true match — gets NaN values, status ``n/a`` and a reason, never a number such
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from .ground_truth import GroundTruth
 
-from .matching import SeqSLAMConfig, seqslam, single_image, top_k
+from .matching import MatchResult, SeqSLAMConfig, seqslam, single_image, top_k
 from .metrics import PRCurve, auc, extended_precision, pr_curve, recall_at_1, recall_at_100_precision, recall_at_k
+from .run_format import MATCHERS, METRICS
 
-VALUE_KEYS = ("auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision")
+#: name → matcher function ``(D, config, single_confidence) -> MatchResult`` (names and titles:
+#: :data:`vprbench.run_format.MATCHERS`).
+MATCHER_FUNCTIONS: dict[str, Callable[..., MatchResult]] = {
+    "seqslam": lambda D, config, single_confidence: seqslam(D, config),
+    "single": lambda D, config, single_confidence: single_image(D, single_confidence, config.r_window),
+}
+
+#: column → metric function of one matcher's output (columns and labels: :data:`vprbench.run_format.METRICS`).
+#: Arguments: the matcher's result, its PR curve, the ground truth, the top-5 ranking and the matcher name.
+METRIC_FUNCTIONS: dict[str, Callable[..., float]] = {
+    "auc": lambda res, curve, gt, ranked, m: auc(curve),
+    "r_at_1": lambda res, curve, gt, ranked, m: (recall_at_k(ranked[:, :1], gt) if m == "single"
+                                                 else recall_at_1(res.best_ref, gt)),
+    "r_at_5": lambda res, curve, gt, ranked, m: recall_at_k(ranked, gt),
+    "r_at_100p": lambda res, curve, gt, ranked, m: recall_at_100_precision(curve),
+    "extended_precision": lambda res, curve, gt, ranked, m: extended_precision(curve),
+}
 
 
 def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single_confidence: str = "ratio"
                   ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
-    """Metrics and PR curves of the ``seqslam`` and ``single`` matchers on ``D[ref, query]``.
+    """Metrics and PR curves of every matcher (:data:`MATCHER_FUNCTIONS`) on ``D[ref, query]``.
 
     Returns ``({matcher: metric dict}, {matcher: curve})``; each metric dict has ``status``
-    (``ok`` or ``n/a``) and ``reason`` (why not, with the fix).
+    (``ok`` or ``n/a``) and ``reason`` (why not, with the fix). A metric not defined for a
+    matcher (``MetricSpec.matchers``) is NaN.
     """
     ranked = top_k(D, 5)
-    results = {"seqslam": seqslam(D, matcher),
-               "single": single_image(D, single_confidence, matcher.r_window)}
     n_pos = int(gt.has_match.sum())
     rows: dict[str, dict[str, Any]] = {}
     curves: dict[str, PRCurve] = {}
-    for name, res in results.items():
+    for spec in MATCHERS:
+        name = spec.name
+        res = MATCHER_FUNCTIONS[name](D, matcher, single_confidence)
         curve = pr_curve(res.best_ref, res.confidence, gt)
         curves[name] = curve
         n_scored = int((res.scored & ~np.isnan(res.confidence)).sum())
-        row = {
-            "auc": auc(curve),
-            "r_at_1": recall_at_k(ranked[:, :1], gt) if name == "single" else recall_at_1(res.best_ref, gt),
-            "r_at_5": recall_at_k(ranked, gt) if name == "single" else float("nan"),
-            "r_at_100p": recall_at_100_precision(curve),
-            "extended_precision": extended_precision(curve),
-            "n_queries": gt.n_query,
-            "n_queries_with_match": n_pos,
-            "n_unscored": gt.n_query - n_scored,
-            "status": "ok",
-            "reason": "",
+        row: dict[str, Any] = {
+            m.column: (METRIC_FUNCTIONS[m.column](res, curve, gt, ranked, name)
+                       if m.matchers is None or name in m.matchers else float("nan"))
+            for m in METRICS
         }
+        row.update({"n_queries": gt.n_query, "n_queries_with_match": n_pos, "n_unscored": gt.n_query - n_scored,
+                    "status": "ok", "reason": ""})
         reason = ""
         if n_pos == 0:
             reason = (f"none of the {gt.n_query} queries has a true match, so recall is undefined; check the "
@@ -57,6 +70,6 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single
                       + (f" (SeqSLAM needs more than ds={matcher.ds} query frames); lower --set matcher.ds=… "
                          "or use more test frames" if name == "seqslam" else ""))
         if reason:
-            row.update({k: float("nan") for k in VALUE_KEYS}, status="n/a", reason=reason)
+            row.update({m.column: float("nan") for m in METRICS}, status="n/a", reason=reason)
         rows[name] = row
     return rows, curves

@@ -16,34 +16,12 @@ import pandas as pd
 
 from .errors import RunFolderError
 from .metrics import PRCurve
+from .run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
+                         RUN_JSON, pr_path, training_path)
 from .storage import atomic_write_text as _atomic_write_text
-
-METRIC_COLUMNS = [
-    "dataset", "method", "method_label", "ref_condition", "query_condition", "pair", "matcher",
-    "auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision",
-    "n_queries", "n_queries_with_match", "n_unscored", "status", "reason", "inputs_fingerprint",
-]
-METHOD_COLUMNS = [
-    "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image", "fit_seconds",
-    "bytes_per_descriptor", "descriptor_dim", "descriptor_dtype", "n_described", "extra",
-    "timed_frames", "device", "threads", "batch_size", "warnings",
-]
-
-#: Columns added after the first release: run folders written before them lack them, and
-#: readers fill in these defaults (an old row is an ordinary ``ok`` row without a timing context).
-LATER_COLUMNS = {
-    "metrics": {"status": "ok", "reason": "", "inputs_fingerprint": ""},
-    "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": ""},
-}
-
 
 def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S", time.gmtime()) + "-" + secrets.token_hex(3)
-
-
-def safe_name(name: str) -> str:
-    """A file-system-safe version of a dataset/method/condition name."""
-    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
 
 
 def as_text(row: dict[str, Any]) -> dict[str, str]:
@@ -67,8 +45,8 @@ class RunFolder:
         self.path = Path(path)
         self.metrics: list[dict[str, Any]] = []
         self.methods: dict[tuple[str, str], dict[str, Any]] = {}
-        self.metrics = self._read("metrics.csv", METRIC_COLUMNS)
-        for row in self._read("methods.csv", METHOD_COLUMNS):
+        self.metrics = self._read(METRICS_CSV, METRIC_COLUMNS)
+        for row in self._read(METHODS_CSV, METHOD_COLUMNS):
             self.methods[(row["dataset"], row["method"])] = as_text(row)
 
     def _read(self, name: str, columns: list[str]) -> list[dict[str, Any]]:
@@ -86,7 +64,7 @@ class RunFolder:
         except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
             raise RunFolderError(f"cannot read {path} ({type(exc).__name__}); this run folder cannot be resumed: "
                                  "start a new run (another --run-id, or no --run-id)") from None
-        later = LATER_COLUMNS["metrics" if name == "metrics.csv" else "methods"]
+        later = LATER_COLUMNS["metrics" if name == METRICS_CSV else "methods"]
         missing = [c for c in columns if c not in frame.columns and c not in later]
         if missing:
             raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)}; start a new run (another --run-id)")
@@ -98,11 +76,11 @@ class RunFolder:
 
     # ------------------------------------------------------------------------------- run.json
     def read_record(self) -> dict[str, Any]:
-        p = self.path / "run.json"
+        p = self.path / RUN_JSON
         return json.loads(p.read_text()) if p.is_file() else {}
 
     def write_record(self, record: dict[str, Any]) -> None:
-        _atomic_write_text(self.path / "run.json", json.dumps(record, indent=2, default=str) + "\n")
+        _atomic_write_text(self.path / RUN_JSON, json.dumps(record, indent=2, default=str) + "\n")
 
     # ------------------------------------------------------------------------------- metrics
     def done_cells(self) -> set[tuple[str, str, str, str]]:
@@ -116,11 +94,11 @@ class RunFolder:
             self.write_curve(dataset, method, ref, query, matcher, curve)
         self.metrics.extend(as_text(r) for r in rows)
         frame = pd.DataFrame(self.metrics, columns=METRIC_COLUMNS)
-        _atomic_write_text(self.path / "metrics.csv", frame.to_csv(index=False, float_format="%.6g"))
+        _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve) -> Path:
-        path = self.path / "pr" / safe_name(dataset) / safe_name(method) / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv"
-        frame = pd.DataFrame({"threshold": curve.thresholds, "precision": curve.precision, "recall": curve.recall})
+        path = pr_path(self.path, dataset, method, ref, query, matcher)
+        frame = pd.DataFrame(dict(zip(CURVE_COLUMNS, (curve.thresholds, curve.precision, curve.recall))))
         _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
         return path
 
@@ -133,12 +111,12 @@ class RunFolder:
             row = {**row, "extra": json.dumps(row["extra"], sort_keys=True)}
         self.methods[(row["dataset"], row["method"])] = as_text(row)
         frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
-        _atomic_write_text(self.path / "methods.csv", frame.to_csv(index=False, float_format="%.6g"))
+        _atomic_write_text(self.path / METHODS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
     def write_training_log(self, dataset: str, method: str, log: list[dict[str, float]]) -> Path | None:
         if not log:
             return None
-        path = self.path / "training" / safe_name(dataset) / f"{safe_name(method)}.csv"
+        path = training_path(self.path, dataset, method)
         frame = pd.DataFrame(log)
         cols = ["epoch"] + [c for c in frame.columns if c not in ("epoch", "seconds")] + (["seconds"] if "seconds" in frame else [])
         _atomic_write_text(path, frame[cols].to_csv(index=False, float_format="%.6g"))

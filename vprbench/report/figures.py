@@ -20,7 +20,7 @@ import pandas as pd
 from matplotlib.figure import Figure as MplFigure
 from matplotlib.ticker import FuncFormatter
 
-from ..results import safe_name
+from ..run_format import safe_name
 from .load import RunSet
 from .tables import MATCHER_TITLES, status_notes
 

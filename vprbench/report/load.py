@@ -18,14 +18,11 @@ import pandas as pd
 
 from ..errors import RunFolderError
 from ..pairs import pair_labels
-from ..results import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, safe_name
+from .. import run_format as fmt
+from ..run_format import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, NUMERIC_COLUMNS, REQUIRED_FILES
 
 METRICS_COLUMNS = tuple(METRIC_COLUMNS)
 METHODS_COLUMNS = tuple(METHOD_COLUMNS)
-NUMERIC_COLUMNS = {"auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision", "n_queries",
-                   "n_queries_with_match", "n_unscored", "ms_per_image", "fit_seconds", "bytes_per_descriptor",
-                   "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size"}
-REQUIRED_FILES = ("run.json", "metrics.csv", "methods.csv")
 STATUSES = ("ok", "skipped", "failed")
 
 
@@ -49,12 +46,11 @@ class Run:
 
     def pr_path(self, dataset: str, method: str, ref: str, query: str, matcher: str) -> Path:
         """Path of one PR curve CSV (``threshold, precision, recall``)."""
-        name = f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv"
-        return self.path / "pr" / safe_name(dataset) / safe_name(method) / name
+        return fmt.pr_path(self.path, dataset, method, ref, query, matcher)
 
     def training_path(self, dataset: str, method: str) -> Path:
         """Path of a learned method's per-epoch training log."""
-        return self.path / "training" / safe_name(dataset) / f"{safe_name(method)}.csv"
+        return fmt.training_path(self.path, dataset, method)
 
 
 @dataclass
@@ -140,29 +136,29 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
         raise RunFolderError(f"run folder {path} does not exist; pass a folder written by "
                              "`vprbench run` or a run id under --results")
     missing = [name for name in REQUIRED_FILES if not (path / name).is_file()]
-    if missing == ["metrics.csv"] and _no_method_ok(path):
+    if missing == [fmt.METRICS_CSV] and _no_method_ok(path):
         missing = []  # every method was skipped or failed: no cell was scored, none is missing
     if missing:
         raise RunFolderError(f"run folder {path} is incomplete: {', '.join(missing)} missing; "
                              "finish it with `vprbench run --run-id <id>` (it resumes)")
     try:
-        record = json.loads((path / "run.json").read_text(encoding="utf-8"))
+        record = json.loads((path / fmt.RUN_JSON).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
-        raise RunFolderError(f"{path / 'run.json'} is not valid JSON: {exc}") from None
+        raise RunFolderError(f"{path / fmt.RUN_JSON} is not valid JSON: {exc}") from None
     if not isinstance(record, dict):
-        raise RunFolderError(f"{path / 'run.json'} must hold a JSON object")
+        raise RunFolderError(f"{path / fmt.RUN_JSON} must hold a JSON object")
     if record.get("status") != "complete" and not allow_partial:
         raise RunFolderError(f"run {path} has status {record.get('status')!r}, not 'complete': "
                              "resume it with `vprbench run --run-id <id>`, or pass "
                              "--allow-partial to report what it has")
-    methods = _read_csv(path / "methods.csv", METHODS_COLUMNS, LATER_COLUMNS["methods"])
-    if (path / "metrics.csv").is_file():
-        metrics = _read_csv(path / "metrics.csv", METRICS_COLUMNS, LATER_COLUMNS["metrics"])
+    methods = _read_csv(path / fmt.METHODS_CSV, METHODS_COLUMNS, LATER_COLUMNS["methods"])
+    if (path / fmt.METRICS_CSV).is_file():
+        metrics = _read_csv(path / fmt.METRICS_CSV, METRICS_COLUMNS, LATER_COLUMNS["metrics"])
     else:
         metrics = pd.DataFrame(columns=list(METRICS_COLUMNS))
     bad = sorted(set(methods["status"].dropna()) - set(STATUSES))
     if bad or methods["status"].isna().any():
-        raise RunFolderError(f"{path / 'methods.csv'}: status must be one of {STATUSES}, "
+        raise RunFolderError(f"{path / fmt.METHODS_CSV}: status must be one of {STATUSES}, "
                              f"found {bad or 'an empty status'}")
     for frame in (metrics, methods):
         for col in ("dataset", "method", "method_label"):
@@ -187,7 +183,7 @@ def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.Dat
     """
     incomplete = metrics[(metrics["status"] == "ok") & metrics["auc"].isna()]
     if not incomplete.empty:
-        raise RunFolderError(f"{path / 'metrics.csv'}: row {int(incomplete.index[0]) + 2} has status ok but no AUC "
+        raise RunFolderError(f"{path / fmt.METRICS_CSV}: row {int(incomplete.index[0]) + 2} has status ok but no AUC "
                              "(the file is cut short or edited); rerun the run into a new folder")
     if record.get("status") != "complete":
         return
@@ -199,7 +195,7 @@ def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.Dat
         have = int(((metrics["dataset"] == r.dataset) & (metrics["method"] == r.method)).sum())
         want = len(pairs) * MATCHERS_PER_CELL
         if have != want:
-            raise RunFolderError(f"{path / 'metrics.csv'} has {have} rows for {r.dataset}/{r.method}, run.json "
+            raise RunFolderError(f"{path / fmt.METRICS_CSV} has {have} rows for {r.dataset}/{r.method}, run.json "
                                  f"expects {want} ({len(pairs)} pairs × {MATCHERS_PER_CELL} matchers): the file is "
                                  "cut short or edited; rerun the run into a new folder")
 
@@ -207,14 +203,14 @@ def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.Dat
 def _no_method_ok(path: Path) -> bool:
     """True if ``methods.csv`` exists and no method in it has status ``ok``."""
     try:
-        statuses = pd.read_csv(path / "methods.csv", usecols=["status"])["status"]
+        statuses = pd.read_csv(path / fmt.METHODS_CSV, usecols=["status"])["status"]
     except (OSError, ValueError, pd.errors.EmptyDataError):
         return False
     return not (statuses == "ok").any()
 
 
 def _is_run_folder(path: Path) -> bool:
-    return path.is_dir() and (path / "run.json").is_file()
+    return path.is_dir() and (path / fmt.RUN_JSON).is_file()
 
 
 def newest_run(results: Path) -> Path:
@@ -229,10 +225,10 @@ def newest_run(results: Path) -> Path:
 
     def key(p: Path) -> tuple[str, float]:
         try:
-            created = str(json.loads((p / "run.json").read_text(encoding="utf-8")).get("created", ""))
+            created = str(json.loads((p / fmt.RUN_JSON).read_text(encoding="utf-8")).get("created", ""))
         except (OSError, json.JSONDecodeError):
             created = ""
-        return created, (p / "run.json").stat().st_mtime
+        return created, (p / fmt.RUN_JSON).stat().st_mtime
 
     return max(candidates, key=key)
 

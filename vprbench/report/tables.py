@@ -15,13 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..results import safe_name
+from ..run_format import MATCHER_TITLES, MATCHERS, METRIC_LABELS, METRICS, safe_name
 from .load import RunSet
 from .paper import PaperTable
 
-MATCHER_TITLES = {"seqslam": "sequence matching (SeqSLAM)", "single": "single-image matching"}
-MEASURES = {"auc": "AUC", "r_at_1": "R@1", "r_at_5": "R@5", "r_at_100p": "R@100P",
-            "extended_precision": "EP"}
+MEASURES = METRIC_LABELS
 
 
 @dataclass
@@ -251,9 +249,7 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     Every column comes from ``matcher``: sequence matching yields one match per query, so its
     table has R@1 (that match is correct) and no R@5.
     """
-    measures = ["r_at_1", "r_at_5", "r_at_100p", "extended_precision"]
-    if matcher == "seqslam":
-        measures.remove("r_at_5")
+    measures = [m.column for m in METRICS if m.column != "auc" and (m.matchers is None or matcher in m.matchers)]
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
     per_run = rows.groupby(["run_id", "dataset", "method"], sort=False)[measures].agg(_mean_or_nan).reset_index()
     methods = _methods_in(rs, rs.dataset_order)
@@ -354,7 +350,7 @@ def _timed_on(row) -> str:
 
 def all_tables(rs: RunSet, paper: PaperTable | None = None) -> list[Table]:
     """Every table of the report, in page order."""
-    matchers = [m for m in ("seqslam", "single") if m in set(rs.metrics["matcher"])]
+    matchers = [m.name for m in MATCHERS if m.name in set(rs.metrics["matcher"])]
     matchers += sorted(set(rs.metrics["matcher"]) - set(matchers))
     tables = [mean_auc_table(rs, m, paper) for m in matchers or ["seqslam"]]
     for d in rs.dataset_order:

@@ -1,0 +1,42 @@
+"""docs/results-format.md is checked against the one module that defines the run-folder format."""
+import re
+from pathlib import Path
+
+from vprbench import run_format as fmt
+
+DOC = (Path(__file__).resolve().parents[1] / "docs" / "results-format.md").read_text()
+
+
+def section(title: str) -> str:
+    start = DOC.index(title)
+    nxt = DOC.find("\n## ", start + len(title))
+    return DOC[start: nxt if nxt > 0 else None]
+
+
+def test_metrics_columns_are_the_documented_ones():
+    rows = [line for line in section("## `metrics.csv` columns").splitlines() if line.startswith("| `")]
+    documented = {name for row in rows for name in re.findall(r"`([a-z_0-9]+)`", row.split("|")[1])}
+    assert documented == set(fmt.METRIC_COLUMNS)
+
+
+def test_methods_columns_are_the_documented_ones_in_order():
+    text = section("## `methods.csv` columns")
+    listed = re.search(r"`(dataset, method.*?)`", text, flags=re.S).group(1)
+    assert [c.strip() for c in listed.replace("\n", " ").split(",")] == fmt.METHOD_COLUMNS
+
+
+def test_files_and_curve_columns_are_documented():
+    files = section("| file | content |")
+    for name in (fmt.RUN_JSON, fmt.METRICS_CSV, fmt.METHODS_CSV, fmt.RUN_LOG):
+        assert f"`{name}`" in files
+    assert "`pr/<dataset>/<method>/<ref>__<query>__<matcher>.csv`" in files
+    assert "`training/<dataset>/<method>.csv`" in files
+    assert ", ".join(fmt.CURVE_COLUMNS) in section("## `pr/…csv` columns")
+    assert fmt.pr_path(Path("R"), "d", "m", "a", "b", "seqslam") == Path("R/pr/d/m/a__b__seqslam.csv")
+
+
+def test_every_metric_and_matcher_has_its_function():
+    from vprbench.evaluate import MATCHER_FUNCTIONS, METRIC_FUNCTIONS
+
+    assert set(METRIC_FUNCTIONS) == {m.column for m in fmt.METRICS}
+    assert set(MATCHER_FUNCTIONS) == {m.name for m in fmt.MATCHERS}
