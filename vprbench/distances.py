@@ -33,13 +33,23 @@ def pairwise_distances(ref: np.ndarray, query: np.ndarray, metric: str, *, block
     out = np.empty((len(ref), len(query)), np.float32)
     with torch.no_grad():
         for start in range(0, len(query), block):
-            q = q_all[start : start + block]
-            if metric == "l1":
-                d = torch.cdist(r, q, p=1.0) / r.shape[1]
-            elif metric == "l2":
-                # ||r||² + ||q||² − 2 r·q: a matrix product, clamped against round-off below zero.
-                d = ((r * r).sum(1, keepdim=True) + (q * q).sum(1)[None, :] - 2.0 * (r @ q.T)).clamp_(min=0).sqrt_()
-            else:
-                d = 1.0 - r @ q.T
-            out[:, start : start + block] = d.numpy()
+            out[:, start : start + block] = distance_block(r, q_all[start : start + block], metric).numpy()
     return out
+
+
+def distance_block(r: torch.Tensor, q: torch.Tensor, metric: str) -> torch.Tensor:
+    """``D[ref, query]`` for float32 tensors on any device (cosine: rows already unit-normalised).
+
+    Args:
+        r: ``(N_ref, D)``; q: ``(n, D)``.
+
+    Returns:
+        ``(N_ref, n)`` float32 tensor on ``r``'s device. A matrix product's rounding depends on its
+        shape, so the same query block gives the same bytes as :func:`pairwise_distances`.
+    """
+    if metric == "l1":
+        return torch.cdist(r, q, p=1.0) / r.shape[1]
+    if metric == "l2":
+        # ||r||² + ||q||² − 2 r·q: a matrix product, clamped against round-off below zero.
+        return ((r * r).sum(1, keepdim=True) + (q * q).sum(1)[None, :] - 2.0 * (r @ q.T)).clamp_(min=0).sqrt_()
+    return 1.0 - r @ q.T
