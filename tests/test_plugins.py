@@ -198,3 +198,15 @@ def test_snapshot_and_restore_forget_methods_registered_in_between():
     registry.restore(saved)
     assert "snapshot-probe" not in registry.list_methods()
     assert "seqslam-sad" in registry.list_methods()
+
+
+def test_the_example_plugin_runs_its_own_contract_test():
+    """examples/plugin_example/tests uses vprbench.testing.check_method, as a plugin author would."""
+    import subprocess
+    import sys
+
+    env = {**__import__("os").environ, "PYTHONPATH": str(HOG_SRC)}
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+                          cwd=HOG_SRC.parent, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1 passed" in proc.stdout

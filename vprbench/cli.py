@@ -74,9 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
         report_cli = None
         p_report.add_argument("runs", nargs="*")
 
-    sub.add_parser("list", allow_abbrev=False, help="registered methods (with status) and datasets",
-                   description="List methods (with their source and whether they can run here) and datasets."
-                   ).add_argument("--plugin", dest="plugins", action="append", default=[], metavar="FILE.py|MODULE[:CLASS]")
+    p_list = sub.add_parser("list", allow_abbrev=False, help="registered methods (with status) and datasets",
+                            description="List methods (with their source and whether their weights are here) and "
+                                        "datasets. Imports no method: --check imports each and asks it.")
+    p_list.add_argument("--plugin", dest="plugins", action="append", default=[], metavar="FILE.py|MODULE[:CLASS]",
+                        help="also load these plugins (implies --check)")
+    p_list.add_argument("--check", action="store_true",
+                        help="import every method (and entry-point plugins) and ask whether it can run here")
 
     p_train = sub.add_parser("train", allow_abbrev=False, help="train a learned method on a dataset and cache the checkpoint",
                              description="Train a learned method (e.g. mdfl, bigan) on a dataset's training split. "
@@ -116,22 +120,30 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    """Methods and datasets. Fast by default: nothing is imported (no torch); ``--check`` imports
+    every method (and plugins) and asks each whether it can run here."""
     from .dataset_registry import list_datasets
+    from .registry import listing, load_plugin, plugin_errors
 
-    from .registry import list_methods, load_plugin, method_class, method_source, plugin_errors
+    if args.check or args.plugins:
+        from .registry import list_methods, method_class, method_source
 
-    for plugin in args.plugins:
-        load_plugin(plugin)
+        for plugin in args.plugins:
+            load_plugin(plugin)
+        rows = []
+        for name in list_methods():
+            cls = method_class(name)
+            doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+            rows.append((name, "learned" if cls.learned else "fixed", method_source(name), doc, _method_status(cls)))
+        errors = plugin_errors()
+    else:
+        rows, errors = listing(), {}
     print("methods:")
-    for name in list_methods():
-        cls = method_class(name)
-        status = _method_status(cls)
-        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        kind = "learned" if cls.learned else "fixed"
-        print(f"  {name:<16} {kind:<8} {method_source(name):<24} {doc}")
+    for name, kind, source, doc, status in rows:
+        print(f"  {name:<16} {kind:<8} {source:<24} {doc}")
         if status != "ok":
             print(f"  {'':<16} {status}")
-    for where, err in plugin_errors().items():
+    for where, err in errors.items():
         print(f"  (failed to load {where}: {err})")
     print("\ndatasets (or give a folder path):")
     for name, doc in list_datasets().items():

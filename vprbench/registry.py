@@ -10,6 +10,7 @@ import importlib
 import importlib.util
 import sys
 from importlib.metadata import entry_points
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
@@ -24,16 +25,80 @@ _PLUGIN_ERRORS: dict[str, str] = {}
 _BUILTINS_LOADED = False
 _ENTRY_POINTS_LOADED = False
 
+@dataclass(frozen=True)
+class Builtin:
+    """What ``vprbench list`` shows of a built-in method without importing it (torch stays unloaded).
+
+    Attributes:
+        module: the module that registers it (imported on first real use).
+        doc: the first line of the class docstring (a test keeps them equal).
+        learned: whether it trains.
+        weights: its default weight file relative to the torch hub folder, if it needs one.
+    """
+
+    module: str
+    doc: str
+    learned: bool = False
+    weights: str | None = None
+
+
+_M = "vprbench.methods"
+BUILTINS: dict[str, Builtin] = {
+    "seqslam-sad": Builtin(f"{_M}.seqslam_sad", "Grayscale 64×32, 8-px patch normalisation, mean absolute difference."),
+    "vgg16": Builtin(f"{_M}.vgg16", "ImageNet VGG16 conv features (default pool5, flattened), cosine distance.",
+                     weights="checkpoints/vgg16-397923af.pth"),
+    "mdfl": Builtin(f"{_M}.mdfl", "Multi-domain feature learning (capsule VLAD encoder + feature separation); "
+                    "descriptor ``z_G``.", learned=True),
+    "bigan": Builtin(f"{_M}.bigan", "BiGAN (Donahue et al., ICLR 2017) encoder descriptors; see the module docstring.",
+                     learned=True),
+    "netvlad": Builtin(f"{_M}.netvlad", "NetVLAD (CVPR 2016): VGG16 + NetVLAD + whitening, the authors' Pitts30k "
+                       "model, 4096-D; L2 distance.", weights="netvlad/VGG16-NetVLAD-Pitts30K.mat"),
+    "cosplace": Builtin(f"{_M}.cosplace", "CosPlace (CVPR 2022): ResNet50 + GeM + FC, 2048-D, trained on SF-XL; "
+                        "L2 distance.", weights="checkpoints/ResNet50_2048_cosplace.pth"),
+    "eigenplaces": Builtin(f"{_M}.cosplace", "EigenPlaces (ICCV 2023): ResNet50 + GeM + FC, 2048-D, trained on "
+                           "SF-XL; L2 distance.", weights="checkpoints/ResNet50_2048_eigenplaces.pth"),
+    "mixvpr": Builtin(f"{_M}.mixvpr", "MixVPR (WACV 2023): ResNet-50 (to layer3) + feature mixing, 4096-D, "
+                      "GSV-Cities; L2 distance.", weights="checkpoints/resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt"),
+}
 #: Built-in method modules, imported lazily on first registry access.
-BUILTIN_MODULES = (
-    "vprbench.methods.seqslam_sad",
-    "vprbench.methods.vgg16",
-    "vprbench.methods.mdfl",
-    "vprbench.methods.bigan",
-    "vprbench.methods.netvlad",
-    "vprbench.methods.cosplace",
-    "vprbench.methods.mixvpr",
-)
+BUILTIN_MODULES = tuple(dict.fromkeys(b.module for b in BUILTINS.values()))
+
+
+def torch_hub_dir() -> Path:
+    """``torch.hub.get_dir()`` computed without importing torch (``$TORCH_HOME/hub``, else
+    ``$XDG_CACHE_HOME/torch/hub``, else ``~/.cache/torch/hub``), as torch computes it."""
+    import os
+
+    home = os.environ.get("TORCH_HOME") or os.path.join(os.environ.get("XDG_CACHE_HOME", "~/.cache"), "torch")
+    return Path(os.path.expanduser(home)) / "hub"
+
+
+def listing() -> list[tuple[str, str, str, str, str]]:
+    """``(name, kind, source, doc, status)`` of every method, without importing any of them.
+
+    Built-ins come from :data:`BUILTINS` (status: their default weight file is there or not);
+    entry-point plugins from their metadata (status ``not checked``: ``vprbench list --check``
+    imports them). Methods registered in this process (``--plugin``) are shown as loaded.
+    """
+    rows = []
+    for name, b in BUILTINS.items():
+        status = "ok"
+        if b.weights and not (torch_hub_dir() / b.weights).is_file():
+            status = (f"unavailable (weights {torch_hub_dir() / b.weights} not found; pass --set "
+                      f"{name}.weights_file=PATH, or see `vprbench list --check`)")
+        rows.append((name, "learned" if b.learned else "fixed", "built-in", b.doc.replace("``", ""), status))
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in BUILTINS:
+            continue
+        dist = getattr(ep.dist, "name", "?") if ep.dist is not None else "?"
+        rows.append((ep.name, "?", f"entry point ({dist})", ep.value, "not checked (vprbench list --check imports it)"))
+    for name, cls in _REGISTRY.items():
+        if name not in BUILTINS and all(r[0] != name for r in rows):
+            doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+            rows.append((name, "learned" if cls.learned else "fixed", _SOURCES.get(name, "?"), doc, "loaded"))
+    return sorted(rows)
+
+
 ENTRY_POINT_GROUP = "vprbench.methods"
 
 
