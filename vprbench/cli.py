@@ -66,13 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_report = sub.add_parser("report", allow_abbrev=False, help="tables and figures from finished runs",
                               description="Tables (Markdown, CSV, LaTeX), figures and report.html from run folders.")
-    try:
-        from .report import cli as report_cli
+    from .report import cli as report_cli
 
-        report_cli.add_arguments(p_report)
-    except ImportError:  # pragma: no cover - only while the report package is missing
-        report_cli = None
-        p_report.add_argument("runs", nargs="*")
+    report_cli.add_arguments(p_report)
 
     p_list = sub.add_parser("list", allow_abbrev=False, help="registered methods (with status) and datasets",
                             description="List methods (with their source and whether their weights are here) and "

@@ -101,46 +101,65 @@ def _clear_previous(out: Path) -> None:
                 path.unlink()
 
 
-def generate(args: argparse.Namespace) -> tuple[RunSet, list, list[Path]]:
-    """Build and write the report; return the runs, tables and the files written."""
-    rs = load_runs(args.runs, args.results, allow_partial=args.allow_partial,
-                   separate=args.separate_runs)
-    paper = load_paper(args.paper_file) if args.paper or args.paper_file else None
-    out = Path(args.out) if args.out else default_out(rs, args.results)
+def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "results", out: str | Path | None = None,
+             paper: bool = False, paper_file: str | Path | None = None, formats: tuple[str, ...] = OUTPUT_FORMATS,
+             figures: bool = True, figure_formats: tuple[str, ...] = FIGURE_FORMATS,
+             figure_matchers: tuple[str, ...] = ("seqslam",), separate_runs: bool = False,
+             allow_partial: bool = False) -> tuple[RunSet, list, list[Path]]:
+    """Build and write the report of run folders (the library form of ``vprbench report``).
+
+    Args:
+        runs: run folders or run ids under ``results`` (empty: the newest run).
+        out: output folder (default: the run folder, or ``<results>/report-<ids>`` for several).
+        paper / paper_file: put the paper's Table 1 beside the values (the shipped copy, or a file).
+        formats: outputs among ``md, csv, tex, html``; figures / figure_formats / figure_matchers:
+            whether, as what, and for which matchers figures are drawn.
+        separate_runs: show each run's methods apart instead of mean ± std.
+        allow_partial: report a run whose status is ``partial``.
+
+    Returns:
+        The runs, the tables, and the files written.
+    """
+    rs = load_runs(list(runs), results, allow_partial=allow_partial, separate=separate_runs)
+    paper_table = load_paper(paper_file) if paper or paper_file else None
+    out = Path(out) if out else default_out(rs, results)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
     _clear_previous(out)
-    tables = all_tables(rs, paper)
+    tables = all_tables(rs, paper_table)
     written: list[Path] = []
-    table_formats = tuple(f for f in args.format if f in FORMATS)
+    table_formats = tuple(f for f in formats if f in FORMATS)
     for table in tables:
         written += write_table(table, out, table_formats)
-    figures = []
-    if not args.no_figures:
+    drawn = []
+    if figures:
         from .figures import all_figures  # matplotlib loads only when figures are wanted
 
         present = set(rs.metrics["matcher"])
-        matchers = [m for m in args.figure_matchers if m in present]
-        formats = tuple(dict.fromkeys(["png", *args.figure_format]))  # pages embed/link PNGs
-        figures = all_figures(rs, out, matchers, formats)
-        written += [p for fig in figures for p in fig.paths]
-    if "md" in args.format:
+        matchers = [m for m in figure_matchers if m in present]
+        figure_files = tuple(dict.fromkeys(["png", *figure_formats]))  # pages embed/link PNGs
+        drawn = all_figures(rs, out, matchers, figure_files)
+        written += [p for fig in drawn for p in fig.paths]
+    if "md" in formats:
         path = out / "report.md"
-        path.write_text(_report_md(tables, figures, rs, out), encoding="utf-8")
+        path.write_text(_report_md(tables, drawn, rs, out), encoding="utf-8")
         written.append(path)
-    if "html" in args.format:
+    if "html" in formats:
         from .html import write_html
 
-        written.append(write_html(rs, tables, figures, out))
+        written.append(write_html(rs, tables, drawn, out))
     return rs, tables, written
 
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of ``vprbench report``: print Table 1 (Markdown), write files, list them."""
     start = time.perf_counter()
-    rs, tables, written = generate(args)
+    rs, tables, written = generate(
+        args.runs, results=args.results, out=args.out, paper=args.paper, paper_file=args.paper_file,
+        formats=args.format, figures=not args.no_figures, figure_formats=args.figure_format,
+        figure_matchers=args.figure_matchers, separate_runs=args.separate_runs, allow_partial=args.allow_partial)
     table1 = next(t for t in tables if t.name.startswith("table1_"))
     print(to_markdown(table1))
     for note in rs.notes:
