@@ -19,7 +19,8 @@ import torch
 
 from .cache import cache_root, cache_writable, damaged, fingerprint
 from .method import Method
-from .storage import atomic_write, locked
+from .storage import atomic_write, locked, sha256_file
+from .training import discard_partial
 
 
 @dataclass
@@ -29,6 +30,11 @@ class FitOutcome:
     from_cache: bool
     #: How the weights were made: torch version, threads, device (recorded in run.json).
     provenance: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def identity(self) -> str:
+        """Content hash of the checkpoint (keys the descriptors made from it); ``""`` without one."""
+        return sha256_file(self.checkpoint)[:16] if self.checkpoint is not None and self.checkpoint.is_file() else ""
 
 
 def checkpoint_path(method: Method, dataset) -> Path:
@@ -86,7 +92,5 @@ def _fit(method: Method, dataset, path: Path | None) -> FitOutcome:
         torch.save({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
                     "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed,
                     "provenance": provenance}, fh)
-    partial = method.checkpoint_dir / "partial.pt"
-    if partial.is_file():
-        partial.unlink()
+    discard_partial(method.checkpoint_dir)
     return FitOutcome(path, seconds, False, provenance)

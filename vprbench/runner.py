@@ -135,8 +135,7 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
             record["methods"][key]["checkpoint"] = {"path": str(fit.checkpoint) if fit.checkpoint else None,
                                                     "from_cache": fit.from_cache, **fit.provenance}
         folder.write_training_log(ds.name, name, method.training_log)
-        tag = fingerprint([fit.checkpoint.stat().st_mtime_ns, fit.checkpoint.stat().st_size], 8) if fit.checkpoint else ""
-        described = describe_dataset(method, ds, checkpoint_tag=tag)
+        described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
         warnings = degenerate_warnings(described.descriptors, method.metric)
         for w in warnings:
             say(f"[{ds.name}] {name}: WARNING — {w}")

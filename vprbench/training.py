@@ -166,6 +166,11 @@ class EpochLoop:
 
     def clear(self) -> None:
         """Remove the partial checkpoint once the final one is stored."""
-        path = self.partial_path
-        if path is not None and path.is_file():
-            path.unlink()
+        discard_partial(self.checkpoint_dir)
+
+
+def discard_partial(checkpoint_dir: Path | None) -> None:
+    """Remove a training's partial checkpoint (``checkpoint_dir/partial.pt``), if any: called once
+    the final checkpoint is safely stored. The file name is this module's business alone."""
+    if checkpoint_dir is not None:
+        (Path(checkpoint_dir) / "partial.pt").unlink(missing_ok=True)
