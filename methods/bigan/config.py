@@ -1,7 +1,7 @@
 """BiGAN configuration: one dataclass, two profiles, resolved in one place.
 
-Every hyper-parameter field defaults to ``None`` = "take it from the profile". :func:`resolve`
-fills them from :data:`PROFILES` (``--set`` strings are typed by :mod:`vprbench.params`), so the
+Every hyper-parameter field defaults to ``None`` = "take it from the profile"; the config fills
+them from :data:`PROFILES` when it is built, as MDFL's does (``--set`` strings are typed by :mod:`vprbench.params`), so the
 method's fingerprint is computed from the *resolved* values and changes whenever a profile does.
 """
 from __future__ import annotations
@@ -66,15 +66,12 @@ class BiGANConfig:
     probe_frames: int | None = param(None, ge=1)
 
     def __post_init__(self) -> None:
-        check(self, "bigan")  # types and ranges; fields left None take the profile's value
+        check(self, "bigan")  # types and ranges
+        for name, value in PROFILES[self.profile].items():  # fields left None take the profile's value
+            if getattr(self, name) is None:
+                setattr(self, name, value)
 
 
 def resolve(config: BiGANConfig) -> dict[str, Any]:
-    """Every field's effective value: the override where set, else the profile's."""
-    base = PROFILES[config.profile]
-    out: dict[str, Any] = {"profile": config.profile}
-    for f in dataclasses.fields(config):
-        if f.name != "profile":
-            value = getattr(config, f.name)
-            out[f.name] = base[f.name] if value is None else value
-    return out
+    """Every field's effective value (the profile is applied when the config is built)."""
+    return dataclasses.asdict(config)

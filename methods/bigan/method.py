@@ -41,46 +41,40 @@ image (< 1: the code ``E(x)`` carries information about ``x`` that G can decode)
 """
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 from typing import Any
 
 import numpy as np
 import torch
 
-from vprbench.cache import fingerprint as hash_payload
 from vprbench.errors import MethodError
-from vprbench.method import Method, TrainSet
+from vprbench.learned import LearnedTorchMethod
+from vprbench.method import TrainSet
 from vprbench.registry import register_method
 from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
-from vprbench.training import EpochLoop, MeanMeter, minibatches
+from vprbench.training import MeanMeter, minibatches
 
 from .config import BiGANConfig, resolve
 from .model import build_networks, sample_prior
 from .objective import alternating_step
 
-STATE_FORMAT = 1
-
-
 @register_method("bigan")
-class BiGAN(Method):
+class BiGAN(LearnedTorchMethod):
     """BiGAN (Donahue et al., ICLR 2017) encoder descriptors; see the module docstring."""
 
     metric = "cosine"
     config_class = BiGANConfig
-    learned = True
     color = "rgb"
     version = 1
 
     def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
         super().__init__(config, device=device, seed=seed)
-        self.cfg = resolve(self.config)
         self.nets: dict[str, torch.nn.Module] | None = None
 
     # --------------------------------------------------------------------------- identity
-    def config_dict(self) -> dict[str, Any]:
-        """The *resolved* parameters, so the fingerprint changes whenever a profile value does."""
-        return dict(self.cfg)
+    @property
+    def cfg(self) -> dict[str, Any]:
+        """The resolved parameters (the profile is applied when the config is built)."""
+        return resolve(self.config)
 
     @property
     def descriptor_bytes(self) -> int:
@@ -90,9 +84,7 @@ class BiGAN(Method):
     # --------------------------------------------------------------------------- networks
     def _build(self) -> dict[str, torch.nn.Module]:
         """Fresh networks, initialised from ``seed`` without touching the global RNG state."""
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(self.seed)
-            nets = build_networks(self.cfg)
+        nets = self.seeded(lambda: build_networks(self.cfg))
         device = resolve_device(self.device)
         return {k: v.to(device) for k, v in nets.items()}
 
@@ -108,7 +100,7 @@ class BiGAN(Method):
     # --------------------------------------------------------------------------- training
     def fit(self, train: TrainSet) -> None:
         """Train E, G and D on ``train.frames`` (64×64 RGB uint8); ``train.conditions`` is ignored."""
-        frames = _check_frames(train.frames, "fit")
+        frames = self.check_frames(train.frames, "fit")
         cfg = self.cfg
         if len(frames) < cfg["batch_size"]:
             raise MethodError(f"method 'bigan': {len(frames)} training frames are fewer than one batch "
@@ -131,18 +123,8 @@ class BiGAN(Method):
                 meter.add(**alternating_step(enc, gen, disc, opt_d, opt_eg, x, z, cfg["loss"]))
             return {**meter.means(), **self._health(probe_x, probe_z, probe_var)}
 
-        loop = EpochLoop("bigan", modules=nets, optimizers={"d": opt_d, "eg": opt_eg},
-                         epochs=cfg["epochs"], seed=self.seed, checkpoint_dir=self.checkpoint_dir,
-                         fingerprint=self._partial_fingerprint(train))
-        self.training_log = loop.run(epoch_fn)
-        self.resumed_fit_seconds = loop.resumed_seconds
-        loop.clear()
-
-    def _partial_fingerprint(self, train: TrainSet) -> str:
-        """Key of the resumable partial checkpoint: :meth:`training_fingerprint` plus a hash of the frames."""
-        digest = hash_payload({"shape": list(train.frames.shape),
-                               "bytes": _array_digest(train.frames)})
-        return f"{self.training_fingerprint()}-{digest}"
+        self.run_epochs(train, modules=nets, optimizers={"d": opt_d, "eg": opt_eg}, epochs=cfg["epochs"],
+                        epoch_fn=epoch_fn)
 
     def _probe(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Fixed health-probe inputs: up to ``probe_frames`` evenly spaced frames and as many prior samples."""
@@ -175,7 +157,7 @@ class BiGAN(Method):
     def describe(self, frames: np.ndarray) -> np.ndarray:
         """``(N, 64, 64, 3)`` uint8 RGB → ``(N, latent_dim)`` float32 ``E(x)`` (eval mode, no grad)."""
         enc = self._require_nets()["encoder"].eval()
-        frames = _check_frames(frames, "describe")
+        frames = self.check_frames(frames, "describe")
         return batched_inference(enc, frames, batch_size=self.batch_size, to_tensor=self._to_input,
                                  desc=None).reshape(len(frames), self.cfg["latent_dim"])
 
@@ -186,48 +168,23 @@ class BiGAN(Method):
         out = {}
         for cond, frames in frames_by_condition.items():
             err = batched_inference(lambda x: ((gen(enc(x)) - x) ** 2).mean(dim=(1, 2, 3)),
-                                    _check_frames(frames, "test_metrics"), batch_size=self.batch_size,
+                                    self.check_frames(frames, "test_metrics"), batch_size=self.batch_size,
                                     to_tensor=self._to_input)
             out[f"recon_mse/{cond}"] = float(err.mean()) if err.size else float("nan")
         return out
 
     # --------------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
-        """Config, seed, weights of E, G, D (CPU tensors) and the training log; ``torch.save``-able."""
+        """Resolved config, seed, weights of E, G, D (CPU tensors) and the training log."""
         nets = self._require_nets()
-        return {
-            "format": STATE_FORMAT,
-            "config": dataclasses.asdict(self.config),
-            "resolved": dict(self.cfg),
-            "seed": self.seed,
-            "weights": {k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()},
-            "training_log": [dict(row) for row in self.training_log],
-        }
+        return self.envelope({k: {n: t.detach().cpu() for n, t in m.state_dict().items()} for k, m in nets.items()})
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a :meth:`state_dict` (on a fresh instance too; its config and seed are taken over)."""
-        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT or "weights" not in state:
-            raise MethodError("method 'bigan': not a bigan checkpoint (format "
-                              f"{state.get('format') if isinstance(state, dict) else type(state).__name__}); "
-                              "delete it and retrain")
-        # Pin every resolved value so the restored model does not depend on today's profile table.
-        self.config = BiGANConfig(**{**state["config"], **{k: v for k, v in state["resolved"].items() if k != "profile"}})
-        self.cfg = resolve(self.config)
-        self.seed = int(state["seed"])
+        state = self.open_envelope(state)
+        # Every value is pinned, so the restored model does not depend on today's profile table.
+        self.config = BiGANConfig(**state["config"])
         self.nets = self._build()
         for k, m in self.nets.items():
             m.load_state_dict(state["weights"][k])
             m.eval()
-        self.training_log = [dict(row) for row in state.get("training_log", [])]
-
-
-def _check_frames(frames: np.ndarray, where: str) -> np.ndarray:
-    frames = np.asarray(frames)
-    if frames.ndim != 4 or frames.shape[1:] != (64, 64, 3) or frames.dtype != np.uint8:
-        raise MethodError(f"method 'bigan': {where}() needs (N, 64, 64, 3) uint8 RGB frames, got "
-                          f"{frames.shape} {frames.dtype}; resize to the method's input_size (64, 64) in 'rgb'")
-    return frames
-
-
-def _array_digest(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]

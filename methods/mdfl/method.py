@@ -31,7 +31,6 @@ rebuilds a usable model without :meth:`MDFL.fit`.
 """
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -39,27 +38,23 @@ import numpy as np
 import torch
 
 from vprbench.errors import MethodError
-from vprbench.method import Method, TrainSet
+from vprbench.learned import LearnedTorchMethod
+from vprbench.method import TrainSet
 from vprbench.registry import register_method
 from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
-from vprbench.training import EpochLoop
 
 from .config import MDFLConfig
 from .model import MDFLNet
 from .objective import Trainer, as_training_tensors
 
-CHECKPOINT_FORMAT = 1
-
-
 @register_method("mdfl")
-class MDFL(Method):
+class MDFL(LearnedTorchMethod):
     """Multi-domain feature learning (capsule VLAD encoder + feature separation); descriptor ``z_G``."""
 
     describe_only_params = ("descriptor",)  # z vs z_G: same weights, same checkpoint
 
     metric = "cosine"
     config_class = MDFLConfig
-    learned = True
     color = "rgb"
     batch_size = 64  # inference batch
     version = 1
@@ -99,9 +94,7 @@ class MDFL(Method):
     def _build(self, n_classes: int) -> None:
         self.d_c = self.config.n_conditions or n_classes
         device = resolve_device(self.device)
-        with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's RNG
-            torch.manual_seed(self.seed)
-            self.net = MDFLNet(self.config, self.d_c, n_classes).to(device)
+        self.net = self.seeded(lambda: MDFLNet(self.config, self.d_c, n_classes)).to(device)
 
     def _require_model(self) -> MDFLNet:
         if self.net is None:
@@ -129,32 +122,18 @@ class MDFL(Method):
         self._build(train.n_conditions)
         trainer = Trainer(self.net, self.config, resolve_device(self.device))
         frames, labels_t = as_training_tensors(train.frames, labels)
-        loop = EpochLoop("mdfl", modules={"net": self.net}, optimizers={"g": trainer.opt_g, "d": trainer.opt_d},
-                         epochs=self.config.epochs, seed=self.seed, checkpoint_dir=self.checkpoint_dir,
-                         fingerprint=self._training_fingerprint(train))
-        self.training_log = loop.run(lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
-        self.resumed_fit_seconds = loop.resumed_seconds
+        self.run_epochs(train, modules={"net": self.net}, optimizers={"g": trainer.opt_g, "d": trainer.opt_d},
+                        epochs=self.config.epochs, epoch_fn=lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
         self.net.eval()
-
-    def _training_fingerprint(self, train: TrainSet) -> str:
-        h = hashlib.sha256(self.training_fingerprint().encode())
-        h.update(np.ascontiguousarray(train.frames).tobytes())
-        h.update(np.asarray(train.conditions, dtype=np.int64).tobytes())
-        h.update("\x00".join(train.condition_names).encode())
-        return h.hexdigest()[:16]
 
     # -------------------------------------------------------------------------------- describe
     def _to_tensor(self, frames: np.ndarray) -> torch.Tensor:
         return frames_to_tensor(frames, resolve_device(self.device), channels_last=True)
 
-    def _check_frames(self, frames: np.ndarray) -> None:
-        if frames.ndim != 4 or frames.shape[1:] != (64, 64, 3) or frames.dtype != np.uint8:
-            raise MethodError(f"mdfl: describe() needs (N, 64, 64, 3) uint8 RGB frames, got {frames.shape} {frames.dtype}")
-
     def encode(self, frames: np.ndarray) -> np.ndarray:
         """All capsule outputs ``z`` ``(N, K·D)`` float32 of uint8 frames ``(N, 64, 64, 3)``."""
         net = self._require_model()
-        self._check_frames(frames)
+        frames = self.check_frames(frames, "describe")
         net.eval()
         return batched_inference(lambda x: net.encoder(x).z, frames, batch_size=self.batch_size,
                                  to_tensor=self._to_tensor, desc="mdfl describe")
@@ -167,7 +146,7 @@ class MDFL(Method):
     def predict_conditions(self, frames: np.ndarray) -> np.ndarray:
         """Condition index ``(N,)`` the softmax classifier on ``z_C`` predicts for each frame."""
         net = self._require_model()
-        self._check_frames(frames)
+        frames = self.check_frames(frames, "describe")
         net.eval()
         logits = batched_inference(lambda x: net.classifier(net.encoder(x).z_c), frames,
                                    batch_size=self.batch_size, to_tensor=self._to_tensor)
@@ -196,16 +175,8 @@ class MDFL(Method):
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to rebuild the model: config, ``D_C``, condition names, weights, log."""
         net = self._require_model()
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "method": self.name,
-            "config": self.config.resolved(),
-            "seed": self.seed,
-            "d_c": self.d_c,
-            "condition_names": list(self.condition_names),
-            "weights": {k: v.detach().cpu() for k, v in net.state_dict().items()},
-            "training_log": [dict(row) for row in self.training_log],
-        }
+        return self.envelope({k: v.detach().cpu() for k, v in net.state_dict().items()},
+                             d_c=self.d_c, condition_names=list(self.condition_names))
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a checkpoint of :meth:`state_dict` into this instance.
@@ -214,9 +185,7 @@ class MDFL(Method):
             MethodError: not an mdfl checkpoint, or trained with another config (except
                 ``descriptor``, which only changes what :meth:`describe` returns).
         """
-        if not isinstance(state, dict) or state.get("method") != "mdfl" or state.get("format") != CHECKPOINT_FORMAT:
-            raise MethodError("mdfl: not an mdfl checkpoint (format %s); retrain with `vprbench train mdfl`" %
-                              (state.get("format") if isinstance(state, dict) else type(state).__name__))
+        state = self.open_envelope(state)
         mine, theirs = self.config.resolved(), dict(state["config"])
         differ = sorted(k for k in mine if k != "descriptor" and mine[k] != theirs.get(k))
         if differ:
@@ -230,7 +199,6 @@ class MDFL(Method):
             raise MethodError(f"mdfl: checkpoint has D_C={state['d_c']} but the config gives {self.d_c}")
         self.net.load_state_dict(state["weights"])
         self.net.eval()
-        self.training_log = [dict(row) for row in state.get("training_log", [])]
 
     @classmethod
     def from_checkpoint(cls, state: dict[str, Any] | str | Path, *, device: str = "cpu",
