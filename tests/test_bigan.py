@@ -205,15 +205,13 @@ def test_interrupted_training_resumes_to_identical_weights(tmp_path, monkeypatch
         return real_step(*args, **kwargs)
 
     m = create_method("bigan", TINY)
-    m.checkpoint_dir = tmp_path
     monkeypatch.setattr(bigan_method, "alternating_step", crash_in_epoch_two)
     with pytest.raises(KeyboardInterrupt):
-        m.fit(trainset())
+        m.fit(trainset(), workdir=tmp_path)
     assert (tmp_path / "partial.pt").is_file()
     monkeypatch.setattr(bigan_method, "alternating_step", real_step)
     resumed = create_method("bigan", TINY)
-    resumed.checkpoint_dir = tmp_path
-    resumed.fit(trainset())
+    resumed.fit(trainset(), workdir=tmp_path)
     x = frames(5, seed=8)
     assert np.array_equal(resumed.describe(x), reference.describe(x))
     assert len(resumed.training_log) == 2

@@ -221,15 +221,13 @@ def test_interrupted_training_resumes_to_the_same_model(tmp_path, monkeypatch):
         return original(self, *args, **kwargs)
 
     first = MDFL(cfg, seed=1)
-    first.checkpoint_dir = tmp_path
     monkeypatch.setattr(Trainer, "epoch", crash_on_second_epoch)
     with pytest.raises(KeyboardInterrupt):
-        first.fit(train)
+        first.fit(train, workdir=tmp_path)
     monkeypatch.setattr(Trainer, "epoch", original)
     assert (tmp_path / "partial.pt").is_file()
     resumed = MDFL(cfg, seed=1)
-    resumed.checkpoint_dir = tmp_path
-    resumed.fit(train)
+    resumed.fit(train, workdir=tmp_path)
     assert len(resumed.training_log) == 2
     np.testing.assert_array_equal(resumed.describe(train.frames[:4]), straight.describe(train.frames[:4]))
 

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from vprbench import Method, register_method
+from vprbench.method import FitReport
 from vprbench.training import EpochLoop
 
 SIZE = (16, 8)
@@ -45,7 +46,7 @@ class ToyLearned(Method):
     def _x(frames: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(frames.reshape(len(frames), -1).astype(np.float32) / 255.0)
 
-    def fit(self, train):
+    def fit(self, train, workdir=None):
         self.net = self._net()
         opt = torch.optim.SGD(self.net.parameters(), lr=0.05)
         x = self._x(train.frames)
@@ -61,10 +62,10 @@ class ToyLearned(Method):
             return {"loss": float(loss.detach())}
 
         loop = EpochLoop("toy-learned", modules={"net": self.net}, optimizers={"opt": opt},
-                         epochs=self.config.epochs, seed=self.seed, checkpoint_dir=self.checkpoint_dir,
+                         epochs=self.config.epochs, seed=self.seed, checkpoint_dir=workdir,
                          fingerprint=self.training_fingerprint(), verbose=False)
         self.training_log = loop.run(epoch_fn)
-        self.resumed_fit_seconds = loop.resumed_seconds
+        return FitReport(list(self.training_log), loop.resumed_seconds)
 
     def describe(self, frames):
         with torch.no_grad():

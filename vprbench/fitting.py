@@ -10,6 +10,7 @@ cannot be loaded is reported, deleted and trained again.
 """
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,18 +19,28 @@ from typing import Any
 import torch
 
 from .cache import cache_root, cache_writable, damaged, fingerprint
-from .method import Method
+from .method import FitReport, Method
 from .storage import atomic_write, locked, sha256_file
 from .training import discard_partial
 
 
 @dataclass
 class FitOutcome:
+    """What fitting a method gave the runner to record.
+
+    Attributes:
+        checkpoint: the cached checkpoint (learned methods), else ``None``.
+        fit_seconds: training wall time, every resumed segment included (``None``: nothing to fit).
+        from_cache: the checkpoint was loaded, not trained now.
+        provenance: how the weights were made (torch version, threads, device, fit seconds).
+        log: one dict per epoch (written to the run's ``training/``).
+    """
+
     checkpoint: Path | None
-    fit_seconds: float | None  # None: the method has nothing to fit
+    fit_seconds: float | None
     from_cache: bool
-    #: How the weights were made: torch version, threads, device (recorded in run.json).
     provenance: dict[str, Any] = field(default_factory=dict)
+    log: list[dict[str, float]] = field(default_factory=list)
 
     @property
     def identity(self) -> str:
@@ -54,7 +65,8 @@ def _load(method: Method, path: Path) -> FitOutcome | None:
     except Exception as exc:  # noqa: BLE001 - truncated, empty, or not ours: train again
         damaged(path, f"cannot be loaded: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
         return None
-    return FitOutcome(path, float(state.get("fit_seconds", 0.0)), True, dict(state.get("provenance") or {}))
+    return FitOutcome(path, float(state.get("fit_seconds", 0.0)), True, dict(state.get("provenance") or {}),
+                      list(method.training_log))
 
 
 def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome:
@@ -69,8 +81,8 @@ def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome
         if type(method).fit is Method.fit or not dataset.has_train():
             return FitOutcome(None, None, False)
         t0 = time.perf_counter()
-        method.fit(dataset.train_set(method.input_size, method.color))
-        return FitOutcome(None, time.perf_counter() - t0, False)
+        report = method.fit(dataset.train_set(method.input_size, method.color))
+        return FitOutcome(None, time.perf_counter() - t0, False, log=list(report.log) if report else [])
     path = checkpoint_path(method, dataset)
     if not cache_writable():
         return _fit(method, dataset, None)
@@ -79,18 +91,29 @@ def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome
         return loaded or _fit(method, dataset, path)
 
 
+def _call_fit(method: Method, train, workdir: Path | None) -> FitReport | None:
+    """``method.fit(train, workdir)``; a plugin written as ``fit(self, train)`` (no resumable state)
+    is called without the folder rather than refused."""
+    try:
+        params = inspect.signature(method.fit).parameters
+    except (TypeError, ValueError):
+        params = {}
+    takes_workdir = len(params) >= 2 or any(p.kind == p.VAR_POSITIONAL for p in params.values())
+    return method.fit(train, workdir) if takes_workdir else method.fit(train)
+
+
 def _fit(method: Method, dataset, path: Path | None) -> FitOutcome:
-    method.checkpoint_dir = path.with_suffix("") if path is not None else None
+    workdir = path.with_suffix("") if path is not None else None  # partial checkpoints live here
     train = dataset.train_set(method.input_size, method.color)
     t0 = time.perf_counter()
-    method.fit(train)
-    seconds = time.perf_counter() - t0 + float(getattr(method, "resumed_fit_seconds", 0.0))
+    report = _call_fit(method, train, workdir) or FitReport(list(method.training_log))
+    seconds = time.perf_counter() - t0 + report.resumed_seconds
     provenance = {**method.runtime_identity(), "fit_seconds": seconds}
     if path is None:
-        return FitOutcome(None, seconds, False, provenance)
+        return FitOutcome(None, seconds, False, provenance, report.log)
     with atomic_write(path) as fh:
         torch.save({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
                     "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed,
                     "provenance": provenance}, fh)
-    discard_partial(method.checkpoint_dir)
-    return FitOutcome(path, seconds, False, provenance)
+    discard_partial(workdir)
+    return FitOutcome(path, seconds, False, provenance, report.log)

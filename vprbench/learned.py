@@ -14,13 +14,14 @@
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 from typing import Any, Callable, ClassVar, TypeVar
 
 import numpy as np
 import torch
 
 from .errors import MethodError
-from .method import Method, TrainSet
+from .method import FitReport, Method, TrainSet
 from .training import EpochLoop
 
 T = TypeVar("T")
@@ -64,18 +65,16 @@ class LearnedTorchMethod(Method):
         h.update("\x00".join(train.condition_names).encode())
         return h.hexdigest()[:16]
 
-    def run_epochs(self, train: TrainSet, *, modules: dict[str, torch.nn.Module],
+    def run_epochs(self, train: TrainSet, workdir: Path | None, *, modules: dict[str, torch.nn.Module],
                    optimizers: dict[str, torch.optim.Optimizer], epochs: int,
-                   epoch_fn: Callable[[int, torch.Generator], dict[str, float]]) -> list[dict[str, float]]:
-        """Train ``epochs`` epochs with seeding, logging and a resumable partial checkpoint.
-
-        Sets :attr:`training_log` and :attr:`resumed_fit_seconds` (the runner records both).
-        """
+                   epoch_fn: Callable[[int, torch.Generator], dict[str, float]]) -> FitReport:
+        """Train ``epochs`` epochs with seeding, logging and a resumable partial checkpoint in
+        ``workdir``; returns the :class:`FitReport` that ``fit`` hands to the runner (the log is
+        also kept in :attr:`training_log`, which checkpoints carry)."""
         loop = EpochLoop(self.name, modules=modules, optimizers=optimizers, epochs=epochs, seed=self.seed,
-                         checkpoint_dir=self.checkpoint_dir, fingerprint=self.partial_fingerprint(train))
+                         checkpoint_dir=workdir, fingerprint=self.partial_fingerprint(train))
         self.training_log = loop.run(epoch_fn)
-        self.resumed_fit_seconds = loop.resumed_seconds
-        return self.training_log
+        return FitReport(list(self.training_log), loop.resumed_seconds)
 
     def envelope(self, weights: dict[str, Any], **extra: Any) -> dict[str, Any]:
         """The checkpoint: format, method, resolved config, seed, CPU weights, training log, ``extra``."""

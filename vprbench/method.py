@@ -81,6 +81,19 @@ class TrainSet:
 
 
 @dataclass
+class FitReport:
+    """What :meth:`Method.fit` hands back for the run record.
+
+    Attributes:
+        log: one dict per epoch (loss terms, accuracies), written to ``training/``.
+        resumed_seconds: wall time of epochs done before an interruption this fit resumed from.
+    """
+
+    log: list[dict[str, float]] = field(default_factory=list)
+    resumed_seconds: float = 0.0
+
+
+@dataclass
 class NoConfig:
     """Config of a method without parameters."""
 
@@ -96,9 +109,9 @@ class Method:
         color: ``"rgb"`` or ``"gray"`` frames wanted by :meth:`describe` and :meth:`fit`.
 
     Instances take ``config`` (a ``config_class`` instance, a dict, or ``None`` for defaults),
-    ``device`` (``"cpu"`` or ``"cuda"``) and ``seed``. The runner may set ``checkpoint_dir``
-    before :meth:`fit`; learned methods save per-epoch checkpoints there so that an interrupted
-    training resumes.
+    ``device`` (``"cpu"`` or ``"cuda"``) and ``seed``. The runner passes :meth:`fit` a
+    ``workdir``; learned methods save per-epoch checkpoints there so that an interrupted training
+    resumes, and return a :class:`FitReport`.
     """
 
     name: ClassVar[str] = ""
@@ -122,12 +135,8 @@ class Method:
         self.config = make_config(self.config_class, config, owner)
         self.device = device
         self.seed = seed
-        self.checkpoint_dir: Path | None = None
-        #: One dict per epoch (loss terms, accuracies); written to ``training/`` by the runner.
+        #: One dict per epoch of the last fit (kept in checkpoints by learned methods).
         self.training_log: list[dict[str, float]] = []
-        #: Seconds of training done before an interruption that :meth:`fit` resumed from (the
-        #: runner adds them to the fit time it records).
-        self.resumed_fit_seconds = 0.0
 
     # ----------------------------------------------------------------------------------- contract
     @property
@@ -148,15 +157,34 @@ class Method:
         """Human-readable name shown in tables; variants (e.g. random weights) say so here."""
         return self.name
 
-    def fit(self, train: TrainSet) -> None:
-        """Learn from training frames. Methods that learn nothing keep this no-op."""
+    def fit(self, train: TrainSet, workdir: Path | None = None) -> FitReport | None:
+        """Learn from training frames. Methods that learn nothing keep this no-op.
+
+        Args:
+            train: the training frames (at :attr:`input_size`, :attr:`color`) and labels.
+            workdir: a folder of its own where a long training may keep resumable state (the
+                runner gives one per checkpoint; ``None``: nowhere, train in one go).
+
+        Returns:
+            What the runner records (per-epoch log, seconds of resumed epochs), or ``None``.
+        """
+        return None
 
     def prepare(self) -> Any:
         """Load what :meth:`describe` needs (e.g. pretrained weights) before any frame is loaded.
 
+        This is the one way to say "cannot run here": raise :class:`MethodUnavailable` with the
+        reason (the runner skips the method with it). The default raises it when the cheap
+        class-level probe :meth:`availability` gives a reason.
+
         Raises:
             MethodUnavailable: the method cannot run here; the runner then skips it early.
         """
+        reason = type(self).availability()
+        if reason:
+            from .errors import MethodUnavailable
+
+            raise MethodUnavailable(f"{self.name}: {reason}")
 
     def describe(self, frames: np.ndarray) -> np.ndarray:
         """Describe frames.

@@ -134,7 +134,7 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
         if fit.provenance:
             record["methods"][key]["checkpoint"] = {"path": str(fit.checkpoint) if fit.checkpoint else None,
                                                     "from_cache": fit.from_cache, **fit.provenance}
-        folder.write_training_log(ds.name, name, method.training_log)
+        folder.write_training_log(ds.name, name, fit.log)
         described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
         warnings = degenerate_warnings(described.descriptors, method.metric)
         for w in warnings:

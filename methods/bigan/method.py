@@ -41,6 +41,7 @@ image (< 1: the code ``E(x)`` carries information about ``x`` that G can decode)
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -48,7 +49,7 @@ import torch
 
 from vprbench.errors import MethodError
 from vprbench.learned import LearnedTorchMethod
-from vprbench.method import TrainSet
+from vprbench.method import FitReport, TrainSet
 from vprbench.registry import register_method
 from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
 from vprbench.training import MeanMeter, minibatches
@@ -98,7 +99,7 @@ class BiGAN(LearnedTorchMethod):
         return frames_to_tensor(np.asarray(frames), resolve_device(self.device))
 
     # --------------------------------------------------------------------------- training
-    def fit(self, train: TrainSet) -> None:
+    def fit(self, train: TrainSet, workdir: Path | None = None) -> FitReport:
         """Train E, G and D on ``train.frames`` (64×64 RGB uint8); ``train.conditions`` is ignored."""
         frames = self.check_frames(train.frames, "fit")
         cfg = self.cfg
@@ -123,8 +124,8 @@ class BiGAN(LearnedTorchMethod):
                 meter.add(**alternating_step(enc, gen, disc, opt_d, opt_eg, x, z, cfg["loss"]))
             return {**meter.means(), **self._health(probe_x, probe_z, probe_var)}
 
-        self.run_epochs(train, modules=nets, optimizers={"d": opt_d, "eg": opt_eg}, epochs=cfg["epochs"],
-                        epoch_fn=epoch_fn)
+        return self.run_epochs(train, workdir, modules=nets, optimizers={"d": opt_d, "eg": opt_eg},
+                               epochs=cfg["epochs"], epoch_fn=epoch_fn)
 
     def _probe(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Fixed health-probe inputs: up to ``probe_frames`` evenly spaced frames and as many prior samples."""

@@ -39,7 +39,7 @@ import torch
 
 from vprbench.errors import MethodError
 from vprbench.learned import LearnedTorchMethod
-from vprbench.method import TrainSet
+from vprbench.method import FitReport, TrainSet
 from vprbench.registry import register_method
 from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
 
@@ -103,7 +103,7 @@ class MDFL(LearnedTorchMethod):
         return self.net
 
     # ------------------------------------------------------------------------------------- fit
-    def fit(self, train: TrainSet) -> None:
+    def fit(self, train: TrainSet, workdir: Path | None = None) -> FitReport:
         """Train on ``train`` (frames ``(N, 64, 64, 3)`` uint8, condition labels) for ``config.epochs``.
 
         Raises:
@@ -122,9 +122,11 @@ class MDFL(LearnedTorchMethod):
         self._build(train.n_conditions)
         trainer = Trainer(self.net, self.config, resolve_device(self.device))
         frames, labels_t = as_training_tensors(train.frames, labels)
-        self.run_epochs(train, modules={"net": self.net}, optimizers={"g": trainer.opt_g, "d": trainer.opt_d},
-                        epochs=self.config.epochs, epoch_fn=lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
+        report = self.run_epochs(train, workdir, modules={"net": self.net},
+                                 optimizers={"g": trainer.opt_g, "d": trainer.opt_d}, epochs=self.config.epochs,
+                                 epoch_fn=lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
         self.net.eval()
+        return report
 
     # -------------------------------------------------------------------------------- describe
     def _to_tensor(self, frames: np.ndarray) -> torch.Tensor:
