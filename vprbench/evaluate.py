@@ -36,6 +36,13 @@ METRIC_FUNCTIONS: dict[str, Callable[..., float]] = {
 }
 
 
+#: N_ref × N_query above which a cell is matched from the descriptors in bounded memory
+#: (:mod:`vprbench.seqslam_tiled`, :mod:`vprbench.knn`) instead of a dense ``D``: the dense path
+#: needs about 12 bytes per cell (``D`` and the top-k ranking), 300 MB here. Both paths give the
+#: same bytes on CPU (the k-NN uses the dense blocked backend, not faiss, for that reason).
+TILED_CELLS = 25_000_000
+
+
 def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single_confidence: str = "ratio"
                   ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """Metrics and PR curves of every matcher (:data:`MATCHER_FUNCTIONS`) on ``D[ref, query]``.
@@ -44,13 +51,34 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single
     (``ok`` or ``n/a``) and ``reason`` (why not, with the fix). A metric not defined for a
     matcher (``MetricSpec.matchers``) is NaN.
     """
-    ranked = top_k(D, 5)
+    results = {spec.name: MATCHER_FUNCTIONS[spec.name](D, matcher, single_confidence) for spec in MATCHERS}
+    return _score(results, top_k(D, 5), gt, matcher)
+
+
+def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, gt: GroundTruth,
+                                   matcher: SeqSLAMConfig, single_confidence: str = "ratio", *,
+                                   device: str = "cpu", memory_mb: float = 1024
+                                   ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
+    """:func:`evaluate_cell` for cells too large for a dense ``D``: the same numbers, computed in
+    tiles from the ``(N, D)`` descriptors within ``memory_mb`` of extra memory."""
+    from .knn import single_image_from_descriptors
+    from .seqslam_tiled import seqslam_from_descriptors
+
+    single, ranked = single_image_from_descriptors(ref, query, metric, single_confidence, matcher.r_window,
+                                                   ranks=5, backend="dense")
+    results = {"seqslam": seqslam_from_descriptors(ref, query, metric, matcher, device=device, memory_mb=memory_mb),
+               "single": single}
+    return _score(results, ranked, gt, matcher)
+
+
+def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig
+           ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     n_pos = int(gt.has_match.sum())
     rows: dict[str, dict[str, Any]] = {}
     curves: dict[str, PRCurve] = {}
     for spec in MATCHERS:
         name = spec.name
-        res = MATCHER_FUNCTIONS[name](D, matcher, single_confidence)
+        res = results[name]
         curve = pr_curve(res.best_ref, res.confidence, gt)
         curves[name] = curve
         n_scored = int((res.scored & ~np.isnan(res.confidence)).sum())

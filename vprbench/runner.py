@@ -20,7 +20,7 @@ from .config import RunConfig
 from .descriptors import degenerate_warnings, describe_dataset
 from .distances import pairwise_distances
 from .errors import MethodError, MethodUnavailable, VprbenchError
-from .evaluate import evaluate_cell
+from .evaluate import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
 from .fitting import ensure_fitted
 from .pairs import pair_labels
 from .preflight import dataset_notes, describe_conditions, load_datasets, make_method, prepare_run
@@ -157,11 +157,16 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
         for ref, query in progress(pairs, desc=f"{ds.name} · {name}", unit="pair", leave=False):
             if (ds.name, name, ref, query) in done:
                 continue
-            D = pairwise_distances(described.descriptors[ref], described.descriptors[query], method.metric)
-            if not np.isfinite(D).all():
-                raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
-                                  f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-            rows, curves = evaluate_cell(D, ds.ground_truth(ref, query), cfg.matcher, cfg.single_confidence)
+            r, q = described.descriptors[ref], described.descriptors[query]
+            if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
+                rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, ds.ground_truth(ref, query),
+                                                              cfg.matcher, cfg.single_confidence)
+            else:
+                D = pairwise_distances(r, q, method.metric)
+                if not np.isfinite(D).all():
+                    raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
+                                      f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
+                rows, curves = evaluate_cell(D, ds.ground_truth(ref, query), cfg.matcher, cfg.single_confidence)
             cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
                     "inputs_fingerprint": inputs_fingerprint(inputs)}
             folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query)

@@ -1,0 +1,35 @@
+"""Large cells are matched from the descriptors in bounded memory, with the same numbers."""
+import numpy as np
+import pandas as pd
+import pytest
+from test_runner import make_route
+
+import vprbench.runner as runner_mod
+from vprbench.config import build_config
+from vprbench.distances import pairwise_distances
+from vprbench.evaluate import evaluate_cell, evaluate_cell_from_descriptors
+from vprbench.ground_truth import GroundTruth
+from vprbench.matching import SeqSLAMConfig
+
+
+@pytest.mark.parametrize("metric", ["l1", "l2", "cosine"])
+def test_tiled_cell_equals_the_dense_cell(metric):
+    rng = np.random.default_rng(1)
+    places = rng.normal(size=(300, 32)).astype(np.float32)
+    ref = places + 0.3 * rng.normal(size=places.shape).astype(np.float32)
+    query = places[::-1].copy() + 0.3 * rng.normal(size=places.shape).astype(np.float32)
+    gt = GroundTruth.aligned(300, 300, 1)
+    dense, dense_curves = evaluate_cell(pairwise_distances(ref, query, metric), gt, SeqSLAMConfig())
+    tiled, tiled_curves = evaluate_cell_from_descriptors(ref, query, metric, gt, SeqSLAMConfig())
+    assert pd.DataFrame(dense).equals(pd.DataFrame(tiled))
+    for m in dense_curves:
+        np.testing.assert_array_equal(dense_curves[m].precision, tiled_curves[m].precision)
+
+
+def test_the_runner_switches_paths_without_changing_a_byte(tmp_path, monkeypatch):
+    route = make_route(tmp_path / "route", conditions=("a", "b", "c"), n=40)
+    cfg = lambda: build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad"], datasets=[str(route)])  # noqa: E731
+    dense = runner_mod.run(cfg(), tmp_path / "dense")
+    monkeypatch.setattr(runner_mod, "TILED_CELLS", 0)  # every cell through the tiled path
+    tiled = runner_mod.run(cfg(), tmp_path / "tiled")
+    assert (dense.path / "metrics.csv").read_bytes() == (tiled.path / "metrics.csv").read_bytes()
