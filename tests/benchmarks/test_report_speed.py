@@ -8,12 +8,11 @@ whole report: read and validate the folder, every table (Markdown, CSV, LaTeX), 
 """
 from __future__ import annotations
 
-import argparse
 
 import pytest
 
 from report_fixtures import FakeMethod, write_fake_run
-from vprbench.report.cli import add_arguments, generate
+from vprbench.report.cli import generate
 
 METHODS = (FakeMethod("mdfl", learned=True), FakeMethod("seqslam-sad"), FakeMethod("vgg16"),
            FakeMethod("bigan", learned=True), FakeMethod("effnet-lite0"))
@@ -29,13 +28,11 @@ def results(tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("extra", [[], ["--no-figures"]], ids=["full", "tables-only"])
-def test_report_generation_time(benchmark, results, extra):
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    args = parser.parse_args(["bench", "--results", str(results), "--paper", *extra])
-    rs, tables, written = benchmark.pedantic(generate, args=(args,), rounds=3, warmup_rounds=1,
-                                             iterations=1)
+@pytest.mark.parametrize("figures", [True, False], ids=["full", "tables-only"])
+def test_report_generation_time(benchmark, results, figures):
+    rs, tables, written = benchmark.pedantic(
+        generate, args=(["bench"],), kwargs={"results": results, "paper": True, "figures": figures},
+        rounds=3, warmup_rounds=1, iterations=1)
     assert len(rs.runs) == 1 and written
     benchmark.extra_info.update(methods=len(METHODS), datasets=len(DATASETS),
                                 files_written=len(written))
