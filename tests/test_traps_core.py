@@ -225,17 +225,28 @@ def test_sequence_table_has_no_single_image_column(tmp_path):
 
 
 # -------------------------------------------------------------- 9. README config examples
+def readme_blocks() -> list[tuple[str, str]]:
+    """``(language, text)`` of every fenced code block of the README, fences paired in order."""
+    blocks, lang, lines = [], None, []
+    for line in (ROOT / "README.md").read_text().splitlines():
+        fence = re.match(r"^```(\w*)\s*$", line)
+        if fence and lang is None:
+            lang, lines = fence.group(1), []
+        elif fence:
+            blocks.append((lang, "\n".join(lines) + "\n"))
+            lang = None
+        elif lang is not None:
+            lines.append(line)
+    return blocks
+
+
 def readme_toml_blocks():
-    text = (ROOT / "README.md").read_text()
-    blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
-    return [b for b in blocks if "[project" not in b]  # pyproject snippets are not run configs
+    return [b for lang, b in readme_blocks() if lang == "toml" and "[project" not in b]  # not pyproject snippets
 
 
 def readme_run_commands():
-    text = (ROOT / "README.md").read_text().replace("\\\n", " ")
-    blocks = re.findall(r"```(?:bash|text)?\n(.*?)```", text, flags=re.S)
-    return [line.split("#")[0].strip() for b in blocks for line in b.splitlines()
-            if re.match(r"\s*vprbench (run|train) ", line)]
+    text = "\n".join(b for lang, b in readme_blocks() if lang in ("bash", "text", "")).replace("\\\n", " ")
+    return [line.split("#")[0].strip() for line in text.splitlines() if re.match(r"\s*vprbench (run|train) ", line)]
 
 
 def test_readme_has_config_examples():
@@ -272,7 +283,7 @@ def test_readme_command_lines_configure_a_valid_run(command, tmp_path, real_data
                            plugins=args.plugins, device=args.device, seed=args.seed, data_root=args.data_root)
     needs_gpu = cfg.device.startswith("cuda")
     needs_data = any(d in ("nordland", "gtav") or ("shared/data" in d and real_data_or_none is None)
-                     for d in cfg.datasets)
+                     or (("/" in d or d.startswith(".")) and not Path(d).exists()) for d in cfg.datasets)
     plugin_missing = any(not Path(p).exists() and p.endswith(".py") for p in cfg.plugins)
     if needs_gpu or needs_data or plugin_missing or args.config:
         pytest.skip("example needs a GPU, user data or a file of the user's; its options parsed and typed")
