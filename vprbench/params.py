@@ -225,14 +225,3 @@ def check(instance: Any, owner: str, *, label: str | None = None) -> None:
         typed = _check_value(owner, name, value, hints[name], f, label or owner)
         if typed is not value:
             object.__setattr__(instance, name, typed)
-
-
-def describe_fields(cls: type) -> list[tuple[str, str, Any, str]]:
-    """``(name, type, default, doc)`` per field, for help texts and docs."""
-    hints = _hints(cls)
-    out = []
-    for name, f in _fields(cls).items():
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-        out.append((name, _type_name(hints[name]), default, (f.metadata or {}).get("doc", "")))
-    return out

@@ -29,6 +29,7 @@ from .provenance import git_commit, machine, source_info, versions
 from .registry import method_source
 from .results import RunFolder
 from .resume import cell_inputs, inputs_fingerprint, open_run_folder
+from .run_format import ERRORS_LOG, RUN_LOG
 from .storage import OutputError
 
 if TYPE_CHECKING:
@@ -81,7 +82,7 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     })
     folder.write_record(record)
     summary = RunSummary(path, resumed=resumed)
-    with logging_to(path / "run.log"):
+    with logging_to(path / RUN_LOG):
         say(f"run {folder.run_id}: {command or 'vprbench run'}")
         if resumed:
             say(f"resuming run {folder.run_id} ({len(folder.done_cells())} cells already done)")
@@ -190,7 +191,7 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
         reason = str(exc) if isinstance(exc, VprbenchError) else f"{type(exc).__name__}: {exc}"
         _record_problem(folder, record, base, key, "failed", reason)
         if not isinstance(exc, VprbenchError):
-            with open(folder.path / "errors.log", "a") as fh:
+            with open(folder.path / ERRORS_LOG, "a") as fh:
                 fh.write(f"--- {key}\n{traceback.format_exc()}\n")
         summary.failed.append(f"{key}: {reason}")
         say(f"[{ds.name}] {name}: FAILED — {reason}")

@@ -86,11 +86,6 @@ def atomic_write_text(path: Path, text: str) -> None:
         fh.write(text)
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    with atomic_write(path, "wb") as fh:
-        fh.write(data)
-
-
 def _remove(path: Path) -> None:
     try:
         path.unlink()
