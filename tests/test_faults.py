@@ -174,8 +174,8 @@ def test_checkpoints_are_keyed_by_torch_threads(tmp_path, cache):
         two = runner_mod.run(cfg(route, ["toy-learned"], over, [TOY]), tmp_path / "two")
     finally:
         torch.set_num_threads(threads)
-    c1 = json.loads((one.path / "run.json").read_text())["methods"]["route/toy-learned"]["checkpoint"]
-    c2 = json.loads((two.path / "run.json").read_text())["methods"]["route/toy-learned"]["checkpoint"]
+    c1 = json.loads((one.path / "run.json").read_text())["methods"]["route/toy-learned@seed0"]["checkpoint"]
+    c2 = json.loads((two.path / "run.json").read_text())["methods"]["route/toy-learned@seed0"]["checkpoint"]
     assert (c1["threads"], c2["threads"]) == (1, 2) and c1["path"] != c2["path"]
     assert c1["torch"] == torch.__version__ and c1["device"] == "cpu"
 
@@ -328,7 +328,7 @@ def test_fit_and_total_seconds_add_up_over_resumed_segments(tmp_path, cache, mon
     summary = runner_mod.run(cfg(route, ["toy-learned"], over, [TOY]), tmp_path / "out")
     assert summary.resumed
     rec = json.loads((summary.path / "run.json").read_text())
-    fit = rec["timings"]["route/toy-learned"]["fit_seconds"]
+    fit = rec["timings"]["route/toy-learned@seed0"]["fit_seconds"]
     assert fit >= 4 * 0.3  # all four epochs, not only the two of the last segment
     assert rec["timings"]["total_seconds"] >= 4 * 0.3 > first - 0.1  # both segments counted
 

@@ -32,7 +32,11 @@ def test_files_and_curve_columns_are_documented():
     assert "`pr/<dataset>/<method>/<ref>__<query>__<matcher>.csv`" in files
     assert "`training/<dataset>/<method>.csv`" in files
     assert ", ".join(fmt.CURVE_COLUMNS) in section("## `pr/…csv` columns")
+    assert "`queries/<dataset>/<method>/<ref>__<query>__<matcher>.csv`" in files
+    assert ", ".join(fmt.QUERY_COLUMNS) in section("## `queries/…csv` columns")
     assert fmt.pr_path(Path("R"), "d", "m", "a", "b", "seqslam") == Path("R/pr/d/m/a__b__seqslam.csv")
+    assert fmt.pr_path(Path("R"), "d", "m", "a", "b", "seqslam", 3) == Path("R/pr/d/m@seed3/a__b__seqslam.csv")
+    assert fmt.training_path(Path("R"), "d", "m", "0") == Path("R/training/d/m@seed0.csv")
 
 
 def test_every_metric_and_matcher_has_its_function():

@@ -64,6 +64,7 @@ def test_run_writes_the_run_folder(route, tmp_path):
     meth = pd.read_csv(summary.path / "methods.csv")
     assert meth.loc[0, "status"] == "ok" and meth.loc[0, "bytes_per_descriptor"] == 64 * 32 * 4
     assert (summary.path / "pr" / "route" / "seqslam-sad" / "dawn__dusk__seqslam.csv").is_file()
+    assert (summary.path / "queries" / "route" / "seqslam-sad" / "dawn__dusk__seqslam.csv").is_file()
 
 
 def test_ordered_pairs(route, tmp_path):
@@ -211,7 +212,7 @@ def test_cli_train_caches_a_checkpoint_that_run_reuses(route, tmp_path, capsys, 
                        datasets=[str(route)])
     summary = runner_mod.run(cfg, tmp_path / "out")
     assert fits == [60]  # the run loaded the checkpoint instead of fitting again
-    log = pd.read_csv(summary.path / "training" / "route" / "test-mean.csv")
+    log = pd.read_csv(summary.path / "training" / "route" / "test-mean@seed0.csv")
     assert log.to_dict("records") == [{"epoch": 1, "loss": 0.5}]
     assert main(["train", "seqslam-sad", "--datasets", str(route)]) == 2
     assert "learns nothing" in capsys.readouterr().err

@@ -41,6 +41,11 @@ def _add_run_options(p: argparse.ArgumentParser, *, methods: bool = True) -> Non
     p.add_argument("--device", metavar="DEVICE",
                    help="where torch methods run: cpu (default), cuda, cuda:N, or auto (cuda if available, else cpu)")
     p.add_argument("--seed", type=int, help="seed for learned methods and sampling (default 0)")
+    if methods:
+        p.add_argument("--seeds", metavar="S1,S2,…",
+                       help="train and score every learned method once per seed, e.g. 0,1,2,3,4 (methods that learn "
+                            "nothing run once); the report gives mean ± sd over seeds and bootstrap intervals")
+    p.add_argument("--threads", type=int, help="torch threads (default: torch's choice); recorded in run.json")
     p.add_argument("--data-root", help="folder holding the nordland/gtav data (presets only)")
 
 
@@ -101,7 +106,8 @@ def _version() -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     # The configuration is checked before torch is imported (seconds): input errors come at once.
     cfg = build_config(args.config, args.overrides, methods=args.methods, datasets=args.datasets, plugins=args.plugins,
-                       device=args.device, seed=args.seed, data_root=args.data_root, ordered_pairs=args.ordered_pairs)
+                       device=args.device, seed=args.seed, seeds=args.seeds, threads=args.threads,
+                       data_root=args.data_root, ordered_pairs=args.ordered_pairs)
     from .runner import run
 
     command = "vprbench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -158,14 +164,15 @@ def _method_status(cls) -> str:
 def cmd_train(args: argparse.Namespace) -> int:
     from .fitting import ensure_fitted
     from .registry import load_plugin
-    from .preflight import load_datasets, make_method
+    from .preflight import apply_threads, load_datasets, make_method
     from .tensors import resolve_device
 
     cfg = build_config(args.config, args.overrides, datasets=args.datasets, plugins=args.plugins,
-                       device=args.device, seed=args.seed, data_root=args.data_root)
+                       device=args.device, seed=args.seed, threads=args.threads, data_root=args.data_root)
     if len(cfg.datasets) != 1:
         raise VprbenchError(f"vprbench train takes one dataset, got {', '.join(cfg.datasets)}; "
                             "train once per dataset (or let `vprbench run` train every one)")
+    apply_threads(cfg)
     for plugin in cfg.plugins:
         load_plugin(plugin)
     cfg.device = str(resolve_device(cfg.device))

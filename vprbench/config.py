@@ -5,6 +5,8 @@ TOML layout (every key optional)::
     methods = ["seqslam-sad", "mdfl"]          # or "all"
     datasets = ["synthetic-seasons", "../shared/data/nordland_64x32_dev"]
     seed = 0
+    seeds = [0, 1, 2]                          # learned methods once per seed (default: [seed])
+    threads = 0                                # torch threads (0 = torch's default)
     device = "cpu"
     ordered_pairs = false
     single_confidence = "ratio"                # or "distance"
@@ -51,6 +53,12 @@ class RunConfig:
     methods: list[str] = field(default_factory=lambda: ["all"])
     datasets: list[str] = field(default_factory=lambda: [DEFAULT_DATASET])
     seed: int = param(0, ge=0, lt=2**32, doc="seed for learned methods and sampling (NumPy's and torch's range)")
+    #: Seeds of the learned methods: each learned method is trained and scored once per seed;
+    #: methods that learn nothing run once. Empty = ``[seed]``.
+    seeds: list[int] = field(default_factory=list)
+    #: torch intra-op threads (``0`` = torch's default for this machine). Recorded either way:
+    #: float32 reductions depend on it, so a rerun with the same value reproduces the bytes.
+    threads: int = param(0, ge=0, le=1024, doc="torch threads (0 = torch's default)")
     device: str = "cpu"
     ordered_pairs: bool = False
     single_confidence: Literal["ratio", "distance"] = "ratio"
@@ -68,11 +76,15 @@ class RunConfig:
             params.update(self.dataset_config.get(key, {}))
         return params
 
+    def run_seeds(self) -> list[int]:
+        """The seeds a learned method runs with (``seeds``, or ``[seed]`` when none are given)."""
+        return list(self.seeds) or [self.seed]
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
-SCALARS = ("seed", "device", "ordered_pairs", "single_confidence", "data_root")
+SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "data_root")
 LISTS = ("methods", "datasets", "plugins")
 DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 
@@ -100,6 +112,21 @@ def _name_list(key: str, value: Any, source: str) -> list[str]:
     return [v.strip() for v in items]
 
 
+def _seed_list(value: Any, source: str) -> list[int]:
+    """``seeds``: a list of integers (TOML ``[0, 1, 2]``, CLI ``0,1,2``), distinct, in NumPy's range."""
+    items = value.split(",") if isinstance(value, str) else value
+    if isinstance(items, int) and not isinstance(items, bool):
+        items = [items]
+    try:
+        seeds = [int(str(v).strip()) for v in items if str(v).strip()]
+    except (TypeError, ValueError):
+        seeds = None
+    if not seeds or any(not 0 <= s < 2**32 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"{source}: seeds must be distinct integers in 0..2**32-1, got {value!r}; "
+                          "e.g. --seeds 0,1,2,3,4 or seeds = [0, 1, 2, 3, 4]")
+    return seeds
+
+
 def _table(key: str, value: Any, source: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise ConfigError(f"{source}: {key} must be a table of parameters, got {value!r}; "
@@ -120,7 +147,9 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
     """Apply a TOML-shaped mapping to ``cfg``; unknown keys and wrong types are one-line errors."""
     for key, value in data.items():
-        if key in LISTS:
+        if key == "seeds":
+            cfg.seeds = _seed_list(value, source)
+        elif key in LISTS:
             setattr(cfg, key, _name_list(key, value, source))
         elif key in SCALARS:
             setattr(cfg, key, _scalar(key, value, source))
@@ -138,7 +167,7 @@ def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
                     cfg.dataset_config.setdefault("*", {})[name] = params
         else:
             raise ConfigError(
-                f"{source}: unknown key {key!r}; known: {', '.join([*LISTS, *SCALARS, 'matcher', 'method', 'dataset'])}"
+                f"{source}: unknown key {key!r}; known: {', '.join([*LISTS, 'seeds', *SCALARS, 'matcher', 'method', 'dataset'])}"
             )
 
 
@@ -152,8 +181,8 @@ def parse_set(items: list[str]) -> dict[str, Any]:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set mdfl.epochs=3")
         parts = key.split(".")
         if len(parts) == 1:
-            if parts[0] in LISTS:
-                out[parts[0]] = [v.strip() for v in value.split(",") if v.strip()]
+            if parts[0] in LISTS or parts[0] == "seeds":
+                out[parts[0]] = _split(value)
             else:
                 out[parts[0]] = value
         elif parts[0] == "matcher" and len(parts) == 2:
@@ -182,7 +211,7 @@ def build_config(toml_path: str | None = None, overrides: list[str] | None = Non
     if toml_path:
         apply_mapping(cfg, load_toml(toml_path), str(toml_path))
     given = {k: v for k, v in cli.items() if v is not None}
-    unknown = sorted(set(given) - set(LISTS) - set(SCALARS))
+    unknown = sorted(set(given) - set(LISTS) - set(SCALARS) - {"seeds"})
     if unknown:
         raise TypeError(f"build_config: unknown option(s) {', '.join(unknown)}")
     apply_mapping(cfg, {k: _split(v) if k in LISTS and isinstance(v, str) else v for k, v in given.items()},
@@ -193,4 +222,41 @@ def build_config(toml_path: str | None = None, overrides: list[str] | None = Non
 
 
 def _split(text: str) -> list[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+    """Comma-separated names; commas inside ``[…]`` belong to a method variant
+    (``mdfl[w_gan=0,w_cond=0]``) and do not split."""
+    items, depth, current = [], 0, ""
+    for ch in text:
+        depth += (ch == "[") - (ch == "]")
+        if ch == "," and depth == 0:
+            items.append(current)
+            current = ""
+        else:
+            current += ch
+    items.append(current)
+    return [v.strip() for v in items if v.strip()]
+
+
+def split_variant(name: str) -> tuple[str, dict[str, str]]:
+    """``"mdfl[w_gan=0,descriptor=z]"`` → ``("mdfl", {"w_gan": "0", "descriptor": "z"})``: a method
+    *variant* is its registered method with some parameters set, run and reported under its
+    full name beside the plain method (ablations in one run, paired against each other).
+
+    Raises:
+        ConfigError: brackets that do not close, or an item that is not ``PARAM=VALUE``.
+    """
+    base, sep, rest = name.partition("[")
+    if not sep:
+        if "]" in name:
+            raise ConfigError(f"method {name!r}: ']' without '['; a variant is written NAME[PARAM=VALUE,…]")
+        return name, {}
+    if not rest.endswith("]") or "[" in rest or not base.strip():
+        raise ConfigError(f"method {name!r}: a variant is written NAME[PARAM=VALUE,…], e.g. mdfl[w_gan=0]")
+    params: dict[str, str] = {}
+    for item in _split(rest[:-1]):
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise ConfigError(f"method {name!r}: {item!r} is not PARAM=VALUE; e.g. mdfl[w_gan=0]")
+        params[key.strip()] = value.strip()
+    if not params:
+        raise ConfigError(f"method {name!r}: empty brackets; write the plain name, or NAME[PARAM=VALUE,…]")
+    return base.strip(), params

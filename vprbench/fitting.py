@@ -34,6 +34,7 @@ class FitOutcome:
         from_cache: the checkpoint was loaded, not trained now.
         provenance: how the weights were made (torch version, threads, device, fit seconds).
         log: one dict per epoch (written to the run's ``training/``).
+        diagnostics: the fit's end-of-training diagnostics (:class:`~vprbench.method.FitReport`).
     """
 
     checkpoint: Path | None
@@ -41,6 +42,7 @@ class FitOutcome:
     from_cache: bool
     provenance: dict[str, Any] = field(default_factory=dict)
     log: list[dict[str, float]] = field(default_factory=list)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
 
     @property
     def identity(self) -> str:
@@ -66,7 +68,7 @@ def _load(method: Method, path: Path) -> FitOutcome | None:
         damaged(path, f"cannot be loaded: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
         return None
     return FitOutcome(path, float(state.get("fit_seconds", 0.0)), True, dict(state.get("provenance") or {}),
-                      list(method.training_log))
+                      list(method.training_log), dict(state.get("diagnostics") or {}))
 
 
 def ensure_fitted(method: Method, dataset, *, force: bool = False) -> FitOutcome:
@@ -109,11 +111,12 @@ def _fit(method: Method, dataset, path: Path | None) -> FitOutcome:
     report = _call_fit(method, train, workdir) or FitReport(list(method.training_log))
     seconds = time.perf_counter() - t0 + report.resumed_seconds
     provenance = {**method.runtime_identity(), "fit_seconds": seconds}
+    diagnostics = dict(getattr(report, "diagnostics", None) or {})
     if path is None:
-        return FitOutcome(None, seconds, False, provenance, report.log)
+        return FitOutcome(None, seconds, False, provenance, report.log, diagnostics)
     with atomic_write(path) as fh:
         torch.save({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
                     "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed,
-                    "provenance": provenance}, fh)
+                    "provenance": provenance, "diagnostics": diagnostics}, fh)
     discard_partial(workdir)
-    return FitOutcome(path, seconds, False, provenance, report.log)
+    return FitOutcome(path, seconds, False, provenance, report.log, diagnostics)

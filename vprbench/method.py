@@ -87,10 +87,14 @@ class FitReport:
     Attributes:
         log: one dict per epoch (loss terms, accuracies), written to ``training/``.
         resumed_seconds: wall time of epochs done before an interruption this fit resumed from.
+        diagnostics: end-of-training measures computed on the *training* frames only (linear
+            probes, retrieval on a validation slice, …), JSON-able values; a ``numpy`` uint8
+            image under a key ending in ``_image`` is written as a PNG beside them.
     """
 
     log: list[dict[str, float]] = field(default_factory=list)
     resumed_seconds: float = 0.0
+    diagnostics: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass

@@ -28,6 +28,28 @@ from .ground_truth import GroundTruth
 
 
 @dataclass
+class QueryOutcome:
+    """What one matcher did with each query of a cell — all a PR curve is computed from.
+
+    Attributes:
+        best_ref: ``(Q,)`` int, the best reference (−1: not scored).
+        confidence: ``(Q,)`` float64, NaN where not scored.
+        correct: ``(Q,)`` bool, ``best_ref`` is a true match.
+        has_match: ``(Q,)`` bool, the query has at least one true match (counts in Q⁺).
+    """
+
+    best_ref: np.ndarray
+    confidence: np.ndarray
+    correct: np.ndarray
+    has_match: np.ndarray
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The outcome as the columns of a run folder's ``queries/`` file."""
+        return {"query": np.arange(len(self.best_ref)), "best_ref": self.best_ref, "confidence": self.confidence,
+                "correct": self.correct.astype(np.int8), "has_match": self.has_match.astype(np.int8)}
+
+
+@dataclass
 class PRCurve:
     """Precision and recall at each distinct confidence threshold, most confident first.
 
@@ -42,6 +64,8 @@ class PRCurve:
     precision: np.ndarray
     recall: np.ndarray
     n_positive: int
+    #: The per-query outcome the curve was computed from (``None`` for curves read from files).
+    outcome: QueryOutcome | None = None
 
 
 def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> PRCurve:
@@ -52,6 +76,8 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
         raise ValueError(f"{len(best_ref)} predictions for {gt.n_query} queries")
     correct = gt.is_correct(best_ref)
     n_pos = int(gt.has_match.sum())
+    outcome = QueryOutcome(best_ref.astype(np.int64), np.where(best_ref >= 0, confidence, np.nan), correct.astype(bool),
+                           np.asarray(gt.has_match, dtype=bool))
     # Only NaN means "not scored": +inf is the surest a matcher can be, -inf the least sure.
     scored = (best_ref >= 0) & ~np.isnan(confidence)
     conf = confidence[scored]
@@ -60,7 +86,7 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
     conf, corr = conf[order], corr[order]
     if len(conf) == 0:
         empty = np.zeros(0)
-        return PRCurve(empty, empty, empty, n_pos)
+        return PRCurve(empty, empty, empty, n_pos, outcome)
     tp = np.cumsum(corr)
     fp = np.cumsum(~corr)
     # One point per distinct threshold: the last position of each run of equal confidences.
@@ -69,7 +95,7 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
     tp, fp = tp[last].astype(np.float64), fp[last].astype(np.float64)
     precision = tp / (tp + fp)
     recall = tp / n_pos if n_pos else np.zeros_like(tp)
-    return PRCurve(conf[last], precision, recall, n_pos)
+    return PRCurve(conf[last], precision, recall, n_pos, outcome)
 
 
 def auc(curve: PRCurve) -> float:
@@ -106,3 +132,46 @@ def recall_at_1(best_ref: np.ndarray, gt: GroundTruth) -> float:
     """Share of Q⁺ whose best reference is correct (unscored queries count as misses)."""
     has = gt.has_match
     return float(gt.is_correct(best_ref)[has].mean()) if has.any() else 0.0
+
+
+def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
+    """:func:`auc` of ``outcome`` under each row of query ``weights`` — a bootstrap in one pass.
+
+    A bootstrap resample is a count per query (how often it was drawn), so rather than building
+    each resample the curve is recomputed with those counts as weights: the order of confidences
+    and the runs of tied confidences are the same in every resample, and only the running TP/FP
+    sums change. With all weights 1 the result equals ``auc(pr_curve(...))`` exactly.
+
+    Args:
+        outcome: the cell's per-query outcome (``Q`` queries).
+        weights: ``(B, Q)`` non-negative counts, e.g. ``rng.multinomial(Q, [1/Q]*Q, size=B)``.
+
+    Returns:
+        ``(B,)`` float64 AUCs; NaN for a resample with no query that has a true match.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != len(outcome.best_ref):
+        raise ValueError(f"weights must be (B, {len(outcome.best_ref)}), got {w.shape}")
+    n_pos = w @ outcome.has_match.astype(np.float64)
+    conf = outcome.confidence
+    scored = np.flatnonzero((outcome.best_ref >= 0) & ~np.isnan(conf))
+    out = np.full(len(w), np.nan)
+    if len(scored) == 0:
+        out[n_pos > 0] = 0.0
+        return out
+    order = scored[np.argsort(-conf[scored], kind="stable")]
+    c = conf[order]
+    last = np.r_[np.flatnonzero(c[1:] != c[:-1]), len(c) - 1]  # one point per distinct threshold
+    ww = w[:, order]
+    tp = np.cumsum(ww * outcome.correct[order], axis=1)[:, last]
+    fp = np.cumsum(ww * ~outcome.correct[order], axis=1)[:, last]
+    accepted = tp + fp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # A threshold that accepts no drawn query sits at the start point (recall 0, precision 1).
+        precision = np.where(accepted > 0, tp / np.where(accepted > 0, accepted, 1), 1.0)
+        recall = tp / np.where(n_pos > 0, n_pos, 1)[:, None]
+    r = np.hstack([np.zeros((len(w), 1)), recall])
+    p = np.hstack([np.ones((len(w), 1)), precision])
+    area = np.sum(np.diff(r, axis=1) * (p[:, 1:] + p[:, :-1]) / 2.0, axis=1)
+    out[n_pos > 0] = area[n_pos > 0]
+    return out

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .config import RunConfig
+from .config import RunConfig, split_variant
 from .dataset_registry import dataset_config, get_dataset
 from .errors import ConfigError
 from .method import Method
@@ -33,7 +33,7 @@ def resolve_method_names(cfg: RunConfig) -> list[str]:
     names: list[str] = []
     for name in cfg.methods:
         for n in (list_methods() if name == "all" else [name]):
-            method_class(n)  # raises MethodError with the known names
+            method_class(split_variant(n)[0])  # raises MethodError with the known names
             if n not in names:
                 names.append(n)
     unknown_cfg = sorted(set(cfg.method_config) - set(list_methods()))
@@ -67,8 +67,34 @@ def load_datasets(cfg: RunConfig) -> list["Dataset"]:
     return out
 
 
-def make_method(name: str, cfg: RunConfig) -> Method:
-    return create_method(name, cfg.method_config.get(name), device=cfg.device, seed=cfg.seed)
+def make_method(name: str, cfg: RunConfig, seed: int | None = None) -> Method:
+    """Method ``name`` as ``cfg`` configures it, seeded with ``seed`` (default ``cfg.seed``).
+
+    A variant ``base[PARAM=VALUE,…]`` is ``base`` with ``cfg``'s parameters for ``base`` and then
+    its own (typed and range-checked like ``--set``)."""
+    base, own = split_variant(name)
+    params = {**(cfg.method_config.get(base) or {}), **own}
+    return create_method(base, params or None, device=cfg.device, seed=cfg.seed if seed is None else int(seed))
+
+
+def method_label(name: str, method: Method) -> str:
+    """The name tables show: the method's own label, and for a variant whose label does not
+    already say how it differs (e.g. ``mdfl (−L_GAN)``), the label with its parameters."""
+    base, own = split_variant(name)
+    if not own:
+        return method.label
+    plain = create_method(base, None).label if base != name else method.label
+    if method.label != plain:
+        return method.label
+    return f"{method.label} [{', '.join(f'{k}={v}' for k, v in own.items())}]"
+
+
+def apply_threads(cfg: RunConfig) -> None:
+    """``cfg.threads`` > 0 fixes torch's intra-op threads (float32 sums depend on it)."""
+    if cfg.threads:
+        import torch
+
+        torch.set_num_threads(cfg.threads)
 
 
 def largest_ds(n_queries: int) -> int:
@@ -117,6 +143,7 @@ def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
     """
     from .tensors import resolve_device  # torch: only once the configuration itself is valid
 
+    apply_threads(cfg)
     for plugin in cfg.plugins:
         load_plugin(plugin)
     cfg.device = str(resolve_device(cfg.device))

@@ -17,8 +17,14 @@ import pandas as pd
 from .errors import RunFolderError
 from .metrics import PRCurve
 from .run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
-                         RUN_JSON, pr_path, training_path)
+                         QUERY_COLUMNS, RUN_JSON, diagnostics_path, pr_path, queries_path, training_path)
+from .storage import atomic_write
 from .storage import atomic_write_text as _atomic_write_text
+
+
+def _json_number(value: Any) -> Any:
+    """NumPy scalars and arrays in JSON (``json`` knows neither)."""
+    return value.tolist() if hasattr(value, "tolist") else str(value)
 
 def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S", time.gmtime()) + "-" + secrets.token_hex(3)
@@ -44,10 +50,10 @@ class RunFolder:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self.metrics: list[dict[str, Any]] = []
-        self.methods: dict[tuple[str, str], dict[str, Any]] = {}
+        self.methods: dict[tuple[str, str, str], dict[str, Any]] = {}
         self.metrics = self._read(METRICS_CSV, METRIC_COLUMNS)
         for row in self._read(METHODS_CSV, METHOD_COLUMNS):
-            self.methods[(row["dataset"], row["method"])] = as_text(row)
+            self.methods[(row["dataset"], row["method"], row.get("seed", ""))] = as_text(row)
 
     def _read(self, name: str, columns: list[str]) -> list[dict[str, Any]]:
         """Rows of one of the folder's CSVs as strings (``[]`` if absent).
@@ -68,6 +74,9 @@ class RunFolder:
         missing = [c for c in columns if c not in frame.columns and c not in later]
         if missing:
             raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)}; start a new run (another --run-id)")
+        for col, default in later.items():  # an older folder: its rows read with the defaults
+            if col not in frame.columns:
+                frame[col] = "" if default is None else str(default)
         return frame.to_dict("records")
 
     @property
@@ -83,40 +92,72 @@ class RunFolder:
         _atomic_write_text(self.path / RUN_JSON, json.dumps(record, indent=2, default=str) + "\n")
 
     # ------------------------------------------------------------------------------- metrics
-    def done_cells(self) -> set[tuple[str, str, str, str]]:
-        """(dataset, method, ref, query) cells whose rows are already written."""
-        return {(r["dataset"], r["method"], r["ref_condition"], r["query_condition"]) for r in self.metrics}
+    def done_cells(self) -> set[tuple[str, str, str, str, str]]:
+        """(dataset, method, seed, ref, query) cells whose rows are already written (seed ``""``
+        for methods that learn nothing)."""
+        return {(r["dataset"], r["method"], str(r.get("seed", "")), r["ref_condition"], r["query_condition"])
+                for r in self.metrics}
 
     def add_cell(self, rows: Iterable[dict[str, Any]], curves: dict[str, PRCurve], dataset: str, method: str,
-                 ref: str, query: str) -> None:
-        """Store one cell: its metric rows (one per matcher) and PR curves, then rewrite metrics.csv."""
+                 ref: str, query: str, seed: str = "", queries: dict[str, dict[str, np.ndarray]] | None = None) -> None:
+        """Store one cell: its metric rows (one per matcher), PR curves and per-query outcomes, then
+        rewrite metrics.csv (last, so a cell counts as done only once all its files are there)."""
         for matcher, curve in curves.items():
-            self.write_curve(dataset, method, ref, query, matcher, curve)
+            self.write_curve(dataset, method, ref, query, matcher, curve, seed)
+        for matcher, outcome in (queries or {}).items():
+            self.write_queries(dataset, method, ref, query, matcher, outcome, seed)
         self.metrics.extend(as_text(r) for r in rows)
         frame = pd.DataFrame(self.metrics, columns=METRIC_COLUMNS)
         _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
-    def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve) -> Path:
-        path = pr_path(self.path, dataset, method, ref, query, matcher)
+    def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve,
+                    seed: str = "") -> Path:
+        path = pr_path(self.path, dataset, method, ref, query, matcher, seed)
         frame = pd.DataFrame(dict(zip(CURVE_COLUMNS, (curve.thresholds, curve.precision, curve.recall))))
         _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
         return path
 
+    def write_queries(self, dataset: str, method: str, ref: str, query: str, matcher: str,
+                      outcome: dict[str, np.ndarray], seed: str = "") -> Path:
+        """Per-query outcome (:data:`QUERY_COLUMNS`); confidences at full precision, so the report's
+        bootstrap reproduces the stored AUC exactly (``%.6g`` could merge or split ties)."""
+        path = queries_path(self.path, dataset, method, ref, query, matcher, seed)
+        frame = pd.DataFrame({c: outcome[c] for c in QUERY_COLUMNS})
+        _atomic_write_text(path, frame.to_csv(index=False))
+        return path
+
     # ------------------------------------------------------------------------------- methods
-    def method_row(self, dataset: str, method: str) -> dict[str, Any] | None:
-        return self.methods.get((dataset, method))
+    def method_row(self, dataset: str, method: str, seed: str = "") -> dict[str, Any] | None:
+        return self.methods.get((dataset, method, str(seed)))
 
     def set_method_row(self, row: dict[str, Any]) -> None:
         if isinstance(row.get("extra"), dict):
             row = {**row, "extra": json.dumps(row["extra"], sort_keys=True)}
-        self.methods[(row["dataset"], row["method"])] = as_text(row)
+        self.methods[(row["dataset"], row["method"], str(row.get("seed", "")))] = as_text(row)
         frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
         _atomic_write_text(self.path / METHODS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
-    def write_training_log(self, dataset: str, method: str, log: list[dict[str, float]]) -> Path | None:
+    def write_diagnostics(self, dataset: str, method: str, diagnostics: dict[str, Any], seed: str = "") -> Path | None:
+        """End-of-training diagnostics of a learned method as JSON (nothing written if empty)."""
+        if not diagnostics:
+            return None
+        path = diagnostics_path(self.path, dataset, method, seed)
+        images = {k: v for k, v in diagnostics.items() if k.endswith("_image") and isinstance(v, np.ndarray)}
+        values = {k: v for k, v in diagnostics.items() if k not in images}
+        for key, image in images.items():
+            from matplotlib.image import imsave  # no pyplot: no display backend needed
+
+            target = path.with_name(f"{path.stem}_{key.removesuffix('_image')}.png")
+            with atomic_write(target) as fh:
+                imsave(fh, np.ascontiguousarray(image), format="png")
+            values[key] = target.name
+        _atomic_write_text(path, json.dumps(values, indent=2, default=_json_number) + "\n")
+        return path
+
+    def write_training_log(self, dataset: str, method: str, log: list[dict[str, float]], seed: str = "") -> Path | None:
         if not log:
             return None
-        path = training_path(self.path, dataset, method)
+        path = training_path(self.path, dataset, method, seed)
         frame = pd.DataFrame(log)
         cols = ["epoch"] + [c for c in frame.columns if c not in ("epoch", "seconds")] + (["seconds"] if "seconds" in frame else [])
         _atomic_write_text(path, frame[cols].to_csv(index=False, float_format="%.6g"))

@@ -18,9 +18,10 @@ from .cache import fingerprint
 from .errors import ConfigError
 from .progress import say
 from .results import RunFolder, new_run_id
+from .run_format import method_key
 from .storage import check_writable_folder
 
-Inputs = dict[str, dict[str, Any]]  # "<dataset>/<method>" → {"dataset": fp, "method": fp, "runtime": {...}}
+Inputs = dict[str, dict[str, Any]]  # "<dataset>/<method>[@seed<k>]" → {"dataset": fp, "method": fp, "runtime": {...}}
 INPUT_LABELS = {"dataset": "the dataset's frames or ground truth", "method": "the method's config, seed or code",
                 "runtime": "torch version, threads or device"}
 
@@ -52,7 +53,8 @@ def differences(record: dict[str, Any], config: dict[str, Any], inputs: Inputs, 
         if old_cfg.get(key) != new_cfg.get(key):
             out.append(f"{key} {old_cfg.get(key)!r} → {new_cfg.get(key)!r}")
     old_inputs = record.get("inputs") or {}
-    done = {f"{r['dataset']}/{r['method']}": str(r.get("inputs_fingerprint", "")) for r in folder.metrics}
+    done = {method_key(r["dataset"], r["method"], r.get("seed", "")): str(r.get("inputs_fingerprint", ""))
+            for r in folder.metrics}
     for key, stored in sorted(done.items()):
         now = inputs.get(key)
         if now is None or stored == inputs_fingerprint(now):

@@ -53,23 +53,28 @@ MATCHER_TITLES = {m.name: m.title for m in MATCHERS}
 
 COUNT_COLUMNS = ("n_queries", "n_queries_with_match", "n_unscored")
 METRIC_COLUMNS = [
-    "dataset", "method", "method_label", "ref_condition", "query_condition", "pair", "matcher",
+    "dataset", "method", "method_label", "seed", "ref_condition", "query_condition", "pair", "matcher",
     *(m.column for m in METRICS), *COUNT_COLUMNS, "status", "reason", "inputs_fingerprint",
 ]
 METHOD_COLUMNS = [
-    "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image", "fit_seconds",
+    "dataset", "method", "method_label", "seed", "status", "reason", "learned", "ms_per_image", "fit_seconds",
     "bytes_per_descriptor", "descriptor_dim", "descriptor_dtype", "n_described", "extra",
     "timed_frames", "device", "threads", "batch_size", "warnings",
 ]
 #: Columns added after the first release: run folders written before them lack them, and
 #: readers fill in these defaults (an old row is an ordinary ``ok`` row without a timing context).
 LATER_COLUMNS = {
-    "metrics": {"status": "ok", "reason": "", "inputs_fingerprint": ""},
-    "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": ""},
+    "metrics": {"status": "ok", "reason": "", "inputs_fingerprint": "", "seed": ""},
+    "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": "",
+                "seed": ""},
 }
 NUMERIC_COLUMNS = {*(m.column for m in METRICS), *COUNT_COLUMNS, "ms_per_image", "fit_seconds",
                    "bytes_per_descriptor", "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size"}
 CURVE_COLUMNS = ["threshold", "precision", "recall"]
+#: Per-query outcome of one matcher in one cell (what bootstrap intervals resample): the best
+#: reference (−1: not scored), its confidence (empty: not scored), whether it is a true match, and
+#: whether the query has any true match (the recall denominator Q⁺ counts these).
+QUERY_COLUMNS = ["query", "best_ref", "confidence", "correct", "has_match"]
 
 
 def safe_name(name: str) -> str:
@@ -77,11 +82,39 @@ def safe_name(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
 
 
-def pr_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher: str) -> Path:
-    """``pr/<dataset>/<method>/<ref>__<query>__<matcher>.csv`` (columns :data:`CURVE_COLUMNS`)."""
-    return Path(run) / "pr" / safe_name(dataset) / safe_name(method) / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv"
+def method_folder(method: str, seed: str | int | None = "") -> str:
+    """``<method>`` for a method that learns nothing (seed ``""``), ``<method>@seed<k>`` for a
+    learned method trained with seed ``k``: the name its files are stored under."""
+    seed = "" if seed is None else str(seed)
+    return safe_name(method) + (f"@seed{seed}" if seed != "" else "")
 
 
-def training_path(run: Path, dataset: str, method: str) -> Path:
-    """``training/<dataset>/<method>.csv``: one row per epoch of a learned method."""
-    return Path(run) / "training" / safe_name(dataset) / f"{safe_name(method)}.csv"
+def method_key(dataset: str, method: str, seed: str | int | None = "") -> str:
+    """``<dataset>/<method>[@seed<k>]``: the key of one trained-and-scored method in ``run.json``."""
+    seed = "" if seed is None else str(seed)
+    return f"{dataset}/{method}" + (f"@seed{seed}" if seed != "" else "")
+
+
+def pr_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str | int | None = "") -> Path:
+    """``pr/<dataset>/<method>[@seed<k>]/<ref>__<query>__<matcher>.csv`` (columns :data:`CURVE_COLUMNS`)."""
+    return (Path(run) / "pr" / safe_name(dataset) / method_folder(method, seed)
+            / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv")
+
+
+def queries_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher: str,
+                 seed: str | int | None = "") -> Path:
+    """``queries/<dataset>/<method>[@seed<k>]/<ref>__<query>__<matcher>.csv`` (columns :data:`QUERY_COLUMNS`)."""
+    return (Path(run) / "queries" / safe_name(dataset) / method_folder(method, seed)
+            / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv")
+
+
+def training_path(run: Path, dataset: str, method: str, seed: str | int | None = "") -> Path:
+    """``training/<dataset>/<method>[@seed<k>].csv``: one row per epoch of a learned method."""
+    return Path(run) / "training" / safe_name(dataset) / f"{method_folder(method, seed)}.csv"
+
+
+def diagnostics_path(run: Path, dataset: str, method: str, seed: str | int | None = "") -> Path:
+    """``training/<dataset>/<method>[@seed<k>].json``: end-of-training diagnostics of a learned
+    method (linear probes, retrieval on training frames, validation scores)."""
+    return Path(run) / "training" / safe_name(dataset) / f"{method_folder(method, seed)}.json"
+

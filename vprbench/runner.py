@@ -23,13 +23,13 @@ from .errors import MethodError, MethodUnavailable, VprbenchError
 from .evaluate import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
 from .fitting import ensure_fitted
 from .pairs import pair_labels
-from .preflight import dataset_notes, describe_conditions, load_datasets, make_method, prepare_run
+from .preflight import dataset_notes, describe_conditions, load_datasets, make_method, method_label, prepare_run
 from .progress import logging_to, progress, say
 from .provenance import git_commit, machine, source_info, versions
 from .registry import method_source
 from .results import RunFolder
 from .resume import cell_inputs, inputs_fingerprint, open_run_folder
-from .run_format import ERRORS_LOG, RUN_LOG
+from .run_format import ERRORS_LOG, RUN_LOG, method_key
 from .storage import OutputError
 
 if TYPE_CHECKING:
@@ -58,7 +58,9 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     config_dict = cfg.to_dict()
     config_dict["methods"] = names
     config_fp = fingerprint(config_dict)
-    inputs = {f"{ds.name}/{n}": cell_inputs(ds, make_method(n, cfg)) for ds in datasets for n in names}
+    plan = seed_plan(names, cfg)
+    inputs = {method_key(ds.name, n, s): cell_inputs(ds, make_method(n, cfg, s or None)) for ds in datasets
+              for n, s in plan}
     folder, resumed = open_run_folder(Path(out_dir), run_id, resume, config_dict, inputs)
     path = folder.path
     record = folder.read_record() if resumed else {}
@@ -70,6 +72,8 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
         "config": config_dict,
         "config_fingerprint": config_fp,
         "seed": cfg.seed,
+        "seeds": cfg.run_seeds(),
+        "threads": torch.get_num_threads(),
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)]}
                      for d in datasets},
         "inputs": inputs,
@@ -99,9 +103,9 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
             shown: set[str] = set()
             for line in describe_conditions(ds, cfg) + dataset_notes(ds, shown):
                 say(line)
-            for name in names:
+            for name, seed in plan:
                 try:
-                    _run_method(name, ds, cfg, folder, record, summary, inputs[f"{ds.name}/{name}"])
+                    _run_method(name, ds, cfg, folder, record, summary, inputs[method_key(ds.name, name, seed)], seed)
                 finally:
                     write_record()
                 for line in dataset_notes(ds, shown):  # e.g. mixed image sizes, seen when frames load
@@ -112,17 +116,29 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     return summary
 
 
+def seed_plan(names: list[str], cfg: RunConfig) -> list[tuple[str, str]]:
+    """``(method, seed)`` in run order: a learned method once per seed of ``cfg.run_seeds()``,
+    a method that learns nothing once with seed ``""`` (its descriptors do not depend on it)."""
+    plan = []
+    for name in names:
+        learned = make_method(name, cfg).learned
+        plan += [(name, str(s)) for s in cfg.run_seeds()] if learned else [(name, "")]
+    return plan
+
+
 def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, record: dict[str, Any],
-                summary: RunSummary, inputs: dict[str, Any]) -> None:
-    key = f"{ds.name}/{name}"
+                summary: RunSummary, inputs: dict[str, Any], seed: str = "") -> None:
+    key = method_key(ds.name, name, seed)
     pairs = ds.condition_pairs(cfg.ordered_pairs)
     done = folder.done_cells()
-    prior = folder.method_row(ds.name, name)
-    if prior and prior.get("status") == "ok" and all((ds.name, name, r, q) in done for r, q in pairs):
+    prior = folder.method_row(ds.name, name, seed)
+    if prior and prior.get("status") == "ok" and all((ds.name, name, seed, r, q) in done for r, q in pairs):
         return
-    method = make_method(name, cfg)
-    base = {"dataset": ds.name, "method": name, "method_label": method.label, "learned": method.learned}
-    record["methods"][key] = {"status": "running", "reason": None, "label": method.label, "learned": method.learned,
+    method = make_method(name, cfg, int(seed) if seed else None)
+    label = method_label(name, method)
+    base = {"dataset": ds.name, "method": name, "method_label": label, "seed": seed, "learned": method.learned}
+    tag = f"{name} (seed {seed})" if seed and len(cfg.run_seeds()) > 1 else name
+    record["methods"][key] = {"status": "running", "reason": None, "label": label, "learned": method.learned,
                               "config": method.config_dict(), "fingerprint": method.fingerprint(),
                               "metric": method.metric, "source": method_source(name)}
     try:
@@ -131,15 +147,16 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
         method.prepare()  # e.g. missing weights: skip before rendering or decoding any frame
         fit = ensure_fitted(method, ds)
         if fit.checkpoint is not None:
-            say(f"[{ds.name}] {name}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
+            say(f"[{ds.name}] {tag}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
         if fit.provenance:
             record["methods"][key]["checkpoint"] = {"path": str(fit.checkpoint) if fit.checkpoint else None,
                                                     "from_cache": fit.from_cache, **fit.provenance}
-        folder.write_training_log(ds.name, name, fit.log)
+        folder.write_training_log(ds.name, name, fit.log, seed)
+        folder.write_diagnostics(ds.name, name, fit.diagnostics, seed)
         described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
         warnings = degenerate_warnings(described.descriptors, method.metric)
         for w in warnings:
-            say(f"[{ds.name}] {name}: WARNING — {w}")
+            say(f"[{ds.name}] {tag}: WARNING — {w}")
         extra = method.test_metrics({c: ds.frames(c, "test", method.input_size, method.color) for c in ds.conditions})
         any_desc = next(iter(described.descriptors.values()))
         timing = {"ms_per_image": described.ms_per_image, "timed_frames": described.timed_frames,
@@ -156,7 +173,7 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
         labels = pair_labels(ds.conditions, pairs)
         seq_aucs = []
         for ref, query in progress(pairs, desc=f"{ds.name} · {name}", unit="pair", leave=False):
-            if (ds.name, name, ref, query) in done:
+            if (ds.name, name, seed, ref, query) in done:
                 continue
             r, q = described.descriptors[ref], described.descriptors[query]
             if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
@@ -170,21 +187,22 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
                 rows, curves = evaluate_cell(D, ds.ground_truth(ref, query), cfg.matcher, cfg.single_confidence)
             cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
                     "inputs_fingerprint": inputs_fingerprint(inputs)}
-            folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query)
+            folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query,
+                            seed, {m: c.outcome.columns() for m, c in curves.items() if c.outcome is not None})
             for m, vals in rows.items():
                 if vals["status"] != "ok":
-                    say(f"[{ds.name}] {name} {labels[(ref, query)]} {m}: n/a — {vals['reason']}")
+                    say(f"[{ds.name}] {tag} {labels[(ref, query)]} {m}: n/a — {vals['reason']}")
             seq_aucs.append(rows["seqslam"]["auc"])
         record["methods"][key]["status"] = "ok"
         finite = [a for a in seq_aucs if np.isfinite(a)]
         mean = f"mean sequence AUC {np.mean(finite):.3f} over {len(finite)} pairs, " if finite else ""
         cached = " (descriptors from cache; describe timed on a sample)" if described.from_cache and \
             len(described.from_cache) == len(ds.conditions) else ""
-        say(f"[{ds.name}] {method.label}: {mean}{described.ms_per_image:.2f} ms/image{cached}")
+        say(f"[{ds.name}] {label}{f' (seed {seed})' if tag != name else ''}: {mean}{described.ms_per_image:.2f} ms/image{cached}")
     except MethodUnavailable as exc:
         _record_problem(folder, record, base, key, "skipped", str(exc))
         summary.skipped.append(f"{key}: {exc}")
-        say(f"[{ds.name}] {name}: skipped — {exc}")
+        say(f"[{ds.name}] {tag}: skipped — {exc}")
     except (KeyboardInterrupt, SystemExit, OutputError):
         raise  # an output that cannot be written stops the run (finished cells are kept)
     except Exception as exc:  # noqa: BLE001 - one method's failure must not lose the others' work
@@ -194,7 +212,7 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
             with open(folder.path / ERRORS_LOG, "a") as fh:
                 fh.write(f"--- {key}\n{traceback.format_exc()}\n")
         summary.failed.append(f"{key}: {reason}")
-        say(f"[{ds.name}] {name}: FAILED — {reason}")
+        say(f"[{ds.name}] {tag}: FAILED — {reason}")
 
 
 def _record_problem(folder: RunFolder, record: dict[str, Any], base: dict[str, Any], key: str, status: str, reason: str) -> None:

@@ -47,6 +47,9 @@ class BiGANConfig:
         d_dropout: dropout in D's layers (0 disables); higher in ``quick`` so that D does not win the
             short training outright (see the ``method`` module docstring).
         probe_frames: training frames used for the per-epoch health probe.
+        validation_share: share of the training places (the last part of the train range) held
+            out of training to score retrieval every epoch (``val_auc``; see
+            :mod:`vprbench.diagnostics`); ``0`` trains on everything.
     """
 
     profile: Literal["quick", "paper"] = "quick"
@@ -64,6 +67,7 @@ class BiGANConfig:
     d_norm: Literal["spectral", "batch", "none"] | None = None
     d_dropout: float | None = param(None, ge=0, lt=1)
     probe_frames: int | None = param(None, ge=1)
+    validation_share: float = param(0.15, ge=0, lt=0.5)
 
     def __post_init__(self) -> None:
         check(self, "bigan")  # types and ranges

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vprbench import diagnostics as diag
 from vprbench.errors import MethodError
 from vprbench.learned import LearnedTorchMethod
 from vprbench.method import FitReport, TrainSet
@@ -101,8 +102,10 @@ class BiGAN(LearnedTorchMethod):
     # --------------------------------------------------------------------------- training
     def fit(self, train: TrainSet, workdir: Path | None = None) -> FitReport:
         """Train E, G and D on ``train.frames`` (64×64 RGB uint8); ``train.conditions`` is ignored."""
-        frames = self.check_frames(train.frames, "fit")
         cfg = self.cfg
+        val = diag.ValidationSlice(train, cfg["validation_share"])
+        frames = self.check_frames(train.frames, "fit")[val.fit_idx]
+        labels = np.asarray(train.conditions)[val.fit_idx]
         if len(frames) < cfg["batch_size"]:
             raise MethodError(f"method 'bigan': {len(frames)} training frames are fewer than one batch "
                               f"({cfg['batch_size']}); lower bigan.batch_size or give more frames")
@@ -113,8 +116,9 @@ class BiGAN(LearnedTorchMethod):
         opt_eg = torch.optim.Adam([*enc.parameters(), *gen.parameters()], **adam)
         device = resolve_device(self.device)
         pixels = torch.from_numpy(np.ascontiguousarray(frames)).to(device)  # uint8, converted per batch
-        probe_x, probe_z = self._probe(frames)
+        probe_x, probe_z, probe_pick = self._probe(frames)
         probe_var = float(((probe_x - probe_x.mean(0)) ** 2).mean())  # MSE of predicting the mean image
+        baselines = diag.reconstruction_baselines(probe_x.cpu().numpy(), labels[probe_pick])
 
         def epoch_fn(epoch: int, generator: torch.Generator) -> dict[str, float]:
             meter = MeanMeter()
@@ -122,18 +126,47 @@ class BiGAN(LearnedTorchMethod):
                 x = pixels[idx.to(device)].permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)
                 z = sample_prior(len(idx), cfg["latent_dim"], cfg["prior"], device=device)
                 meter.add(**alternating_step(enc, gen, disc, opt_d, opt_eg, x, z, cfg["loss"]))
-            return {**meter.means(), **self._health(probe_x, probe_z, probe_var)}
+            row = {**meter.means(), **self._health(probe_x, probe_z, probe_var), **baselines}
+            if len(val):
+                row["val_auc"] = val.score(self.describe(val.frames), self.metric)["seqslam"]
+            return row
 
-        return self.run_epochs(train, workdir, modules=nets, optimizers={"d": opt_d, "eg": opt_eg},
-                               epochs=cfg["epochs"], epoch_fn=epoch_fn)
+        report = self.run_epochs(train, workdir, modules=nets, optimizers={"d": opt_d, "eg": opt_eg},
+                                 epochs=cfg["epochs"], epoch_fn=epoch_fn)
+        report.diagnostics = self._final_diagnostics(frames, labels, val)
+        return report
 
-    def _probe(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fixed health-probe inputs: up to ``probe_frames`` evenly spaced frames and as many prior samples."""
+    def _final_diagnostics(self, frames: np.ndarray, labels: np.ndarray, val: diag.ValidationSlice) -> dict[str, Any]:
+        """End of training: a linear probe of the condition from ``E(x)`` (CV on the fitting
+        frames), retrieval on the validation slice against raw pixels, a reconstruction figure."""
+        pick = np.random.default_rng(self.seed).choice(len(frames), min(2000, len(frames)), replace=False)
+        out: dict[str, Any] = {
+            "probe_condition_from_z": diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed),
+            "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
+            "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
+                                     profile=self.cfg["profile"]),
+        }
+        shown = val.frames if len(val) else frames
+        nets = self._require_nets()
+        enc, gen = nets["encoder"].eval(), nets["generator"].eval()
+        rows = []
+        for c in np.unique(val.labels if len(val) else labels)[:3]:
+            sel = np.flatnonzero((val.labels if len(val) else labels) == c)
+            sel = sel[np.linspace(0, len(sel) - 1, min(6, len(sel))).round().astype(int)]
+            with torch.no_grad():
+                decoded = gen(enc(self._to_input(shown[sel]))).cpu().numpy()
+            rows += [shown[sel], diag.to_uint8(decoded)]
+        out["reconstruction_image"] = diag.image_grid(rows)
+        return out
+
+    def _probe(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+        """Fixed health-probe inputs: up to ``probe_frames`` evenly spaced frames (and their indices)
+        and as many prior samples."""
         n = min(self.cfg["probe_frames"], len(frames))
         pick = np.linspace(0, len(frames) - 1, n).round().astype(int)
         z = sample_prior(n, self.cfg["latent_dim"], self.cfg["prior"],
                          generator=torch.Generator().manual_seed(self.seed + 1), device=resolve_device(self.device))
-        return self._to_input(frames[pick]), z
+        return self._to_input(frames[pick]), z, pick
 
     @torch.no_grad()
     def _health(self, x: torch.Tensor, z: torch.Tensor, var: float) -> dict[str, float]:

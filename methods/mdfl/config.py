@@ -18,12 +18,23 @@ from typing import Any, Literal
 from vprbench.errors import ConfigError
 from vprbench.params import check, param
 
-#: Schedule per profile. ``quick``: ≤ 5 min on 2 CPU cores on ``synthetic-seasons`` (2400 frames at
-#: 64×64). ``paper``: a longer schedule meant for ``--device cuda`` (the paper gives no schedule;
-#: 100 epochs of Adam at DCGAN's learning rate is our choice).
+#: Schedule per profile. ``quick``: the default run's, ≤ 2 min of training per dataset on 2 CPU
+#: cores; ``standard``: the README's tables, ≤ 10 min per dataset on 2 CPU cores; ``paper``: the
+#: paper's protocol (4 seasons × 16,885 frames at 64×64×3) on a GPU (the paper gives no schedule).
+#: How each value was chosen — on the validation slice of the training frames, never on test
+#: frames — is in :data:`PROFILE_CHOICES` (recorded in every checkpoint and ``run.json``).
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"epochs": 12, "batch_size": 64, "max_train_frames": 2400},
+    "standard": {"epochs": 30, "batch_size": 64, "max_train_frames": 2400},
     "paper": {"epochs": 100, "batch_size": 64, "max_train_frames": 0},
+}
+
+#: What chose each profile's schedule and the loss defaults (validation slice = the last
+#: ``validation_share`` of the training places; see :mod:`vprbench.diagnostics`).
+PROFILE_CHOICES: dict[str, str] = {
+    "quick": "12 epochs: the default run's time budget (≤ 2 min per dataset on 2 CPU cores)",
+    "standard": "30 epochs: the largest schedule within 10 min per dataset on 2 CPU cores",
+    "paper": "100 epochs of the full training set: a GPU schedule (not validated here: no GPU was lent)",
 }
 
 
@@ -45,6 +56,11 @@ class MDFLConfig:
             chance after 3 epochs on synthetic-seasons (training accuracy 0.50, vs 1.00 at 1e-3).
         d_steps: discriminator steps per generator step (the alternation of Eq. 11).
 
+    Validation (:mod:`vprbench.diagnostics`):
+        validation_share: share of the training *places* (the last part of the train range) held
+            out of training; every epoch the descriptor's SeqSLAM AUC on them is logged
+            (``val_auc``), beside raw pixels on the same frames. ``0`` trains on everything.
+
     Loss weights (Eq. 14; ``0`` switches a term off, e.g. for ablations):
         w_feature: ``L_Feature`` (Eq. 8), feature reconstruction ``z`` vs ``ẑ = p_θ(q_φ(z))``.
         w_gan: ``L_GAN`` (Eq. 9), adversarial loss of decoder against discriminator.
@@ -53,7 +69,16 @@ class MDFLConfig:
         feature_loss: how ``L_Feature`` compares ``z`` and ``ẑ``: ``"mse"`` (default), ``"l1"`` or
             ``"cosine"`` (1 − cos per sample).
         feature_detach: treat ``z`` as a fixed target in ``L_Feature`` (gradient only through ``ẑ``).
-        image_loss: ``"mse"`` (the paper's L2) or ``"l1"``.
+        image_loss: ``L_Image`` per batch: ``"l2"`` (default, the paper's ``‖x − x̂‖``, Eq. 12: the
+            Euclidean norm of each image's error, averaged over the batch), ``"sse"`` (its square,
+            summed over pixels), ``"mse"`` (per-pixel mean of the square — what earlier versions
+            used; its gradient is ~1/12288 of the norm's, so ``L_GAN`` drowned it) or ``"l1"``.
+        gan_trains_encoder: ``False`` (default, Eq. 9: ``L_GAN`` is minimised over the decoder
+            ``φ`` only; the encoder gets no gradient from it) or ``True`` (earlier versions: the
+            adversarial gradient also flowed into ``p_θ`` through ``z``).
+        z_c_layout: which part of ``z`` is ``z_C`` — ``"dims"`` (default: the last ``D_C``
+            dimensions, the paper's words) or ``"capsules"`` (the last ``D_C`` capsules,
+            ``D_C · capsule_dim`` dimensions: one capsule per condition).
 
     Architecture (Eq. 2–5):
         stem_width: channels of the first stem convolution (the second has twice as many).
@@ -68,16 +93,16 @@ class MDFLConfig:
         decoder_width, disc_width: base widths of ``q_φ`` and ``D_ω`` (DCGAN blocks).
         n_conditions: ``D_C``, dimensions of ``z_C``; ``0`` = the training set's number of
             conditions (known only at fit time).
-        cond_scale: fixed factor on the classifier's logits. ``z_C`` is part of a squashed
-            capsule (entries in (−1, 1)), so a plain linear softmax could not become confident
-            without huge weights; a temperature, as in cosine-softmax classifiers, fixes that.
+        cond_scale: fixed factor on the classifier's logits: ``1`` (default) is the paper's plain
+            softmax classifier; earlier versions used ``10``, which made ``L_Cond`` the largest
+            encoder gradient long after the conditions were told apart.
 
     Descriptor:
         descriptor: ``"z_G"`` (the condition-invariant part, the paper's descriptor) or ``"z"``
             (all capsule outputs, for the ablation).
     """
 
-    profile: Literal["quick", "paper"] = "quick"
+    profile: Literal["quick", "standard", "paper"] = "quick"
     # schedule (profile)
     epochs: int | None = param(None, ge=1)
     batch_size: int | None = param(None, ge=1)
@@ -87,6 +112,8 @@ class MDFLConfig:
     beta1: float = param(0.5, ge=0, lt=1)
     beta2: float = param(0.999, ge=0, lt=1)
     d_steps: int = param(1, ge=1)
+    # validation
+    validation_share: float = param(0.15, ge=0, lt=0.5)
     # loss weights (Eq. 14)
     w_feature: float = param(1.0, ge=0)
     w_gan: float = param(1.0, ge=0)
@@ -94,7 +121,9 @@ class MDFLConfig:
     w_image: float = param(1.0, ge=0)
     feature_loss: Literal["mse", "cosine", "l1"] = "mse"
     feature_detach: bool = True
-    image_loss: Literal["mse", "l1"] = "mse"
+    image_loss: Literal["l2", "sse", "mse", "l1"] = "l2"
+    gan_trains_encoder: bool = False
+    z_c_layout: Literal["dims", "capsules"] = "dims"
     # architecture
     stem_width: int = param(32, ge=1)
     primary_types: int = param(2, ge=1)
@@ -107,7 +136,7 @@ class MDFLConfig:
     decoder_width: int = param(16, ge=1)
     disc_width: int = param(16, ge=1)
     n_conditions: int = param(0, ge=0)
-    cond_scale: float = param(10.0, gt=0)
+    cond_scale: float = param(1.0, gt=0)
     # descriptor
     descriptor: Literal["z_G", "z"] = "z_G"
 
@@ -119,16 +148,20 @@ class MDFLConfig:
         if not any(getattr(self, w) > 0 for w in ("w_feature", "w_gan", "w_cond", "w_image")):
             raise ConfigError("mdfl: every loss weight is 0, nothing would be trained; keep at least one of "
                               "w_feature, w_gan, w_cond, w_image above 0")
-        if self.n_conditions >= self.n_capsules * self.capsule_dim:
+        if self.n_conditions and self.z_c_dims(self.n_conditions) >= self.z_dim:
             raise ConfigError(
-                f"mdfl.n_conditions={self.n_conditions} leaves no room for z_G in "
-                f"n_capsules·capsule_dim={self.n_capsules * self.capsule_dim} dimensions; raise n_capsules or capsule_dim"
+                f"mdfl.n_conditions={self.n_conditions} ({self.z_c_layout}) leaves no room for z_G in "
+                f"n_capsules·capsule_dim={self.z_dim} dimensions; raise n_capsules or capsule_dim"
             )
 
     @property
     def z_dim(self) -> int:
         """Dimensions of ``z = [z_G, z_C]``."""
         return self.n_capsules * self.capsule_dim
+
+    def z_c_dims(self, d_c: int) -> int:
+        """Dimensions of ``z_C`` for ``D_C = d_c``: ``d_c`` (``dims``) or ``d_c · capsule_dim`` (``capsules``)."""
+        return d_c * (self.capsule_dim if self.z_c_layout == "capsules" else 1)
 
     def resolved(self) -> dict[str, Any]:
         """All values, profile applied (what the fingerprint hashes and ``run.json`` records)."""

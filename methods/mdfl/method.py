@@ -43,9 +43,17 @@ from vprbench.method import FitReport, TrainSet
 from vprbench.registry import register_method
 from vprbench.tensors import batched_inference, frames_to_tensor, resolve_device
 
-from .config import MDFLConfig
+from vprbench import diagnostics as diag
+
+from .config import PROFILE_CHOICES, MDFLConfig
 from .model import MDFLNet
-from .objective import Trainer, as_training_tensors
+from .objective import Trainer, as_training_tensors, term_gradients
+
+#: Frames of the fixed probe (drawn once from the fitting frames) on which every epoch measures
+#: reconstruction and the per-term gradient norms (the latter on its first GRAD_BATCH frames).
+PROBE_FRAMES, GRAD_BATCH = 256, 32
+#: Validation places shown in the swap figure.
+SWAP_PLACES = 6
 
 @register_method("mdfl")
 class MDFL(LearnedTorchMethod):
@@ -83,7 +91,7 @@ class MDFL(LearnedTorchMethod):
     def descriptor_dim(self) -> int:
         """Length of a descriptor (``K·D − D_C`` for ``z_G``); needs a fitted or loaded model."""
         self._require_model()
-        return self.config.z_dim - (self.d_c if self.config.descriptor == "z_G" else 0)
+        return self.config.z_dim - (self.config.z_c_dims(self.d_c) if self.config.descriptor == "z_G" else 0)
 
     @property
     def descriptor_bytes(self) -> int:
@@ -120,13 +128,84 @@ class MDFL(LearnedTorchMethod):
             raise MethodError(f"mdfl: condition labels must lie in 0..{train.n_conditions - 1}, got {labels.min()}..{labels.max()}")
         self.condition_names = list(train.condition_names)
         self._build(train.n_conditions)
-        trainer = Trainer(self.net, self.config, resolve_device(self.device))
-        frames, labels_t = as_training_tensors(train.frames, labels)
+        cfg, device = self.config, resolve_device(self.device)
+        val = diag.ValidationSlice(train, cfg.validation_share)
+        fit_idx = val.fit_idx
+        trainer = Trainer(self.net, cfg, device)
+        frames, labels_t = as_training_tensors(train.frames[fit_idx], labels[fit_idx])
+        probe = np.random.default_rng(self.seed).choice(len(fit_idx), min(PROBE_FRAMES, len(fit_idx)), replace=False)
+        probe_x = frames_to_tensor(train.frames[fit_idx][probe], device)
+        probe_y = torch.from_numpy(labels[fit_idx][probe]).to(device)
+        baselines = diag.reconstruction_baselines(probe_x.cpu().numpy(), labels[fit_idx][probe])
+
+        def epoch_fn(epoch: int, gen: torch.Generator) -> dict[str, float]:
+            row = trainer.epoch(frames, labels_t, gen)
+            row.update(self._epoch_health(probe_x, probe_y, baselines, val))
+            return row
+
         report = self.run_epochs(train, workdir, modules={"net": self.net},
-                                 optimizers={"g": trainer.opt_g, "d": trainer.opt_d}, epochs=self.config.epochs,
-                                 epoch_fn=lambda epoch, gen: trainer.epoch(frames, labels_t, gen))
+                                 optimizers={"g": trainer.opt_g, "d": trainer.opt_d}, epochs=cfg.epochs,
+                                 epoch_fn=epoch_fn)
         self.net.eval()
+        report.diagnostics = self._final_diagnostics(train, val, labels)
         return report
+
+    # ---------------------------------------------------------------------------- diagnostics
+    def _epoch_health(self, probe_x: torch.Tensor, probe_y: torch.Tensor, baselines: dict[str, float],
+                      val: diag.ValidationSlice) -> dict[str, float]:
+        """Per-epoch health on training frames: per-term gradient norms (encoder/decoder), image
+        reconstruction vs the constant and per-condition-mean predictors, validation AUC."""
+        net = self._require_model()
+        out = term_gradients(net, probe_x[:GRAD_BATCH], probe_y[:GRAD_BATCH], self.config)
+        net.zero_grad(set_to_none=True)
+        net.eval()
+        with torch.no_grad():
+            x_hat = torch.cat([net.decoder(net.encoder(b).z) for b in probe_x.split(self.batch_size)])
+            out["recon_mse"] = float((x_hat - probe_x).pow(2).mean())
+        out.update(baselines)
+        if len(val):
+            out["val_auc"] = val.score(self.describe(val.frames), self.metric)["seqslam"]
+        net.train()
+        return out
+
+    def _final_diagnostics(self, train: TrainSet, val: diag.ValidationSlice, labels: np.ndarray) -> dict[str, Any]:
+        """End of training: linear probes of the condition from ``z_G`` and ``z_C`` (CV on the
+        fitting frames), retrieval on the validation slice against raw pixels, the swap figure."""
+        cfg = self.config
+        rng = np.random.default_rng(self.seed)
+        pick = val.fit_idx[rng.choice(len(val.fit_idx), min(2000, len(val.fit_idx)), replace=False)]
+        z = self.encode(train.frames[pick])
+        n_g = cfg.z_dim - cfg.z_c_dims(self.d_c)
+        out: dict[str, Any] = {
+            "probe_condition_from_z_G": diag.linear_probe(z[:, :n_g], labels[pick], seed=self.seed),
+            "probe_condition_from_z_C": diag.linear_probe(z[:, n_g:], labels[pick], seed=self.seed),
+            "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
+            "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
+                                     profile=cfg.profile, profile_choice=PROFILE_CHOICES.get(cfg.profile, "")),
+        }
+        if len(val):
+            out["swap_image"] = self._swap_grid(val.frames, val.labels, val.places)
+        return out
+
+    def _swap_grid(self, frames: np.ndarray, labels: np.ndarray, places: np.ndarray) -> np.ndarray | None:
+        """Rows: condition A frames, B frames, decode(z_A), decode(z_G of A with z_C of B),
+        decode(z_B), decode(z_G of B with z_C of A) — the same validation places in each column."""
+        a, b = 0, int(labels.max())
+        common = np.intersect1d(places[labels == a], places[labels == b])
+        if a == b or len(common) == 0:
+            return None
+        chosen = common[np.linspace(0, len(common) - 1, min(SWAP_PLACES, len(common))).round().astype(int)]
+        ia = [int(np.flatnonzero((labels == a) & (places == p))[0]) for p in chosen]
+        ib = [int(np.flatnonzero((labels == b) & (places == p))[0]) for p in chosen]
+        net, device = self._require_model(), resolve_device(self.device)
+        n_c = self.config.z_c_dims(self.d_c)
+        with torch.no_grad():
+            za = net.encoder(frames_to_tensor(frames[ia], device)).z
+            zb = net.encoder(frames_to_tensor(frames[ib], device)).z
+            swap_ab = torch.cat([za[:, :-n_c], zb[:, -n_c:]], 1)
+            swap_ba = torch.cat([zb[:, :-n_c], za[:, -n_c:]], 1)
+            decoded = [diag.to_uint8(net.decoder(z).cpu().numpy()) for z in (za, swap_ab, zb, swap_ba)]
+        return diag.image_grid([frames[ia], frames[ib], *decoded])
 
     # -------------------------------------------------------------------------------- describe
     def _to_tensor(self, frames: np.ndarray) -> torch.Tensor:
@@ -143,7 +222,8 @@ class MDFL(LearnedTorchMethod):
     def describe(self, frames: np.ndarray) -> np.ndarray:
         """Descriptors ``(N, D)`` float32: ``z_G`` (``D = K·D_property − D_C``) or ``z``."""
         z = self.encode(frames)
-        return np.ascontiguousarray(z[:, : -self.d_c] if self.config.descriptor == "z_G" else z)
+        return np.ascontiguousarray(z[:, : self.config.z_dim - self.config.z_c_dims(self.d_c)]
+                                    if self.config.descriptor == "z_G" else z)
 
     def predict_conditions(self, frames: np.ndarray) -> np.ndarray:
         """Condition index ``(N,)`` the softmax classifier on ``z_C`` predicts for each frame."""

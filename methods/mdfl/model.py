@@ -10,7 +10,7 @@ primary capsules       ``(B, N=128, 16)``                  low-level vectors ``x
 VLAD capsule layer     ``(B, K=16, 16)``                   ``v_k``, Eq. 2–5, dynamic routing
 ``z``                  ``(B, 256)``                        ``[v_1 … v_K]`` flattened
 ``z_G`` / ``z_C``      ``(B, 256 − D_C)`` / ``(B, D_C)``   the last ``D_C`` dimensions are ``z_C``
-classifier             ``(B, n_conditions)`` logits        softmax module of ``L_Cond``
+classifier             ``(B, n_conditions)`` logits        softmax module of ``L_Cond`` (plain, no scale)
 decoder                ``(B, 3, 64, 64)``                  ``q_φ(x|z)``
 discriminator          ``(B,)`` logits                     ``D_ω`` of Eq. 9
 =====================  ==================================  ============================================
@@ -45,14 +45,16 @@ class Encoder(nn.Module):
 
     Args:
         cfg: the resolved configuration.
-        d_c: ``D_C``, number of trailing dimensions of ``z`` that form ``z_C``.
+        d_c: ``D_C``; ``z_C`` is the last ``cfg.z_c_dims(d_c)`` dimensions of ``z`` (the last
+            ``D_C`` dimensions, or the last ``D_C`` capsules with ``z_c_layout="capsules"``).
     """
 
     def __init__(self, cfg: MDFLConfig, d_c: int) -> None:
         super().__init__()
-        if not 0 < d_c < cfg.z_dim:
-            raise ValueError(f"D_C={d_c} must be in 1..{cfg.z_dim - 1}")
-        self.d_c = d_c
+        n_c = cfg.z_c_dims(d_c)
+        if not 0 < n_c < cfg.z_dim:
+            raise ValueError(f"z_C of {n_c} dimensions (D_C={d_c}, {cfg.z_c_layout}) must be in 1..{cfg.z_dim - 1}")
+        self.d_c = n_c  # dimensions of z_C
         # two strided 4×4 convolutions, 64×64 → 16×16 (DCGAN encoder blocks)
         self.stem = conv_trunk(3, cfg.stem_width, norm=cfg.norm, n_down=2)
         self.primary = PrimaryCapsules(2 * cfg.stem_width, cfg.primary_types, cfg.primary_dim, cfg.squash)
@@ -105,11 +107,19 @@ class MDFLNet(nn.Module):
     def __init__(self, cfg: MDFLConfig, d_c: int, n_classes: int) -> None:
         super().__init__()
         self.encoder = Encoder(cfg, d_c)
-        self.classifier = ConditionClassifier(d_c, n_classes, cfg.cond_scale)
+        self.classifier = ConditionClassifier(cfg.z_c_dims(d_c), n_classes, cfg.cond_scale)
         self.decoder = Decoder64(cfg.z_dim, 3, cfg.decoder_width)  # q_φ(x | z)
         self.discriminator = Discriminator(cfg.disc_width)
         for m in (self.encoder.stem, self.encoder.primary, self.decoder, self.discriminator):
             init_dcgan_weights(m)
+
+    def encoder_parameters(self) -> list[nn.Parameter]:
+        """``θ``: the encoder ``p_θ`` (the part the descriptor comes from)."""
+        return list(self.encoder.parameters())
+
+    def decoder_parameters(self) -> list[nn.Parameter]:
+        """``φ``: the decoder ``q_φ``."""
+        return list(self.decoder.parameters())
 
     def generator_parameters(self) -> list[nn.Parameter]:
         """Parameters trained by the joint loss (encoder, classifier, decoder)."""

@@ -5,13 +5,20 @@ batch of real images ``x`` with condition labels ``y``:
 
 * ``z = p_θ(x)``, ``x̂ = q_φ(z)`` (decoded image), ``ẑ = p_θ(x̂)`` (re-encoded, Fig. 3);
 * ``L_Feature`` (Eq. 8): distance between ``z`` and ``ẑ`` — the upper bound on ``H(z|x)``;
-* ``L_GAN`` (Eq. 9), generator side: non-saturating ``−log D_ω(x̂)`` (Goodfellow et al. 2014);
-  the discriminator is trained in a separate step on ``−[log D_ω(x) + log(1 − D_ω(x̂))]``;
-* ``L_Cond``: softmax cross-entropy of the classifier on ``z_C`` against ``y`` (reduces ``H(z_C|x)``);
-* ``L_Image`` (Eq. 12): ``‖x − x̂‖`` as a per-pixel mean squared error (the paper's L2).
+* ``L_GAN`` (Eq. 9), generator side: non-saturating ``−log D_ω(q_φ(z))`` (Goodfellow et al. 2014),
+  minimised over the decoder ``φ`` only — Eq. 9 is ``min_φ max_ω``, so by default ``z`` enters this
+  term detached and the encoder gets no adversarial gradient (``gan_trains_encoder=True`` restores
+  the earlier routing); the discriminator is trained in a separate step on
+  ``−[log D_ω(x) + log(1 − D_ω(x̂))]``;
+* ``L_Cond``: softmax cross-entropy of a plain linear classifier on ``z_C`` against ``y`` (reduces
+  ``H(z_C|x)``);
+* ``L_Image`` (Eq. 12): ``‖x − x̂‖``, by default the Euclidean norm of each image's error
+  averaged over the batch — the paper's "L2 image reconstruction loss". The earlier per-pixel
+  mean of squares has a gradient ~100× smaller at this image size, which let ``L_GAN`` dominate
+  the decoder so that it never learned to reconstruct (``image_loss="mse"`` keeps it selectable).
 
-Every term is a mean over the batch (and pixels / dimensions), hence ≥ 0. A term whose weight is 0
-is not computed at all (ablations are faster and cannot leak gradients).
+Every term is ≥ 0 and averaged over the batch. A term whose weight is 0 is not computed at all
+(ablations are faster and cannot leak gradients).
 """
 from __future__ import annotations
 
@@ -38,9 +45,19 @@ def feature_reconstruction(z_hat: torch.Tensor, z: torch.Tensor, kind: str = "ms
     return F.mse_loss(z_hat, z)
 
 
-def image_reconstruction(x_hat: torch.Tensor, x: torch.Tensor, kind: str = "mse") -> torch.Tensor:
-    """``L_Image = ‖x − x̂‖``: per-pixel mean squared (``"mse"``) or absolute (``"l1"``) error."""
-    return F.l1_loss(x_hat, x) if kind == "l1" else F.mse_loss(x_hat, x)
+def image_reconstruction(x_hat: torch.Tensor, x: torch.Tensor, kind: str = "l2") -> torch.Tensor:
+    """``L_Image = ‖x − x̂‖`` for images ``(B, C, H, W)``, averaged over the batch.
+
+    ``"l2"``: Euclidean norm of each image's error (Eq. 12); ``"sse"``: its square (sum over
+    pixels); ``"mse"``: per-pixel mean of the square; ``"l1"``: per-pixel mean absolute error.
+    """
+    diff = (x_hat - x).flatten(1)
+    if kind == "l2":
+        # sqrt(Σd² + ε): the norm's gradient d/‖d‖ is undefined at d = 0
+        return torch.sqrt(diff.pow(2).sum(1) + 1e-8).mean()
+    if kind == "sse":
+        return diff.pow(2).sum(1).mean()
+    return diff.abs().mean() if kind == "l1" else diff.pow(2).mean()
 
 
 def weights(cfg: MDFLConfig) -> dict[str, float]:
@@ -88,11 +105,42 @@ def terms_from(net: MDFLNet, x: torch.Tensor, y: torch.Tensor, enc: Encoding, x_
         if "image" in terms:
             losses["image"] = image_reconstruction(x_hat, x, cfg.image_loss)
         if "gan" in terms:
-            losses["gan"] = g_loss(net.discriminator(x_hat))
+            # Eq. 9 minimises L_GAN over φ only: decode a detached z so no gradient reaches θ
+            fake = x_hat if cfg.gan_trains_encoder else net.decoder(enc.z.detach())
+            losses["gan"] = g_loss(net.discriminator(fake))
         if "feature" in terms:
             target = enc.z.detach() if cfg.feature_detach else enc.z
             losses["feature"] = feature_reconstruction(net.encoder(x_hat).z, target, cfg.feature_loss)
     return losses, extras
+
+
+def term_gradients(net: MDFLNet, x: torch.Tensor, y: torch.Tensor, cfg: MDFLConfig) -> dict[str, float]:
+    """Per-term gradient norms at the encoder ``θ`` and the decoder ``φ`` on one batch, and the
+    cosine between ``L_GAN``'s and ``L_Image``'s gradients where both reach a module.
+
+    Each term's gradient is taken with its weight applied (what the optimiser sees). Keys:
+    ``grad_<term>_enc``, ``grad_<term>_dec`` and ``cos_gan_image_enc``/``_dec``. Leaves no
+    gradient in the parameters' ``.grad``.
+    """
+    terms = active_terms(cfg)
+    enc = net.encoder(x)
+    x_hat = net.decoder(enc.z) if needs_decoder(terms) else None
+    losses, _ = terms_from(net, x, y, enc, x_hat, cfg, terms)
+    w = weights(cfg)
+    groups = {"enc": net.encoder_parameters(), "dec": net.decoder_parameters()}
+    out: dict[str, float] = {}
+    flat: dict[tuple[str, str], torch.Tensor] = {}
+    for term, loss in losses.items():
+        for g, params in groups.items():
+            grads = torch.autograd.grad(w[term] * loss, params, retain_graph=True, allow_unused=True)
+            vec = torch.cat([(gr if gr is not None else torch.zeros_like(p)).flatten() for gr, p in zip(grads, params)])
+            flat[(term, g)] = vec
+            out[f"grad_{term}_{g}"] = float(vec.norm())
+    for g in groups:
+        a, b = flat.get(("gan", g)), flat.get(("image", g))
+        if a is not None and b is not None and float(a.norm()) > 0 and float(b.norm()) > 0:
+            out[f"cos_gan_image_{g}"] = float(F.cosine_similarity(a, b, dim=0))
+    return out
 
 
 def joint_loss(losses: dict[str, torch.Tensor], cfg: MDFLConfig) -> torch.Tensor:

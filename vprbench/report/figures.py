@@ -137,7 +137,7 @@ def pr_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: dict[st
         ref, query = sub.iloc[0]["ref_condition"], sub.iloc[0]["query_condition"]
         for r in sub.itertuples():
             path = rs.run(r.run_id).pr_path(dataset, r.base_method, r.ref_condition,
-                                            r.query_condition, matcher)
+                                            r.query_condition, matcher, r.seed)
             if not path.is_file():
                 missing.append(str(path))
                 continue
@@ -264,9 +264,10 @@ def training_figure(rs: RunSet, method: str, out: Path, colors: dict[str, str],
     rows = rs.methods[(rs.methods["method"] == method) & (rs.methods["status"] == "ok")]
     logs = []
     for r in rows.itertuples():
-        path = rs.run(r.run_id).training_path(r.dataset, r.base_method)
+        path = rs.run(r.run_id).training_path(r.dataset, r.base_method, r.seed)
         if path.is_file():
-            name = r.dataset + (f", run {r.run_id}" if len(rs.runs) > 1 else "")
+            name = (r.dataset + (f", run {r.run_id}" if len(rs.runs) > 1 else "")
+                    + (f", seed {r.seed}" if rows["seed"].nunique() > 1 else ""))
             logs.append((name, pd.read_csv(path)))
     terms = list(dict.fromkeys(c for _, log in logs for c in log.columns
                                if c not in ("epoch", "seconds")))

@@ -44,13 +44,21 @@ class Run:
     metrics: pd.DataFrame
     methods: pd.DataFrame
 
-    def pr_path(self, dataset: str, method: str, ref: str, query: str, matcher: str) -> Path:
+    def pr_path(self, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str = "") -> Path:
         """Path of one PR curve CSV (``threshold, precision, recall``)."""
-        return fmt.pr_path(self.path, dataset, method, ref, query, matcher)
+        return fmt.pr_path(self.path, dataset, method, ref, query, matcher, seed)
 
-    def training_path(self, dataset: str, method: str) -> Path:
+    def queries_path(self, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str = "") -> Path:
+        """Path of one cell's per-query outcome CSV (absent in runs written before it existed)."""
+        return fmt.queries_path(self.path, dataset, method, ref, query, matcher, seed)
+
+    def training_path(self, dataset: str, method: str, seed: str = "") -> Path:
         """Path of a learned method's per-epoch training log."""
-        return fmt.training_path(self.path, dataset, method)
+        return fmt.training_path(self.path, dataset, method, seed)
+
+    def diagnostics_path(self, dataset: str, method: str, seed: str = "") -> Path:
+        """Path of a learned method's end-of-training diagnostics (JSON)."""
+        return fmt.diagnostics_path(self.path, dataset, method, seed)
 
 
 @dataclass
@@ -163,6 +171,7 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     for frame in (metrics, methods):
         for col in ("dataset", "method", "method_label"):
             frame[col] = frame[col].astype(str)
+        frame["seed"] = frame["seed"].fillna("").astype(str).replace("nan", "")
     metrics["pair"] = metrics["pair"].astype(str)
     metrics["status"] = metrics["status"].replace("", "ok").fillna("ok").astype(str)
     metrics["reason"] = metrics["reason"].fillna("").astype(str)
@@ -192,10 +201,11 @@ def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.Dat
         pairs = (datasets.get(r.dataset) or {}).get("pairs")
         if pairs is None:  # runs written before pairs were recorded
             continue
-        have = int(((metrics["dataset"] == r.dataset) & (metrics["method"] == r.method)).sum())
+        have = int(((metrics["dataset"] == r.dataset) & (metrics["method"] == r.method)
+                    & (metrics["seed"] == r.seed)).sum())
         want = len(pairs) * MATCHERS_PER_CELL
         if have != want:
-            raise RunFolderError(f"{path / fmt.METRICS_CSV} has {have} rows for {r.dataset}/{r.method}, run.json "
+            raise RunFolderError(f"{path / fmt.METRICS_CSV} has {have} rows for {fmt.method_key(r.dataset, r.method, r.seed)}, run.json "
                                  f"expects {want} ({len(pairs)} pairs × {MATCHERS_PER_CELL} matchers): the file is "
                                  "cut short or edited; rerun the run into a new folder")
 
@@ -353,6 +363,7 @@ def _merge_notes(runs: list[Run]) -> list[str]:
     differing: dict[str, list[str]] = {}
     for key in _fingerprints(runs, "methods"):
         dataset, _, method = key.rpartition("/")
+        method = method.partition("@seed")[0]
         differing.setdefault(method, []).append(dataset)
     return notes + [f"{method}: the merged runs used different configurations or seeds (on "
                     f"{', '.join(datasets)}); values are mean ± std over them — pass "

@@ -3,10 +3,11 @@
 Each table is a :class:`Table`: a display frame of strings (rows = methods, columns = datasets,
 pairs or measures), a boolean mask of the best value per column (shown in bold), notes (why a
 method has no value: ``skipped``/``failed`` with the reason), and ``data``, the tidy numbers that
-go to CSV. Where several runs hold the same method × dataset (× pair), values are the mean over
-runs and cells read ``mean ± std (n=k)`` (sample std, ``ddof=1``).
+go to CSV. Where several runs or seeds hold the same method × dataset (× pair), values are the
+mean over those replicates and cells read ``mean ± std (n=k)`` (sample std, ``ddof=1``).
 
-Means over condition pairs are taken per run first, then over runs, so ``n`` counts runs.
+Means over condition pairs are taken per replicate (run × seed) first, then over replicates, so
+``n`` counts runs × seeds.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ..run_format import MATCHER_TITLES, MATCHERS, METRIC_LABELS, METRICS, safe_name
+from .intervals import LEVEL, Bootstrap
 from .load import RunSet
 from .paper import PaperTable
 
@@ -149,7 +151,7 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
     """
     datasets = rs.dataset_order
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
-    per_run = rows.groupby(["run_id", "dataset", "method"], sort=False).agg(
+    per_run = rows.groupby(["run_id", "seed", "dataset", "method"], sort=False).agg(
         auc=("auc", _mean_or_nan), n_pairs=("pair", "nunique")).reset_index()
     agg = _aggregate(per_run, ["dataset", "method"], "auc")
     agg = agg.merge(per_run.groupby(["dataset", "method"])["n_pairs"].max().reset_index(),
@@ -167,9 +169,16 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
                 datasets_of[extra] = d
     display = pd.DataFrame("", index=methods, columns=columns, dtype=object)
     values = pd.DataFrame(np.nan, index=methods, columns=columns)
+    boot = Bootstrap(rs, matcher)
+    lows, highs = [], []
     for r in agg.itertuples():
-        display.at[r.method, r.dataset] = _fmt(r.mean, r.std, r.n, rs.merged_on(r.dataset))
+        text = _fmt(r.mean, r.std, r.n, rs.merged_on(r.dataset) or r.n > 1)
+        ci = boot.mean_auc_interval(r.dataset, r.method, r.mean) if np.isfinite(r.mean) else None
+        lows.append(ci.low if ci else np.nan)
+        highs.append(ci.high if ci else np.nan)
+        display.at[r.method, r.dataset] = text + (f" [{ci.low:.3f}, {ci.high:.3f}]" if ci else "")
         values.at[r.method, r.dataset] = r.mean
+    agg = agg.assign(ci_low=lows, ci_high=highs)
     data = agg.assign(matcher=matcher, measure="mean_auc_over_pairs")
     data["status"] = "ok"
     missing = [(d, m) for d in datasets for m in methods if pd.isna(values.at[m, d])]
@@ -180,6 +189,9 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
     data["method_label"] = data["method"].map(rs.labels)
     table_notes = [notes[k] for k in notes if k[0] in datasets and k[1] in methods]
     table_notes += undefined_notes(rs, matcher, datasets) + warning_notes(rs, datasets)
+    if np.isfinite(lows).any():
+        table_notes.append(f"[a, b]: {LEVEL:.0%} bootstrap interval over queries (places, resampled jointly across "
+                           "the condition pairs) and over seeds/runs; ± is the standard deviation over seeds/runs (n).")
     if any(display.at[m, d] == "n/a" for m in methods for d in datasets):
         table_notes.append("n/a: at least one condition pair has no defined AUC (reasons above), so the mean "
                            "over pairs is not given.")
@@ -251,7 +263,7 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     """
     measures = [m.column for m in METRICS if m.column != "auc" and (m.matchers is None or matcher in m.matchers)]
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
-    per_run = rows.groupby(["run_id", "dataset", "method"], sort=False)[measures].agg(_mean_or_nan).reset_index()
+    per_run = rows.groupby(["run_id", "seed", "dataset", "method"], sort=False)[measures].agg(_mean_or_nan).reset_index()
     methods = _methods_in(rs, rs.dataset_order)
     cells, notes = status_notes(rs)
     columns = [(d, m) for d in rs.dataset_order for m in measures]
@@ -348,11 +360,64 @@ def _timed_on(row) -> str:
     return ", ".join(parts)
 
 
+def paired_table(rs: RunSet, matcher: str, against: str, methods: list[str], title: str, name: str) -> Table | None:
+    """Paired differences of mean AUC, ``method − against``, per dataset, with their bootstrap
+    interval; "within noise" where the interval contains 0 (see :mod:`.intervals`)."""
+    boot = Bootstrap(rs, matcher)
+    datasets = [d for d in rs.dataset_order if ((rs.metrics["dataset"] == d) & (rs.metrics["method"] == against)).any()]
+    display = pd.DataFrame("", index=methods, columns=datasets, dtype=object)
+    records = []
+    for m in methods:
+        for d in datasets:
+            diff = boot.paired_difference(d, m, against)
+            if diff is None:
+                display.at[m, d] = "no per-query data" if ((rs.metrics["dataset"] == d) & (rs.metrics["method"] == m)).any() \
+                    else "not run"
+                continue
+            verdict = "within noise" if diff.contains_zero else ("better" if diff.low > 0 else "worse")
+            display.at[m, d] = f"{diff.estimate:+.3f} [{diff.low:+.3f}, {diff.high:+.3f}] {verdict}"
+            records.append({"dataset": d, "method": m, "against": against, "matcher": matcher,
+                            "difference": diff.estimate, "ci_low": diff.low, "ci_high": diff.high,
+                            "replicates": diff.replicates, "verdict": verdict})
+    if not records:
+        return None
+    best = pd.DataFrame(False, index=display.index, columns=display.columns)
+    display.index = best.index = [rs.labels.get(m, m) for m in methods]
+    data = pd.DataFrame(records)
+    data["method_label"] = data["method"].map(rs.labels)
+    notes = [f"Mean AUC (over pairs, then seeds/runs) of each row minus {rs.labels.get(against, against)}; "
+             f"[a, b] is the {LEVEL:.0%} paired bootstrap interval (the same query draws for both methods, seeds/runs "
+             "resampled); 'within noise' where it contains 0."]
+    return Table(name, title, display, best, data, notes)
+
+
+def paired_tables(rs: RunSet, matcher: str) -> list[Table]:
+    """Variants (``base[…]``) against their base method — the ablation table — and every method
+    against ``seqslam-sad`` (the paper's baseline) where it is in the runs."""
+    out = []
+    methods = _methods_in(rs, rs.dataset_order)
+    bases = dict.fromkeys(m.partition("[")[0] for m in methods if "[" in m)
+    for base in bases:
+        variants = [m for m in methods if m.startswith(base + "[")]
+        if base in methods and variants:
+            t = paired_table(rs, matcher, base, variants, f"Ablation — {rs.labels.get(base, base)} variants minus "
+                             f"the full model, {MATCHER_TITLES.get(matcher, matcher)}",
+                             f"ablation_{safe_name(base)}_{matcher}")
+            out += [t] if t else []
+    if "seqslam-sad" in methods and len(methods) > 1:
+        others = [m for m in methods if m != "seqslam-sad"]
+        t = paired_table(rs, matcher, "seqslam-sad", others, f"Paired differences against seqslam-sad, "
+                         f"{MATCHER_TITLES.get(matcher, matcher)}", f"paired_vs_seqslam-sad_{matcher}")
+        out += [t] if t else []
+    return out
+
+
 def all_tables(rs: RunSet, paper: PaperTable | None = None) -> list[Table]:
     """Every table of the report, in page order."""
     matchers = [m.name for m in MATCHERS if m.name in set(rs.metrics["matcher"])]
     matchers += sorted(set(rs.metrics["matcher"]) - set(matchers))
     tables = [mean_auc_table(rs, m, paper) for m in matchers or ["seqslam"]]
+    tables += [t for m in matchers for t in paired_tables(rs, m)]
     for d in rs.dataset_order:
         tables += [pair_auc_table(rs, d, m) for m in matchers]
     tables += [retrieval_table(rs, m) for m in matchers]
