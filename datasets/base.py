@@ -154,6 +154,17 @@ class Dataset:
         self._check_condition(condition)
         return self.split.indices(self.n_frames(condition), split, f"dataset {self.name!r} ({condition})")
 
+    def image_names(self, condition: str, split: Split) -> list[str]:
+        """Names of the frames of one traversal's split, in frame order: ``<condition>/<file name>``
+        for datasets of image files (hloc's convention: paths relative to the dataset root), else
+        ``<condition>/<frame index, 6 digits>``. Unique within the dataset; exported descriptor
+        files and the ``precomputed`` method match frames by these names."""
+        files = getattr(self, "files", None)
+        idx = self.indices(condition, split)
+        if isinstance(files, dict) and condition in files:
+            return [f"{condition}/{files[condition][i].name}" for i in idx]
+        return [f"{condition}/{i:06d}" for i in idx]
+
     def has_train(self) -> bool:
         try:
             return all(len(self.indices(c, "train")) > 0 for c in self.conditions)

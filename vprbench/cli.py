@@ -1,4 +1,4 @@
-"""The ``vprbench`` command line: ``run``, ``report``, ``list``, ``train``.
+"""The ``vprbench`` command line: ``run``, ``report``, ``list``, ``train``, ``export``.
 
 Errors caused by input (missing folders, unknown methods, bad config…) print one line
 ``error: …`` and exit with status 2; an interrupted run exits 130 and keeps what it finished.
@@ -84,6 +84,17 @@ def build_parser() -> argparse.ArgumentParser:
     p_train.add_argument("method", help="learned method name, e.g. mdfl")
     _add_run_options(p_train, methods=False)
     p_train.add_argument("--force", action="store_true", help="train again even if a checkpoint exists")
+
+    p_export = sub.add_parser("export", allow_abbrev=False, help="a finished run's descriptors (HDF5) and top-K predictions (CSV)",
+                              description="Write a finished run's descriptors with their image names (HDF5: names + "
+                                          "descriptors matrix per dataset × method) and each condition pair's top-K "
+                                          "single-image predictions with distances (CSV). Descriptors missing from "
+                                          "the cache are computed again the way the run computed them. Read them back "
+                                          "with --methods precomputed --set precomputed.file=FILE.h5.")
+    p_export.add_argument("run", metavar="RUN", help="run folder, or a run id under --results")
+    p_export.add_argument("--results", default="results", metavar="DIR", help="folder holding run folders (default: results)")
+    p_export.add_argument("--out", metavar="DIR", help="output folder (default: RUN/export)")
+    p_export.add_argument("--top-k", type=int, default=10, metavar="K", help="predictions per query (default 10)")
     return parser
 
 
@@ -179,6 +190,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export_run
+
+    run = Path(args.run)
+    if not run.is_dir() and (Path(args.results) / args.run).is_dir():
+        run = Path(args.results) / args.run
+    summary = export_run(run, args.out, top_k=args.top_k)
+    print(f"exported {len(summary.descriptor_files)} descriptor file(s) and {len(summary.prediction_files)} "
+          f"prediction file(s) to {summary.folder}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -189,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list(args)
         if args.command == "train":
             return cmd_train(args)
+        if args.command == "export":
+            return cmd_export(args)
         from .report import cli as report_cli
 
         return int(report_cli.main(args) or 0)

@@ -12,6 +12,9 @@ TOML layout (every key optional)::
     [matcher]                                  # SeqSLAM parameters
     ds = 10
 
+    [metrics]                                  # what metrics.csv reports
+    recall_at = [1, 5, 10, 20]                 # recall@N columns (1 and 5 always)
+
     [method.mdfl]                              # per-method parameters
     epochs = 5
 
@@ -23,7 +26,7 @@ TOML layout (every key optional)::
 
 ``--set KEY=VALUE`` uses the same keys with dots: ``matcher.ds=12``, ``mdfl.epochs=3``
 (``method.mdfl.epochs=3`` also works), ``dataset.tolerance=1``, ``dataset.nordland.test_frames=500``,
-``seed=1``.
+``seed=1``, ``metrics.recall_at=1,5,10,20``.
 """
 from __future__ import annotations
 
@@ -40,8 +43,29 @@ from .matching import SeqSLAMConfig
 from .method import make_config
 from .params import check_value as params_check_value
 from .params import param
+from .run_format import DEFAULT_RECALL_AT, recall_ns
 
 DEFAULT_DATASET = "synthetic-seasons"
+
+
+@dataclass
+class MetricsConfig:
+    """What ``metrics.csv`` reports besides AUC, R@100P and EP.
+
+    Attributes:
+        recall_at: the N of the recall@N columns (``r_at_<N>``, single-image matching); R@1 and
+            R@5 are always reported, so the default output keeps exactly those two. Stored
+            sorted, without repeats.
+    """
+
+    recall_at: list[int] = field(default_factory=lambda: list(DEFAULT_RECALL_AT))
+
+    def __post_init__(self) -> None:
+        bad = [n for n in self.recall_at if not isinstance(n, int) or isinstance(n, bool) or n < 1]
+        if bad:
+            raise ConfigError(f"metrics.recall_at: {bad[0]!r} is not a whole number >= 1; give the N of recall@N, "
+                              "e.g. --set metrics.recall_at=1,5,10,20")
+        self.recall_at = list(recall_ns(self.recall_at))
 
 
 @dataclass
@@ -57,6 +81,7 @@ class RunConfig:
     data_root: str | None = None
     plugins: list[str] = field(default_factory=list)
     matcher: SeqSLAMConfig = field(default_factory=SeqSLAMConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
     method_config: dict[str, dict[str, Any]] = field(default_factory=dict)
     dataset_config: dict[str, dict[str, Any]] = field(default_factory=dict)  # "*" applies to all
 
@@ -127,6 +152,9 @@ def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
         elif key == "matcher":
             cfg.matcher = make_config(SeqSLAMConfig, {**dataclasses.asdict(cfg.matcher), **_table(key, value, source)},
                                       "matcher")
+        elif key == "metrics":
+            cfg.metrics = make_config(MetricsConfig, {**dataclasses.asdict(cfg.metrics), **_table(key, value, source)},
+                                      "metrics")
         elif key == "method":
             for name, params in _table(key, value, source).items():
                 cfg.method_config.setdefault(name, {}).update(_table(f"method.{name}", params, source))
@@ -138,7 +166,7 @@ def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
                     cfg.dataset_config.setdefault("*", {})[name] = params
         else:
             raise ConfigError(
-                f"{source}: unknown key {key!r}; known: {', '.join([*LISTS, *SCALARS, 'matcher', 'method', 'dataset'])}"
+                f"{source}: unknown key {key!r}; known: {', '.join([*LISTS, *SCALARS, 'matcher', 'metrics', 'method', 'dataset'])}"
             )
 
 
@@ -156,8 +184,8 @@ def parse_set(items: list[str]) -> dict[str, Any]:
                 out[parts[0]] = [v.strip() for v in value.split(",") if v.strip()]
             else:
                 out[parts[0]] = value
-        elif parts[0] == "matcher" and len(parts) == 2:
-            out.setdefault("matcher", {})[parts[1]] = value
+        elif parts[0] in ("matcher", "metrics") and len(parts) == 2:
+            out.setdefault(parts[0], {})[parts[1]] = value
         elif parts[0] == "dataset":
             ds = out.setdefault("dataset", {})
             if len(parts) == 2:

@@ -54,9 +54,17 @@ def descriptor_dir(method: Method, dataset, checkpoint_tag: str = "") -> Path:
     return cache_root() / "descriptors" / f"{dataset.name}-{dataset.fingerprint()}" / f"{method.name}-{method.fingerprint()}{tag}"
 
 
-def _timed_describe(method: Method, frames: np.ndarray) -> tuple[np.ndarray, float]:
+def _inputs(method: Method, dataset, condition: str):
+    """What ``describe`` takes: the test frames, or their names for methods that look descriptors
+    up by name (``reads_frames = False``: no frame is decoded or rendered)."""
+    if method.reads_frames:
+        return dataset.frames(condition, "test", method.input_size, method.color)
+    return dataset.image_names(condition, "test")
+
+
+def _timed_describe(method: Method, frames) -> tuple[np.ndarray, float]:
     t0 = time.perf_counter()
-    desc = method.describe(frames)
+    desc = method.describe(frames) if method.reads_frames else method.describe_images(list(frames))
     return desc, time.perf_counter() - t0
 
 
@@ -84,7 +92,7 @@ def _describe(method: Method, dataset, folder: Path, use_cache: bool) -> Describ
             out[c] = entry
             cached.append(c)
         else:
-            frames = dataset.frames(c, "test", method.input_size, method.color)
+            frames = _inputs(method, dataset, c)
             desc, dt = _timed_describe(method, frames)
             out[c] = check_descriptors(desc, len(frames), method.name)
             seconds += dt
@@ -95,7 +103,7 @@ def _describe(method: Method, dataset, folder: Path, use_cache: bool) -> Describ
     if timed == 0 and out:
         # Everything came from the cache: measure describe() on a sample now, never reuse a timing.
         c = dataset.conditions[0]
-        sample = dataset.frames(c, "test", method.input_size, method.color)[: max(TIMING_SAMPLE, method.batch_size)]
+        sample = _inputs(method, dataset, c)[: max(TIMING_SAMPLE, method.batch_size)]
         _, seconds = _timed_describe(method, sample)
         timed = len(sample)
     return Described(out, seconds, timed, n, cached)

@@ -1,8 +1,8 @@
 """Score one (dataset, method, reference, query) cell with both matchers.
 
 Every value in a matcher's row comes from that matcher: SeqSLAM gives one match per query, so its
-row has R@1 (its match is correct) and no R@5; the single-image row ranks references, so it has
-both. A row whose metrics cannot mean anything — the matcher scored no query, or no query has a
+row has R@1 (its match is correct) and no R@N for N > 1; the single-image row ranks references, so
+it has R@N for every N of ``recall_at`` (always 1 and 5, :data:`~vprbench.run_format.DEFAULT_RECALL_AT`). A row whose metrics cannot mean anything — the matcher scored no query, or no query has a
 true match — gets NaN values, status ``n/a`` and a reason, never a number such as 0.000.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from .ground_truth import GroundTruth
 
 from .matching import MatchResult, SeqSLAMConfig, seqslam, single_image, top_k
 from .metrics import PRCurve, auc, extended_precision, pr_curve, recall_at_1, recall_at_100_precision, recall_at_k
-from .run_format import MATCHERS, METRICS
+from .run_format import DEFAULT_RECALL_AT, MATCHERS, METRICS, recall_column, recall_ns
 
 #: name → matcher function ``(D, config, single_confidence) -> MatchResult`` (names and titles:
 #: :data:`vprbench.run_format.MATCHERS`).
@@ -25,12 +25,13 @@ MATCHER_FUNCTIONS: dict[str, Callable[..., MatchResult]] = {
 }
 
 #: column → metric function of one matcher's output (columns and labels: :data:`vprbench.run_format.METRICS`).
-#: Arguments: the matcher's result, its PR curve, the ground truth, the top-5 ranking and the matcher name.
+#: Arguments: the matcher's result, its PR curve, the ground truth, the top-K ranking (K = the largest
+#: recall@N, at least 5) and the matcher name. Extra recall@N columns are scored like ``r_at_5``.
 METRIC_FUNCTIONS: dict[str, Callable[..., float]] = {
     "auc": lambda res, curve, gt, ranked, m: auc(curve),
     "r_at_1": lambda res, curve, gt, ranked, m: (recall_at_k(ranked[:, :1], gt) if m == "single"
                                                  else recall_at_1(res.best_ref, gt)),
-    "r_at_5": lambda res, curve, gt, ranked, m: recall_at_k(ranked, gt),
+    "r_at_5": lambda res, curve, gt, ranked, m: recall_at_k(ranked[:, :5], gt),
     "r_at_100p": lambda res, curve, gt, ranked, m: recall_at_100_precision(curve),
     "extended_precision": lambda res, curve, gt, ranked, m: extended_precision(curve),
 }
@@ -43,36 +44,41 @@ METRIC_FUNCTIONS: dict[str, Callable[..., float]] = {
 TILED_CELLS = 25_000_000
 
 
-def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single_confidence: str = "ratio"
-                  ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
+def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single_confidence: str = "ratio",
+                  recall_at=DEFAULT_RECALL_AT) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """Metrics and PR curves of every matcher (:data:`MATCHER_FUNCTIONS`) on ``D[ref, query]``.
 
     Returns ``({matcher: metric dict}, {matcher: curve})``; each metric dict has ``status``
     (``ok`` or ``n/a``) and ``reason`` (why not, with the fix). A metric not defined for a
-    matcher (``MetricSpec.matchers``) is NaN.
+    matcher (``MetricSpec.matchers``) is NaN. ``recall_at``: the recall@N values to report
+    besides 1 and 5 (columns ``r_at_<N>``, single-image matching only).
     """
+    ns = recall_ns(recall_at)
     results = {spec.name: MATCHER_FUNCTIONS[spec.name](D, matcher, single_confidence) for spec in MATCHERS}
-    return _score(results, top_k(D, 5), gt, matcher)
+    return _score(results, top_k(D, ns[-1]), gt, matcher, ns)
 
 
 def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, gt: GroundTruth,
-                                   matcher: SeqSLAMConfig, single_confidence: str = "ratio", *,
-                                   device: str = "cpu", memory_mb: float = 1024
+                                   matcher: SeqSLAMConfig, single_confidence: str = "ratio",
+                                   recall_at=DEFAULT_RECALL_AT, *, device: str = "cpu", memory_mb: float = 1024
                                    ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """:func:`evaluate_cell` for cells too large for a dense ``D``: the same numbers, computed in
     tiles from the ``(N, D)`` descriptors within ``memory_mb`` of extra memory."""
     from .knn import single_image_from_descriptors
     from .seqslam_tiled import seqslam_from_descriptors
 
+    ns = recall_ns(recall_at)
     single, ranked = single_image_from_descriptors(ref, query, metric, single_confidence, matcher.r_window,
-                                                   ranks=5, backend="dense")
+                                                   ranks=ns[-1], backend="dense")
     results = {"seqslam": seqslam_from_descriptors(ref, query, metric, matcher, device=device, memory_mb=memory_mb),
                "single": single}
-    return _score(results, ranked, gt, matcher)
+    return _score(results, ranked, gt, matcher, ns)
 
 
-def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig
-           ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
+def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig,
+           ns: tuple[int, ...] = DEFAULT_RECALL_AT) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
+    # recall@N beyond the fixed columns: single-image ranking only (SeqSLAM returns one match per query).
+    extra = [n for n in ns if recall_column(n) not in METRIC_FUNCTIONS]
     n_pos = int(gt.has_match.sum())
     rows: dict[str, dict[str, Any]] = {}
     curves: dict[str, PRCurve] = {}
@@ -87,6 +93,8 @@ def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth,
                        if m.matchers is None or name in m.matchers else float("nan"))
             for m in METRICS
         }
+        row.update({recall_column(n): recall_at_k(ranked[:, :n], gt) if name == "single" else float("nan")
+                    for n in extra})
         row.update({"n_queries": gt.n_query, "n_queries_with_match": n_pos, "n_unscored": gt.n_query - n_scored,
                     "status": "ok", "reason": ""})
         reason = ""
@@ -99,5 +107,6 @@ def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth,
                          "or use more test frames" if name == "seqslam" else ""))
         if reason:
             row.update({m.column: float("nan") for m in METRICS}, status="n/a", reason=reason)
+            row.update({recall_column(n): float("nan") for n in extra})
         rows[name] = row
     return rows, curves

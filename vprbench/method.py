@@ -123,6 +123,12 @@ class Method:
     #: Whether descriptors can differ between devices (float kernels on CPU vs CUDA); such
     #: methods' descriptor caches are keyed by the device. Pure NumPy methods set ``False``.
     device_dependent: ClassVar[bool] = True
+    #: ``False`` for methods that look descriptors up by image name instead of computing them from
+    #: pixels (``precomputed``): the runner then calls :meth:`describe_images` and loads no frame.
+    reads_frames: ClassVar[bool] = True
+    #: ``False``: ``--methods all`` includes the method only where it is given parameters
+    #: (``precomputed`` needs a file).
+    in_all: ClassVar[bool] = True
 
     def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
         owner = self.name or type(self).__name__
@@ -196,6 +202,11 @@ class Method:
             ``(N, D)`` float32 descriptors, deterministic, computed without gradients.
         """
         raise NotImplementedError
+
+    def describe_images(self, names: list[str]) -> np.ndarray:
+        """Descriptors of the frames named ``names`` (:meth:`Dataset.image_names`), for methods
+        with ``reads_frames = False``; ``(len(names), D)`` float32."""
+        raise NotImplementedError(f"method {self.name!r} reads frames; call describe()")
 
     def test_metrics(self, frames_by_condition: dict[str, np.ndarray]) -> dict[str, float]:
         """Optional extra measures on the *test* frames, e.g. a condition classifier's accuracy.

@@ -32,7 +32,9 @@ def resolve_method_names(cfg: RunConfig) -> list[str]:
     """Expand ``all`` and check every name (plugins must be loaded first)."""
     names: list[str] = []
     for name in cfg.methods:
-        for n in (list_methods() if name == "all" else [name]):
+        # "all" leaves out methods that need parameters to mean anything (precomputed: a file) unless given some
+        every = [n for n in list_methods() if method_class(n).in_all or n in cfg.method_config]
+        for n in (every if name == "all" else [name]):
             method_class(n)  # raises MethodError with the known names
             if n not in names:
                 names.append(n)

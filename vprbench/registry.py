@@ -59,6 +59,8 @@ BUILTINS: dict[str, Builtin] = {
                            "SF-XL; L2 distance.", weights="checkpoints/ResNet50_2048_eigenplaces.pth"),
     "mixvpr": Builtin(f"{_M}.mixvpr", "MixVPR (WACV 2023): ResNet-50 (to layer3) + feature mixing, 4096-D, "
                       "GSV-Cities; L2 distance.", weights="checkpoints/resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt"),
+    "precomputed": Builtin(f"{_M}.precomputed", "Descriptors read from a file (HDF5 from vprbench export or hloc, "
+                           "or .npy + names), matched by image name."),
 }
 #: Built-in method modules, imported lazily on first registry access.
 BUILTIN_MODULES = tuple(dict.fromkeys(b.module for b in BUILTINS.values()))

@@ -17,7 +17,7 @@ import pandas as pd
 from .errors import RunFolderError
 from .metrics import PRCurve
 from .run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
-                         RUN_JSON, pr_path, training_path)
+                         RUN_JSON, metric_columns, pr_path, training_path)
 from .storage import atomic_write_text as _atomic_write_text
 
 def new_run_id() -> str:
@@ -93,7 +93,7 @@ class RunFolder:
         for matcher, curve in curves.items():
             self.write_curve(dataset, method, ref, query, matcher, curve)
         self.metrics.extend(as_text(r) for r in rows)
-        frame = pd.DataFrame(self.metrics, columns=METRIC_COLUMNS)
+        frame = pd.DataFrame(self.metrics, columns=metric_columns(k for r in self.metrics for k in r))
         _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve) -> Path:

@@ -7,6 +7,7 @@ matcher is one entry in :data:`MATCHERS` plus its function.
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,17 +60,60 @@ METRIC_COLUMNS = [
 METHOD_COLUMNS = [
     "dataset", "method", "method_label", "status", "reason", "learned", "ms_per_image", "fit_seconds",
     "bytes_per_descriptor", "descriptor_dim", "descriptor_dtype", "n_described", "extra",
-    "timed_frames", "device", "threads", "batch_size", "warnings",
+    "timed_frames", "device", "threads", "batch_size", "warnings", "match_ms_per_query",
 ]
 #: Columns added after the first release: run folders written before them lack them, and
 #: readers fill in these defaults (an old row is an ordinary ``ok`` row without a timing context).
 LATER_COLUMNS = {
     "metrics": {"status": "ok", "reason": "", "inputs_fingerprint": ""},
-    "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": ""},
+    "methods": {"timed_frames": None, "device": None, "threads": None, "batch_size": None, "warnings": "",
+                "match_ms_per_query": None},
 }
 NUMERIC_COLUMNS = {*(m.column for m in METRICS), *COUNT_COLUMNS, "ms_per_image", "fit_seconds",
-                   "bytes_per_descriptor", "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size"}
+                   "bytes_per_descriptor", "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size",
+                   "match_ms_per_query"}
 CURVE_COLUMNS = ["threshold", "precision", "recall"]
+
+
+#: Recall@N values every run reports (``r_at_1``, ``r_at_5``); ``--set metrics.recall_at=…`` adds more.
+DEFAULT_RECALL_AT = (1, 5)
+_RECALL = re.compile(r"^r_at_([1-9][0-9]*)$")
+
+
+def recall_column(n: int) -> str:
+    """``r_at_<n>``: the ``metrics.csv`` column of recall@n."""
+    return f"r_at_{int(n)}"
+
+
+def recall_n(column: str) -> int | None:
+    """``n`` of a recall@n column (``r_at_10`` → 10), ``None`` for any other column (``r_at_100p``)."""
+    m = _RECALL.match(column)
+    return int(m.group(1)) if m else None
+
+
+def recall_ns(recall_at=DEFAULT_RECALL_AT) -> tuple[int, ...]:
+    """The recall@N values a run reports: the default ones plus ``recall_at``, ascending."""
+    return tuple(sorted({*DEFAULT_RECALL_AT, *(int(n) for n in recall_at)}))
+
+
+def metric_columns(recall_at=DEFAULT_RECALL_AT) -> list[str]:
+    """``metrics.csv`` columns of a run with these recall@N values: :data:`METRIC_COLUMNS` with
+    every extra ``r_at_<N>`` after ``r_at_5``, ascending (the default list gives exactly
+    :data:`METRIC_COLUMNS`). ``recall_at`` may also be column names (those of rows read back)."""
+    ns = {n for n in (recall_n(c) if isinstance(c, str) else int(c) for c in recall_at) if n is not None}
+    extra = [recall_column(n) for n in sorted(ns - set(DEFAULT_RECALL_AT))]
+    at = METRIC_COLUMNS.index(recall_column(DEFAULT_RECALL_AT[-1])) + 1
+    return [*METRIC_COLUMNS[:at], *extra, *METRIC_COLUMNS[at:]]
+
+
+def metric_label(column: str) -> str:
+    """Table label of a metric column: ``AUC``, ``R@1``, ``R@10`` …"""
+    n = recall_n(column)
+    return METRIC_LABELS.get(column) or (f"R@{n}" if n is not None else column)
+
+
+def is_numeric_column(column: str) -> bool:
+    return column in NUMERIC_COLUMNS or recall_n(column) is not None
 
 
 def safe_name(name: str) -> str:

@@ -140,7 +140,8 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
         warnings = degenerate_warnings(described.descriptors, method.metric)
         for w in warnings:
             say(f"[{ds.name}] {name}: WARNING — {w}")
-        extra = method.test_metrics({c: ds.frames(c, "test", method.input_size, method.color) for c in ds.conditions})
+        extra = method.test_metrics({c: ds.frames(c, "test", method.input_size, method.color) for c in ds.conditions}
+                                    ) if method.reads_frames else {}
         any_desc = next(iter(described.descriptors.values()))
         timing = {"ms_per_image": described.ms_per_image, "timed_frames": described.timed_frames,
                   "device": str(method.device), "threads": torch.get_num_threads(),
@@ -155,19 +156,22 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
                                   "descriptors_from_cache": described.from_cache, **timing}
         labels = pair_labels(ds.conditions, pairs)
         seq_aucs = []
+        match_seconds, matched_queries = 0.0, 0  # distances + both matchers + metrics, per query
         for ref, query in progress(pairs, desc=f"{ds.name} · {name}", unit="pair", leave=False):
             if (ds.name, name, ref, query) in done:
                 continue
             r, q = described.descriptors[ref], described.descriptors[query]
+            gt, t0 = ds.ground_truth(ref, query), time.perf_counter()
             if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
-                rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, ds.ground_truth(ref, query),
-                                                              cfg.matcher, cfg.single_confidence)
+                rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, gt, cfg.matcher,
+                                                              cfg.single_confidence, cfg.metrics.recall_at)
             else:
                 D = pairwise_distances(r, q, method.metric)
                 if not np.isfinite(D).all():
                     raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
                                       f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-                rows, curves = evaluate_cell(D, ds.ground_truth(ref, query), cfg.matcher, cfg.single_confidence)
+                rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, cfg.metrics.recall_at)
+            match_seconds, matched_queries = match_seconds + time.perf_counter() - t0, matched_queries + len(q)
             cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
                     "inputs_fingerprint": inputs_fingerprint(inputs)}
             folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query)
@@ -175,6 +179,10 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
                 if vals["status"] != "ok":
                     say(f"[{ds.name}] {name} {labels[(ref, query)]} {m}: n/a — {vals['reason']}")
             seq_aucs.append(rows["seqslam"]["auc"])
+        if matched_queries:  # cells computed in this segment of the run (a resumed run: the new ones)
+            row = {**folder.method_row(ds.name, name), "match_ms_per_query": 1000.0 * match_seconds / matched_queries}
+            folder.set_method_row(row)
+            record["timings"][key]["match_ms_per_query"] = row["match_ms_per_query"]
         record["methods"][key]["status"] = "ok"
         finite = [a for a in seq_aucs if np.isfinite(a)]
         mean = f"mean sequence AUC {np.mean(finite):.3f} over {len(finite)} pairs, " if finite else ""

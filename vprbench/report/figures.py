@@ -4,6 +4,9 @@
   run (paper Fig. 7).
 - ``auc_pairs_<dataset>_<matcher>``: AUC per condition pair, grouped bars per method, error bars
   = std over runs (paper Fig. 8).
+- ``recall_at_n_<dataset>``: recall@N against N (single-image matching), one line per method,
+  mean over condition pairs; one point per N in the run's ``metrics.recall_at`` (gmberton's
+  benchmark plots).
 - ``speed_size``: ms per image against bytes per descriptor, one point per method.
 - ``training_<dataset>_<method>``: every logged training term per epoch (learned methods).
 
@@ -20,7 +23,7 @@ import pandas as pd
 from matplotlib.figure import Figure as MplFigure
 from matplotlib.ticker import FuncFormatter
 
-from ..run_format import safe_name
+from ..run_format import recall_n, safe_name
 from .load import RunSet
 from .tables import MATCHER_TITLES, status_notes
 
@@ -212,6 +215,42 @@ def auc_bars_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: d
     return Figure(name, title, caption, _save(fig, out, name, formats))
 
 
+def recall_figure(rs: RunSet, dataset: str, out: Path, colors: dict[str, str],
+                  formats: tuple[str, ...]) -> Figure | None:
+    """Recall@N (y) against N (x) of single-image matching on one dataset: a line per method,
+    each point the mean over condition pairs (per run, then over runs, as the tables do)."""
+    columns = sorted((c for c in rs.metrics.columns if recall_n(c) is not None), key=recall_n)
+    rows = rs.metrics[(rs.metrics["dataset"] == dataset) & (rs.metrics["matcher"] == "single")]
+    if rows.empty or len(columns) < 2:
+        return None
+    per_run = rows.groupby(["run_id", "method"], sort=False)[columns].mean()
+    means = per_run.groupby(level="method", sort=False).mean()
+    methods = [m for m in rs.method_order if m in means.index]
+    labels = [rs.labels.get(m, m) for m in methods]
+    title = f"Recall@N — {dataset}, {MATCHER_TITLES.get('single', 'single')}"
+    fig, (ax,) = _panels(1, 1, panel=(4.2, 2.8), right=_label_width(labels), top=0.35, bottom=0.55, title=title)
+    for m in methods:
+        vals = means.loc[m, columns]
+        keep = vals.notna().to_numpy()  # a run without an N (merged runs) leaves that point out
+        ns = np.array([recall_n(c) for c in columns])[keep]
+        ax.plot(ns, vals.to_numpy()[keep], marker="o", ms=4, lw=1.4, color=colors[m], label=rs.labels.get(m, m))
+    ns_all = [recall_n(c) for c in columns]
+    ax.set_xticks(ns_all, [str(n) for n in ns_all])
+    ax.set_xlim(0.5, max(ns_all) + 0.5)
+    ax.set_ylim(0, 1.0)
+    ax.set_xlabel("N (nearest references)")
+    ax.set_ylabel("recall@N")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, frameon=False)
+    ax.set_title(title, fontsize=10)
+    name = f"recall_at_n_{safe_name(dataset)}"
+    caption = ("Share of the queries with a true match that have one among their N nearest references "
+               "(single-image matching), mean over condition pairs; one point per N of the run's "
+               "metrics.recall_at (add more with --set metrics.recall_at=1,5,10,20). SeqSLAM returns one match "
+               "per query, so it has R@1 only (see the tables)." + _missing_note(rs, dataset, methods))
+    return Figure(name, title, caption, _save(fig, out, name, formats))
+
+
 def speed_size_figure(rs: RunSet, out: Path, colors: dict[str, str],
                       formats: tuple[str, ...]) -> Figure | None:
     """ms per image (x) against bytes per descriptor (y), one point per method.
@@ -314,6 +353,8 @@ def all_figures(rs: RunSet, out: Path, matchers: list[str],
         for matcher in matchers:
             made.append(pr_figure(rs, dataset, matcher, out, colors, formats))
             made.append(auc_bars_figure(rs, dataset, matcher, out, colors, formats))
+        if "single" in matchers:
+            made.append(recall_figure(rs, dataset, out, colors, formats))
     made.append(speed_size_figure(rs, out, colors, formats))
     learned = rs.methods[rs.methods["learned"].astype(str).str.lower().isin(["true", "1"])]
     for method in dict.fromkeys(learned["method"]):

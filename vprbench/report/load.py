@@ -110,7 +110,7 @@ def _read_csv(path: Path, columns: tuple[str, ...], later: dict[str, object]) ->
         if col not in frame.columns:
             frame[col] = default
     for col in frame.columns:
-        if col in NUMERIC_COLUMNS:
+        if col in NUMERIC_COLUMNS or fmt.recall_n(col) is not None:  # r_at_<N> of metrics.recall_at
             text = frame[col].fillna("").astype(str).str.strip()
             numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
             bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..run_format import MATCHER_TITLES, MATCHERS, METRIC_LABELS, METRICS, safe_name
+from ..run_format import MATCHER_TITLES, MATCHERS, METRIC_LABELS, METRICS, metric_label, recall_n, safe_name
 from .load import RunSet
 from .paper import PaperTable
 
@@ -250,12 +250,16 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     table has R@1 (that match is correct) and no R@5.
     """
     measures = [m.column for m in METRICS if m.column != "auc" and (m.matchers is None or matcher in m.matchers)]
+    if matcher == "single":  # the run's extra recall@N columns (metrics.recall_at), after R@5
+        extra = sorted((c for c in rs.metrics.columns if recall_n(c) is not None and c not in measures), key=recall_n)
+        at = measures.index("r_at_5") + 1 if "r_at_5" in measures else len(measures)
+        measures[at:at] = extra
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
     per_run = rows.groupby(["run_id", "dataset", "method"], sort=False)[measures].agg(_mean_or_nan).reset_index()
     methods = _methods_in(rs, rs.dataset_order)
     cells, notes = status_notes(rs)
     columns = [(d, m) for d in rs.dataset_order for m in measures]
-    labels = [f"{d} {MEASURES[m]}" for d, m in columns]
+    labels = [f"{d} {metric_label(m)}" for d, m in columns]
     display = pd.DataFrame("", index=methods, columns=labels, dtype=object)
     values = pd.DataFrame(np.nan, index=methods, columns=labels)
     tidy = []
@@ -263,7 +267,7 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
         agg = _aggregate(per_run, ["dataset", "method"], measure)
         tidy.append(agg.assign(measure=measure))
         for r in agg.itertuples():
-            col = f"{r.dataset} {MEASURES[measure]}"
+            col = f"{r.dataset} {metric_label(measure)}"
             display.at[r.method, col] = _fmt(r.mean, r.std, r.n, rs.merged_on(r.dataset))
             values.at[r.method, col] = r.mean
     _fill_missing(display, rs, {lab: d for lab, (d, _) in zip(labels, columns)}, matcher, cells)
@@ -276,8 +280,8 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
         "cannot score count as misses); R@K for K > 1 is not defined for sequence matching, which "
         "returns one match per query — see the single-image table for R@5."
         if matcher == "seqslam" else
-        "R@1/R@5: fraction of the queries with a true match that have one among their 1/5 nearest "
-        "references.")]
+        "R@N: fraction of the queries with a true match that have one among their N nearest "
+        "references (more N: --set metrics.recall_at=1,5,10,20).")]
     table_notes += [notes[k] for k in notes if k[1] in methods]
     table_notes += undefined_notes(rs, matcher, rs.dataset_order)
     title = f"Retrieval measures — {MATCHER_TITLES.get(matcher, matcher)}"
@@ -290,8 +294,10 @@ def cost_table(rs: RunSet) -> Table:
     ok = rs.methods[rs.methods["status"] == "ok"]
     parts = [_aggregate(ok, keys, col).rename(columns={"mean": col, "std": f"{col}_std",
                                                        "n": f"{col}_n"})
-             for col in ("ms_per_image", "fit_seconds", "bytes_per_descriptor")]
-    data = parts[0].merge(parts[1], on=keys, how="outer").merge(parts[2], on=keys, how="outer")
+             for col in ("ms_per_image", "match_ms_per_query", "fit_seconds", "bytes_per_descriptor")]
+    data = parts[0]
+    for part in parts[1:]:
+        data = data.merge(part, on=keys, how="outer")
     dims = ok.groupby(keys, sort=False).agg(descriptor_dim=("descriptor_dim", "first"),
                                             descriptor_dtype=("descriptor_dtype", "first"))
     timed = ok.assign(timed_on=[_timed_on(r) for r in ok.itertuples()]).groupby(keys, sort=False)["timed_on"].agg(
@@ -299,7 +305,7 @@ def cost_table(rs: RunSet) -> Table:
     dims = dims.join(timed)
     data = data.merge(dims.reset_index(), on=keys, how="left")
     cells, notes = status_notes(rs)
-    columns = ["ms / image", "bytes / descriptor", "dim × dtype", "fit (s)", "timed on"]
+    columns = ["ms / image", "match ms / query", "bytes / descriptor", "dim × dtype", "fit (s)", "timed on"]
     index, lines = [], []
     by_key = {(r.dataset, r.method): r for r in data.itertuples()}
     for d in rs.dataset_order:
@@ -319,7 +325,7 @@ def cost_table(rs: RunSet) -> Table:
 
             dim = f"{int(r.descriptor_dim)} × {r.descriptor_dtype}" if pd.notna(
                 r.descriptor_dim) else "n/a"
-            lines.append([cell("ms_per_image"), cell("bytes_per_descriptor"), dim,
+            lines.append([cell("ms_per_image"), cell("match_ms_per_query"), cell("bytes_per_descriptor"), dim,
                           cell("fit_seconds"), r.timed_on])
     display = pd.DataFrame(lines, index=index, columns=columns, dtype=object)
     best = pd.DataFrame(False, index=display.index, columns=display.columns)
@@ -327,6 +333,8 @@ def cost_table(rs: RunSet) -> Table:
     table_notes = ["ms / image: wall time of describe() per frame, measured in the run itself (on all test "
                    "frames it described, or on the sample in 'timed on' where its descriptors came from "
                    "the cache), on the device, torch thread count and batch size in 'timed on'; "
+                   "match ms / query: wall time of the distances, both matchers and the metrics of the cells the "
+                   "run computed, per query (n/a in runs written before it was recorded); "
                    "bytes / descriptor: stored size of one descriptor; fit (s): training "
                    "wall time of fit() as the run recorded it."]
     table_notes += [notes[k] for k in notes]
