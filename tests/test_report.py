@@ -163,12 +163,13 @@ def test_merge_rejects_duplicate_run_ids(tmp_path):
 def test_cost_table_units_and_values(run):
     rs = load_runs([str(run)], run.parent)
     table = cost_table(rs)
-    assert list(table.display.columns) == ["ms / image", "bytes / descriptor", "dim × dtype",
+    assert list(table.display.columns) == ["ms / image", "match ms / query", "bytes / descriptor", "dim × dtype",
                                            "fit (s)", "timed on"]
     methods = pd.read_csv(run / "methods.csv").set_index(["dataset", "method"])
     ms = methods.at[("gtav", "mdfl"), "ms_per_image"]
     assert table.display.at["mdfl — gtav", "ms / image"] == f"{ms:.3g}"
     assert table.display.at["vgg16 — gtav", "ms / image"] == "skipped"
+    assert table.display.at["mdfl — gtav", "match ms / query"] == "n/a"  # fake run: written without it
 
 
 # ------------------------------------------------------------------------------ paper
