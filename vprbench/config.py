@@ -140,6 +140,8 @@ def _name_list(key: str, value: Any, source: str) -> list[str]:
 def _seed_list(value: Any, source: str) -> list[int]:
     """``seeds``: a list of integers (TOML ``[0, 1, 2]``, CLI ``0,1,2``), distinct, in NumPy's range."""
     items = value.split(",") if isinstance(value, str) else value
+    if isinstance(items, list) and not items:
+        return []  # as run.json records "no seeds given": the run's seed alone
     if isinstance(items, int) and not isinstance(items, bool):
         items = [items]
     try:
