@@ -9,6 +9,11 @@ Definitions (also in README.md):
   positive). ``precision = TP / (TP + FP)``; ``recall = TP / Q⁺`` where **Q⁺ is the number of
   queries with at least one true match** — queries the matcher could not score stay in Q⁺.
   Tied confidences enter together (one point per distinct threshold).
+* **Soft ground truth** (VPR_Tutorial's ``GTsoft``): a query whose best reference is one of its
+  soft, "don't care" references (near the place but not a required match) is left out of the
+  sweep — neither a true nor a false positive — and stays in Q⁺ if it has a true match. This is
+  how ``createPR(S, GThard, GTsoft)`` of Schubert et al. (2023) keeps such matches from counting
+  as false positives; without soft references every number is as before.
 * **AUC**: trapezoid-rule area under the curve, starting from (recall 0, precision 1).
 * **R@100P**: the largest recall among points with precision 1 (0 if there is none).
 * **EP** (Extended Precision, VPR-Bench): ``(P_R0 + R_P100) / 2`` with ``P_R0`` the precision at
@@ -53,7 +58,7 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
     correct = gt.is_correct(best_ref)
     n_pos = int(gt.has_match.sum())
     # Only NaN means "not scored": +inf is the surest a matcher can be, -inf the least sure.
-    scored = (best_ref >= 0) & ~np.isnan(confidence)
+    scored = (best_ref >= 0) & ~np.isnan(confidence) & ~gt.is_soft(best_ref)
     conf = confidence[scored]
     corr = correct[scored]
     order = np.argsort(-conf, kind="stable")
