@@ -120,6 +120,9 @@ class Dataset:
     tolerance: int = 0
     radius: float | None = None
     description: str = ""
+    #: Whether a traversal's frames are in route order, so that sequence matching (SeqSLAM) means
+    #: something; retrieval layouts (images in no particular order) set it false.
+    ordered: bool = True
 
     def __init__(self) -> None:
         self._memory: dict[tuple, np.ndarray] = {}
@@ -142,6 +145,32 @@ class Dataset:
         """Per-frame positions ``(N,)`` or ``(N, 2)`` in metres, or ``None`` (index-aligned)."""
         return None
 
+    def _load_split_frames(self, condition: str, split: Split, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """Like :meth:`_load_frames`, for layouts whose splits are separate files (``indices`` are
+        then those of :meth:`indices`); the default ignores ``split``."""
+        return self._load_frames(condition, indices, size)
+
+    def train_conditions(self) -> list[str]:
+        """The conditions of the training split (default: every condition)."""
+        return list(self.conditions)
+
+    def unavailable_matchers(self) -> dict[str, str]:
+        """Matchers that cannot mean anything on this dataset → why (with the fix).
+
+        SeqSLAM follows trajectories through consecutive frames, so it needs frames in route order.
+        """
+        if self.ordered:
+            return {}
+        return {"seqslam": (f"dataset {self.name!r} is a retrieval layout whose frames are in no route order, "
+                            "so sequence matching does not apply; single-image matching is scored (if its frames "
+                            "are in route order, declare it with --set dataset.ordered=true)")}
+
+    def test_frames_at(self, condition: str, local: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """A few test frames by their index within the test split, ``(N, H, W, 3)`` RGB uint8 at
+        ``size = (W, H)``; decoded directly, not cached (for the report's example figures)."""
+        idx = self.indices(condition, "test")[np.asarray(local, dtype=np.int64)]
+        return self._load_split_frames(condition, "test", idx, tuple(size))
+
     # ---------------------------------------------------------------------------------- derived
     def fingerprint(self) -> str:
         """Identity of the frames, split and conditions (computed once per dataset object)."""
@@ -156,7 +185,8 @@ class Dataset:
 
     def has_train(self) -> bool:
         try:
-            return all(len(self.indices(c, "train")) > 0 for c in self.conditions)
+            conditions = self.train_conditions()
+            return bool(conditions) and all(len(self.indices(c, "train")) > 0 for c in conditions)
         except DatasetError:
             return False
 
@@ -173,18 +203,19 @@ class Dataset:
         idx = self.indices(condition, split)
         expected = (len(idx), size[1], size[0], 1 if color == "gray" else 3)
         if not self.use_disk_cache or not cache_writable():
-            arr = self._decode(condition, idx, size, color)
+            arr = self._decode(condition, idx, size, color, split)
         else:
             with locked(path):  # two runs on one cache: the second waits and reads the first's frames
                 arr = load_array(path, shape=expected, dtype=np.uint8)
                 if arr is None:
-                    arr = self._decode(condition, idx, size, color)
+                    arr = self._decode(condition, idx, size, color, split)
                     save_array(path, arr)
         self._memory[key] = arr
         return arr
 
-    def _decode(self, condition: str, idx: np.ndarray, size: tuple[int, int], color: str) -> np.ndarray:
-        arr = self._load_frames(condition, idx, tuple(size))
+    def _decode(self, condition: str, idx: np.ndarray, size: tuple[int, int], color: str,
+                split: Split = "test") -> np.ndarray:
+        arr = self._load_split_frames(condition, split, idx, tuple(size))
         if color == "gray":
             arr = np.stack([to_color_mode(f, "gray") for f in arr]) if len(arr) else arr[..., :1]
         return np.ascontiguousarray(arr, dtype=np.uint8)
@@ -219,15 +250,16 @@ class Dataset:
                 "set test_frames/train_frames for it, e.g. --set dataset.test_frames=1000"
             )
         frames, labels, places = [], [], []
-        aligned = all(self.positions(c) is None for c in self.conditions)
-        for k, c in enumerate(self.conditions):
+        conditions = self.train_conditions()
+        aligned = all(self.positions(c) is None for c in conditions)
+        for k, c in enumerate(conditions):
             f = self.frames(c, "train", size, color)
             idx = self.indices(c, "train")
             frames.append(f)
             labels.append(np.full(len(f), k, dtype=np.int64))
             places.append(self.train_places(c, idx) if not aligned else idx.astype(np.int64))
         place_arr = None if any(p is None for p in places) else np.concatenate(places)
-        return TrainSet(np.concatenate(frames), np.concatenate(labels), list(self.conditions), place_arr, self.name)
+        return TrainSet(np.concatenate(frames), np.concatenate(labels), conditions, place_arr, self.name)
 
     def train_places(self, condition: str, indices: np.ndarray) -> np.ndarray | None:
         """Place index of training frames for datasets with positions (``None``: unknown)."""
@@ -248,6 +280,7 @@ class Dataset:
             out["ground_truth"] = {"kind": "positions", "radius_m": self.radius}
         else:
             out["ground_truth"] = {"kind": "aligned", "tolerance_frames": self.tolerance}
+        out["ordered"] = self.ordered
         return out
 
     def _check_condition(self, condition: str) -> None:

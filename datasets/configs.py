@@ -9,6 +9,7 @@ imports nothing heavy: the registry reads it to check parameters before any data
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from vprbench.params import param
 
@@ -70,3 +71,25 @@ class SyntheticConfig:
     viewpoint_scale: float = param(1.0, ge=0, doc="scales the lateral/yaw/pitch/height jitter")
     native_cache_mb: float = param(512.0, ge=0, doc="memory for rendered native frames")
     name: str | None = param(None, doc="dataset name in results")
+
+
+@dataclass
+class UtmLayoutConfig:
+    """gmberton's VPR-datasets-downloader layout: ``images/<split>/database|queries*/@east@north@….jpg``."""
+
+    radius: float = param(25.0, gt=0, doc="metres (UTM) within which a database image is a true match")
+    split: Literal["test", "val"] = param("test", doc="images/<split>/ folder to evaluate on")
+    reference: str | None = param(None, doc="the database folder (default: database, or gallery)")
+    conditions: list[str] | None = param(None, doc="query folders to score (default: every queries* folder)")
+    ordered: bool = param(False, doc="frames are in route order (by file name): score SeqSLAM too")
+    name: str | None = param(None, doc="dataset name in results (default: the folder name)")
+
+
+@dataclass
+class GtMatrixConfig:
+    """VPR_Tutorial-style ground truth: two image folders and ``GT.npz`` (``GThard``, ``GTsoft``)."""
+
+    reference: str | None = param(None, doc="the database folder (default: ref*/database*/db*, else the first)")
+    conditions: list[str] | None = param(None, doc="the two image folders, reference first")
+    ordered: bool = param(True, doc="frames are in route order (by file name): score SeqSLAM too")
+    name: str | None = param(None, doc="dataset name in results (default: the folder name)")

@@ -33,6 +33,9 @@ def test_files_and_curve_columns_are_documented():
     assert "`training/<dataset>/<method>.csv`" in files
     assert ", ".join(fmt.CURVE_COLUMNS) in section("## `pr/…csv` columns")
     assert fmt.pr_path(Path("R"), "d", "m", "a", "b", "seqslam") == Path("R/pr/d/m/a__b__seqslam.csv")
+    assert "`predictions/<dataset>/<method>/<ref>__<query>.csv`" in files
+    assert ", ".join(fmt.PREDICTION_COLUMNS) in section("## `predictions/…csv` columns")
+    assert fmt.predictions_path(Path("R"), "d", "m", "a", "b") == Path("R/predictions/d/m/a__b.csv")
 
 
 def test_every_metric_and_matcher_has_its_function():

@@ -42,10 +42,11 @@ _D = "vprbench.datasets"
 NAMED: dict[str, DatasetKind] = {
     "synthetic-seasons": DatasetKind(
         "synthetic-seasons", f"{_D}.synthetic.dataset:synthetic_seasons", f"{_D}.configs:SyntheticConfig",
-        "procedural road route under spring/summer/fall/winter (built-in default; no files)"),
+        "procedural road route under spring/summer/fall/winter (built-in default)", "no files (rendered)"),
     "synthetic-weather": DatasetKind(
         "synthetic-weather", f"{_D}.synthetic.dataset:synthetic_weather", f"{_D}.configs:SyntheticConfig",
-        "procedural road route under overcast/rain/fog with strong viewpoint change (GTAV-like)"),
+        "procedural road route under overcast/rain/fog with strong viewpoint change (GTAV-like)",
+        "no files (rendered)"),
     "nordland": DatasetKind(
         "nordland", f"{_D}.presets:nordland", f"{_D}.configs:NordlandConfig",
         "Nordland four seasons, MDFL protocol (user-supplied; --data-root)", "spring/ summer/ fall/ winter/"),
@@ -58,6 +59,14 @@ LAYOUTS: list[tuple[str, DatasetKind]] = [
     (f"{_D}.vpr_bench:looks_like_vpr_bench", DatasetKind(
         "vpr-bench", f"{_D}.vpr_bench:open_vpr_bench", f"{_D}.configs:VprBenchConfig",
         "VPR-Bench format (Zaffar et al. 2021)", "query/ ref/ ground_truth_new.npy")),
+    (f"{_D}.utm_layout:looks_like_utm_layout", DatasetKind(
+        "vpr-datasets-downloader", f"{_D}.utm_layout:open_utm_layout", f"{_D}.configs:UtmLayoutConfig",
+        "VPR-datasets-downloader (Pitts30k, MSLS, Tokyo 24/7, SF-XL, SVOX…): UTM within 25 m; SeqSLAM only if ordered",
+        "images/test/database/ images/test/queries*/ @east@north@…@.jpg [images/train/]")),
+    (f"{_D}.gt_matrix:looks_like_gt_matrix", DatasetKind(
+        "vpr-tutorial", f"{_D}.gt_matrix:open_gt_matrix", f"{_D}.configs:GtMatrixConfig",
+        "VPR_Tutorial GThard/GTsoft (Schubert et al. 2023); soft matches are never false positives",
+        "<database>/ <query>/ GT.npz or GThard.npy [GTsoft.npy]")),
     (f"{_D}.folder:looks_like_folder", DatasetKind(
         "folder", f"{_D}.folder:open_folder", f"{_D}.configs:FolderConfig",
         "one sub-folder of images per condition, frames in natural name order", "<condition>/<images>")),
@@ -71,7 +80,7 @@ def register_dataset(name: str, factory: Callable[..., Any], config: type, doc: 
 
 def list_datasets() -> dict[str, str]:
     """Registered dataset names and folder layouts → one-line descriptions."""
-    out = {name: kind.doc for name, kind in sorted(NAMED.items())}
+    out = {name: kind.doc + (f"; layout {kind.layout}" if kind.layout else "") for name, kind in sorted(NAMED.items())}
     for _, kind in LAYOUTS:
         out[f"<folder: {kind.name}>"] = f"{kind.doc}; layout {kind.layout}"
     return out
@@ -100,7 +109,8 @@ def dataset_kind(spec: str) -> DatasetKind:
     what = f"dataset folder {path.resolve()} does not exist" if looks_like_path else f"unknown dataset {spec!r}"
     raise DatasetError(
         f"{what}; give a dataset name ({', '.join(sorted(NAMED))}) or a folder with one sub-folder of "
-        "images per condition (or VPR-Bench query/, ref/, ground_truth_new.npy)"
+        "images per condition (or VPR-Bench query/, ref/, ground_truth_new.npy; images/test/database/ and "
+        "images/test/queries/ of VPR-datasets-downloader; two image folders with GT.npz of VPR_Tutorial)"
     )
 
 

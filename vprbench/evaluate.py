@@ -43,21 +43,28 @@ METRIC_FUNCTIONS: dict[str, Callable[..., float]] = {
 TILED_CELLS = 25_000_000
 
 
-def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single_confidence: str = "ratio"
+def evaluate_cell(D: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig, single_confidence: str = "ratio", *,
+                  skip: dict[str, str] | None = None, predictions: dict[str, MatchResult] | None = None
                   ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """Metrics and PR curves of every matcher (:data:`MATCHER_FUNCTIONS`) on ``D[ref, query]``.
 
     Returns ``({matcher: metric dict}, {matcher: curve})``; each metric dict has ``status``
     (``ok`` or ``n/a``) and ``reason`` (why not, with the fix). A metric not defined for a
-    matcher (``MetricSpec.matchers``) is NaN.
+    matcher (``MetricSpec.matchers``) is NaN. ``skip`` names matchers that do not apply to the
+    dataset (e.g. SeqSLAM on unordered images) with the reason: they are not run, and their row
+    is ``n/a`` with that reason. ``predictions``, where given, receives every run matcher's
+    :class:`MatchResult` (per-query best reference and confidence, for the run folder).
     """
-    results = {spec.name: MATCHER_FUNCTIONS[spec.name](D, matcher, single_confidence) for spec in MATCHERS}
-    return _score(results, top_k(D, 5), gt, matcher)
+    skip = skip or {}
+    results = {spec.name: (_skipped(D.shape) if spec.name in skip else
+                           MATCHER_FUNCTIONS[spec.name](D, matcher, single_confidence)) for spec in MATCHERS}
+    return _score(results, top_k(D, 5), gt, matcher, skip, predictions)
 
 
 def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, gt: GroundTruth,
                                    matcher: SeqSLAMConfig, single_confidence: str = "ratio", *,
-                                   device: str = "cpu", memory_mb: float = 1024
+                                   device: str = "cpu", memory_mb: float = 1024, skip: dict[str, str] | None = None,
+                                   predictions: dict[str, MatchResult] | None = None
                                    ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """:func:`evaluate_cell` for cells too large for a dense ``D``: the same numbers, computed in
     tiles from the ``(N, D)`` descriptors within ``memory_mb`` of extra memory."""
@@ -66,12 +73,21 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
 
     single, ranked = single_image_from_descriptors(ref, query, metric, single_confidence, matcher.r_window,
                                                    ranks=5, backend="dense")
-    results = {"seqslam": seqslam_from_descriptors(ref, query, metric, matcher, device=device, memory_mb=memory_mb),
+    skip = skip or {}
+    results = {"seqslam": (_skipped((len(ref), len(query))) if "seqslam" in skip else
+                           seqslam_from_descriptors(ref, query, metric, matcher, device=device, memory_mb=memory_mb)),
                "single": single}
-    return _score(results, ranked, gt, matcher)
+    return _score(results, ranked, gt, matcher, skip, predictions)
 
 
-def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig
+def _skipped(shape: tuple[int, int]) -> MatchResult:
+    """A matcher that was not run: no query scored."""
+    n_q = shape[1]
+    return MatchResult(np.full(n_q, -1, dtype=np.int64), np.full(n_q, np.nan))
+
+
+def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth, matcher: SeqSLAMConfig,
+           skip: dict[str, str] | None = None, predictions: dict[str, MatchResult] | None = None
            ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     n_pos = int(gt.has_match.sum())
     rows: dict[str, dict[str, Any]] = {}
@@ -90,7 +106,11 @@ def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth,
         row.update({"n_queries": gt.n_query, "n_queries_with_match": n_pos, "n_unscored": gt.n_query - n_scored,
                     "status": "ok", "reason": ""})
         reason = ""
-        if n_pos == 0:
+        if predictions is not None and name not in (skip or {}):
+            predictions[name] = res
+        if name in (skip or {}):
+            reason = skip[name]
+        elif n_pos == 0:
             reason = (f"none of the {gt.n_query} queries has a true match, so recall is undefined; check the "
                       "ground truth (tolerance, radius, positions.csv, ground_truth_new.npy)")
         elif n_scored == 0:

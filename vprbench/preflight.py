@@ -80,6 +80,8 @@ def check_matcher_fits(cfg: RunConfig, datasets: list["Dataset"]) -> None:
     """SeqSLAM scores a query only with ``ds/2`` queries either side: refuse test splits too short."""
     need = cfg.matcher.min_queries()
     for ds in datasets:
+        if "seqslam" in ds.unavailable_matchers():  # not run there: its sequence length does not matter
+            continue
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
             n = len(ds.indices(query, "test"))
             if n < need:
@@ -142,6 +144,7 @@ def describe_conditions(ds: "Dataset", cfg: RunConfig) -> list[str]:
     else:
         order = f"conditions {', '.join(ds.conditions)} (in each pair the earlier-named one is the reference)"
     lines = [f"[{ds.name}] {order}; pairs: " + ", ".join(f"{labels[p]} = {p[0]} → {p[1]}" for p in pairs)]
+    lines += [f"[{ds.name}] {m}: n/a — {why}" for m, why in ds.unavailable_matchers().items()]
     for ref, query in pairs:
         gt = ds.ground_truth(ref, query)
         missing = gt.n_query - int(gt.has_match.sum())

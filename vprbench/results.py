@@ -15,9 +15,10 @@ import numpy as np
 import pandas as pd
 
 from .errors import RunFolderError
+from .ground_truth import GroundTruth
 from .metrics import PRCurve
 from .run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
-                         RUN_JSON, pr_path, training_path)
+                         PREDICTION_COLUMNS, RUN_JSON, predictions_path, pr_path, training_path)
 from .storage import atomic_write_text as _atomic_write_text
 
 def new_run_id() -> str:
@@ -99,6 +100,24 @@ class RunFolder:
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve) -> Path:
         path = pr_path(self.path, dataset, method, ref, query, matcher)
         frame = pd.DataFrame(dict(zip(CURVE_COLUMNS, (curve.thresholds, curve.precision, curve.recall))))
+        _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
+        return path
+
+    def write_predictions(self, dataset: str, method: str, ref: str, query: str, results: dict[str, Any],
+                          gt: GroundTruth) -> Path:
+        """Per-query best reference and confidence of every matcher in ``results`` (name →
+        :class:`~vprbench.matching.MatchResult`), with correctness from ``gt`` (for the report's
+        example figures)."""
+        parts = []
+        for matcher, res in results.items():
+            best = np.asarray(res.best_ref, dtype=np.int64)
+            parts.append(pd.DataFrame({
+                "matcher": matcher, "query": np.arange(len(best)), "best_ref": best,
+                "confidence": np.asarray(res.confidence, dtype=np.float64),
+                "correct": gt.is_correct(best).astype(int), "has_match": gt.has_match.astype(int),
+                "soft": gt.is_soft(best).astype(int)}, columns=PREDICTION_COLUMNS))
+        frame = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=PREDICTION_COLUMNS)
+        path = predictions_path(self.path, dataset, method, ref, query)
         _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
         return path
 

@@ -70,6 +70,10 @@ LATER_COLUMNS = {
 NUMERIC_COLUMNS = {*(m.column for m in METRICS), *COUNT_COLUMNS, "ms_per_image", "fit_seconds",
                    "bytes_per_descriptor", "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size"}
 CURVE_COLUMNS = ["threshold", "precision", "recall"]
+#: ``predictions/…csv``: one row per matcher × query of a cell (``best_ref`` -1 and ``confidence``
+#: empty where the matcher did not score the query; ``correct``, ``has_match``, ``soft`` as 0/1
+#: from the cell's ground truth, so the report needs no ground truth of its own).
+PREDICTION_COLUMNS = ["matcher", "query", "best_ref", "confidence", "correct", "has_match", "soft"]
 
 
 def safe_name(name: str) -> str:
@@ -80,6 +84,11 @@ def safe_name(name: str) -> str:
 def pr_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher: str) -> Path:
     """``pr/<dataset>/<method>/<ref>__<query>__<matcher>.csv`` (columns :data:`CURVE_COLUMNS`)."""
     return Path(run) / "pr" / safe_name(dataset) / safe_name(method) / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv"
+
+
+def predictions_path(run: Path, dataset: str, method: str, ref: str, query: str) -> Path:
+    """``predictions/<dataset>/<method>/<ref>__<query>.csv`` (columns :data:`PREDICTION_COLUMNS`)."""
+    return Path(run) / "predictions" / safe_name(dataset) / safe_name(method) / f"{safe_name(ref)}__{safe_name(query)}.csv"
 
 
 def training_path(run: Path, dataset: str, method: str) -> Path:

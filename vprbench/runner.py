@@ -159,17 +159,20 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
             if (ds.name, name, ref, query) in done:
                 continue
             r, q = described.descriptors[ref], described.descriptors[query]
+            gt, predictions, skip = ds.ground_truth(ref, query), {}, ds.unavailable_matchers()
             if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
-                rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, ds.ground_truth(ref, query),
-                                                              cfg.matcher, cfg.single_confidence)
+                rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, gt, cfg.matcher,
+                                                              cfg.single_confidence, skip=skip, predictions=predictions)
             else:
                 D = pairwise_distances(r, q, method.metric)
                 if not np.isfinite(D).all():
                     raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
                                       f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-                rows, curves = evaluate_cell(D, ds.ground_truth(ref, query), cfg.matcher, cfg.single_confidence)
+                rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, skip=skip,
+                                             predictions=predictions)
             cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
                     "inputs_fingerprint": inputs_fingerprint(inputs)}
+            folder.write_predictions(ds.name, name, ref, query, predictions, gt)  # before the cell counts as done
             folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query)
             for m, vals in rows.items():
                 if vals["status"] != "ok":

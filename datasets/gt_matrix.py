@@ -1,0 +1,161 @@
+"""VPR_Tutorial layout (Schubert et al. 2023, github stschubert/VPR_Tutorial): two image folders and
+boolean ground-truth matrices.
+
+On disk::
+
+    <root>/<database folder>/*.jpg     e.g. StLucia_small/100909_0845/, GardensPoint/day_right/
+    <root>/<query folder>/*.jpg        e.g. StLucia_small/180809_1545/, GardensPoint/night_right/
+    <root>/GT.npz                      arrays GThard and (optional) GTsoft, shape (n_database, n_query)
+      or <root>/GThard.npy [+ GTsoft.npy]
+
+``GThard[r, q]``: database image ``r`` is a true match of query ``q``. ``GTsoft`` marks the places
+that are close enough not to be wrong; entries in ``GTsoft`` but not in ``GThard`` are "don't
+care": a best match there counts neither as a true nor as a false positive (as the tutorial's
+``createPR(S, GThard, GTsoft)`` makes sure by giving them the lowest similarity). Images are in
+natural file-name order (the tutorial sorts them by name), which for its datasets is route order;
+pass ``ordered=false`` for a set of unordered images (SeqSLAM is then reported n/a).
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprbench.errors import DatasetError
+from vprbench.ground_truth import GroundTruth
+
+from .base import Dataset, SplitSpec, content_digests, load_image_files
+from .configs import GtMatrixConfig
+from .folder import _folder_rank, list_images, natural_key
+
+NPZ_FILE = "GT.npz"
+NPY_FILES = ("GThard.npy", "GTsoft.npy")
+
+
+def looks_like_gt_matrix(root: Path) -> bool:
+    root = Path(root)
+    return (root / NPZ_FILE).is_file() or (root / NPY_FILES[0]).is_file()
+
+
+class GtMatrixDataset(Dataset):
+    """Two image folders (database first) with ``GThard``/``GTsoft`` matrices; test only.
+
+    Args:
+        root: the dataset folder.
+        reference: the database folder (default: a ``ref*``/``database*``/``db*`` folder, else the
+            first in natural order, as the tutorial's datasets name them).
+        conditions: the two folders, database first.
+        ordered: the frames are in route order (SeqSLAM is scored); false: single-image only.
+        name: name in results (default: the folder name).
+    """
+
+    def __init__(self, root: str | Path, *, reference: str | None = None, conditions: list[str] | None = None,
+                 ordered: bool = True, name: str | None = None) -> None:
+        super().__init__()
+        self.root = Path(root).expanduser()
+        self.name = name or self.root.name
+        self.ordered = bool(ordered)
+        available = sorted((p.name for p in self.root.iterdir()
+                            if p.is_dir() and not p.name.startswith(".") and list_images(p)),
+                           key=lambda n: (_folder_rank(n), natural_key(Path(n))))
+        chosen = list(conditions) if conditions else list(available)
+        if reference is not None:
+            chosen = [reference, *[c for c in chosen if c != reference]]
+        unknown = [c for c in chosen if c not in available]
+        if unknown:
+            raise DatasetError(f"{self.root}: no image folder {', '.join(unknown)}; it has {', '.join(available) or 'none'}")
+        if len(chosen) != 2:
+            raise DatasetError(f"{self.root}: GT matrices relate two image folders, found {len(chosen)} "
+                               f"({', '.join(chosen)}); pass --set dataset.conditions=DATABASE,QUERY")
+        self.conditions = chosen
+        self.order_notes.append(f"reference (database) {chosen[0]!r}, query {chosen[1]!r} "
+                                "(--set dataset.reference=NAME to choose)")
+        self.files = {c: list_images(self.root / c, self.order_notes) for c in self.conditions}
+        self.split = SplitSpec()
+        self.description = f"VPR_Tutorial layout at {self.root}"
+        self._gt = self._read_ground_truth()
+
+    def n_frames(self, condition: str) -> int:
+        self._check_condition(condition)
+        return len(self.files[condition])
+
+    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        return load_image_files([self.files[condition][i] for i in indices], size, desc=f"load {self.name}/{condition}",
+                                notes=self.order_notes)
+
+    def source_fingerprint(self) -> dict[str, Any]:
+        return {"root": str(self.root.resolve()), "ordered": self.ordered, "gt_sha256": self._gt_sha256,
+                "files": {c: list(zip((p.name for p in f), content_digests(f))) for c, f in self.files.items()}}
+
+    def condition_pairs(self, ordered: bool = False) -> list[tuple[str, str]]:
+        return [(self.conditions[0], self.conditions[1])]
+
+    def ground_truth(self, ref: str, query: str) -> GroundTruth:
+        if (ref, query) != tuple(self.conditions):
+            raise DatasetError(f"dataset {self.name!r} has ground truth only for {self.conditions[0]} → {self.conditions[1]}")
+        return self._gt
+
+    def info(self) -> dict[str, Any]:
+        out = super().info()
+        out["ground_truth"] = {"kind": "matrix", "soft": self._gt.soft is not None}
+        return out
+
+    def _read_ground_truth(self) -> GroundTruth:
+        """``GThard`` (and ``GTsoft``) as boolean ``(n_database, n_query)`` matrices."""
+        n_r, n_q = len(self.files[self.conditions[0]]), len(self.files[self.conditions[1]])
+        digest = hashlib.sha256()
+        if (self.root / NPZ_FILE).is_file():
+            path = self.root / NPZ_FILE
+            data = path.read_bytes()
+            digest.update(data)
+            try:
+                with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+                    arrays = {k: npz[k] for k in npz.files}
+            except Exception as exc:  # noqa: BLE001
+                raise DatasetError(f"cannot read {path}: {exc}") from None
+            if "GThard" not in arrays:
+                raise DatasetError(f"{path} has no array GThard (it has {', '.join(arrays) or 'none'}); "
+                                   "save it with np.savez(path, GThard=…, GTsoft=…)")
+            hard, soft, where = arrays["GThard"], arrays.get("GTsoft"), {"GThard": path, "GTsoft": path}
+        else:
+            loaded, where = [], {}
+            for fname in NPY_FILES:
+                path = self.root / fname
+                if not path.is_file():
+                    loaded.append(None)
+                    continue
+                data = path.read_bytes()
+                digest.update(data)
+                try:
+                    loaded.append(np.load(io.BytesIO(data), allow_pickle=False))
+                except Exception as exc:  # noqa: BLE001
+                    raise DatasetError(f"cannot read {path}: {exc}") from None
+                where[fname[:-4]] = path
+            hard, soft = loaded
+        self._gt_sha256 = digest.hexdigest()
+        checked = [_as_bool_matrix(m, label, where[label], n_r, n_q, self.conditions)
+                   for m, label in ((hard, "GThard"), (soft, "GTsoft")) if m is not None]
+        return GroundTruth.from_matrices(checked[0], checked[1] if len(checked) > 1 else None)
+
+
+def _as_bool_matrix(m: np.ndarray, label: str, path: Path, n_r: int, n_q: int, conditions: list[str]) -> np.ndarray:
+    """``m`` as a boolean ``(n_r, n_q)`` matrix, or one line saying what is wrong with it."""
+    m = np.asarray(m)
+    if m.shape != (n_r, n_q):
+        hint = (" — it looks transposed; save its transpose (rows = database images, columns = queries)"
+                if m.shape == (n_q, n_r) else "; check that the folders hold the images it was made for")
+        raise DatasetError(f"{path}: {label} has shape {m.shape}, but {conditions[0]}/ has {n_r} and "
+                           f"{conditions[1]}/ has {n_q} images, so it must be ({n_r}, {n_q}){hint}")
+    if m.dtype != bool:
+        if not np.isin(m, (0, 1)).all():
+            raise DatasetError(f"{path}: {label} holds values other than 0/1 (true/false); save a boolean matrix")
+        m = m.astype(bool)
+    return m
+
+
+def open_gt_matrix(spec: str, config: GtMatrixConfig) -> GtMatrixDataset:
+    """The :class:`GtMatrixDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.GtMatrixConfig`."""
+    return GtMatrixDataset(spec, **vars(config))
