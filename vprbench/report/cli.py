@@ -35,6 +35,16 @@ def _csv_choices(choices: tuple[str, ...]):
     return parse
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of examples, 0 or more")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``vprbench report``'s arguments to ``parser``."""
     parser.add_argument("runs", nargs="*", metavar="RUN",
@@ -61,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--figure-matchers", type=_csv_choices(("seqslam", "single")),
                         default=("seqslam",), metavar="seqslam,single",
                         help="matchers to draw PR/AUC figures for (default: seqslam, as the paper)")
+    parser.add_argument("--examples", type=_count, default=8, metavar="N",
+                        help="example queries per cell in the qualitative figures (most confident false "
+                             "positives first; default 8, 0: none); needs the run's dataset at hand")
     parser.add_argument("--separate-runs", action="store_true",
                         help="with several runs, show each run's methods apart (method@run-id) "
                              "instead of mean ± std")
@@ -105,7 +118,7 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
              paper: bool = False, paper_file: str | Path | None = None, formats: tuple[str, ...] = OUTPUT_FORMATS,
              figures: bool = True, figure_formats: tuple[str, ...] = FIGURE_FORMATS,
              figure_matchers: tuple[str, ...] = ("seqslam",), separate_runs: bool = False,
-             allow_partial: bool = False) -> tuple[RunSet, list, list[Path]]:
+             allow_partial: bool = False, examples: int = 8) -> tuple[RunSet, list, list[Path]]:
     """Build and write the report of run folders (the library form of ``vprbench report``).
 
     Args:
@@ -115,6 +128,7 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
         formats: outputs among ``md, csv, tex, html``; figures / figure_formats / figure_matchers:
             whether, as what, and for which matchers figures are drawn.
         separate_runs: show each run's methods apart instead of mean ± std.
+        examples: example queries per cell in the qualitative figures (0: none).
         allow_partial: report a run whose status is ``partial``.
 
     Returns:
@@ -141,6 +155,12 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
         matchers = [m for m in figure_matchers if m in present]
         figure_files = tuple(dict.fromkeys(["png", *figure_formats]))  # pages embed/link PNGs
         drawn = all_figures(rs, out, matchers, figure_files)
+        if examples > 0:
+            from .examples import all_example_figures
+
+            strips, notes = all_example_figures(rs, out, matchers, figure_files, examples)
+            drawn += strips
+            rs.notes += notes
         written += [p for fig in drawn for p in fig.paths]
     if "md" in formats:
         path = out / "report.md"
@@ -159,7 +179,8 @@ def main(args: argparse.Namespace) -> int:
     rs, tables, written = generate(
         args.runs, results=args.results, out=args.out, paper=args.paper, paper_file=args.paper_file,
         formats=args.format, figures=not args.no_figures, figure_formats=args.figure_format,
-        figure_matchers=args.figure_matchers, separate_runs=args.separate_runs, allow_partial=args.allow_partial)
+        figure_matchers=args.figure_matchers, separate_runs=args.separate_runs, allow_partial=args.allow_partial,
+        examples=args.examples)
     table1 = next(t for t in tables if t.name.startswith("table1_"))
     print(to_markdown(table1))
     for note in rs.notes:

@@ -1,0 +1,176 @@
+"""Qualitative figures: for each cell (dataset × method × condition pair), a strip of example queries
+with the reference each matcher chose — the most confident false positives first, then the most
+confident correct matches — so a reader sees the failure modes behind a number.
+
+Reads the cell's ``predictions/…csv`` (:func:`vprbench.run_format.predictions_path`) and the frames
+themselves, through the dataset spec and parameters recorded in ``run.json`` (only the few frames
+shown are decoded, as thumbnails). A dataset that cannot be opened at report time (moved, not on
+this machine, or changed since the run) gets one note line instead of its figures.
+
+Colours: green border = correct, red = wrong, grey = a "don't care" (soft ground-truth) match; a
+query without any true match says so, since every match of it is a false positive.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure as MplFigure
+
+from ..run_format import MATCHER_TITLES, PREDICTION_COLUMNS, predictions_path, safe_name
+from .figures import DPI, Figure, _save
+from .load import Run, RunSet
+
+#: Thumbnail size (W, H) in pixels, examples per strip, and border width.
+THUMB = (96, 64)
+N_EXAMPLES = 8
+BORDER = 4
+COLORS = {"correct": (44, 160, 44), "wrong": (214, 39, 40), "soft": (150, 150, 150)}
+ROOTED_PRESETS = ("nordland", "gtav")
+
+
+def pick_examples(pred: pd.DataFrame, n: int = N_EXAMPLES) -> pd.DataFrame:
+    """Up to ``n`` scored queries of one matcher: false positives by confidence (highest first), then
+    correct matches by confidence; "don't care" matches are left out (they are neither)."""
+    scored = pred[(pred["best_ref"] >= 0) & pred["confidence"].notna() & (pred["soft"] == 0)]
+    order = scored.sort_values("confidence", ascending=False, kind="stable")
+    wrong, right = order[order["correct"] == 0], order[order["correct"] == 1]
+    return pd.concat([wrong, right]).head(n)
+
+
+def open_recorded_dataset(run: Run, name: str) -> tuple[Any | None, str]:
+    """The dataset ``name`` of ``run``, opened from the spec and parameters in ``run.json``, and
+    ``""`` — or ``None`` and why it cannot be opened (or differs from the run's frames)."""
+    from ..dataset_registry import dataset_kind, get_dataset
+    from ..errors import VprbenchError
+
+    config = run.record.get("config") or {}
+    recorded = (run.record.get("datasets") or {}).get(name) or {}
+    for spec in config.get("datasets") or []:
+        params = dict((config.get("dataset_config") or {}).get(spec) or {})
+        if spec in ROOTED_PRESETS and config.get("data_root") and "root" not in params:
+            params["root"] = config["data_root"]
+        try:
+            dataset_kind(spec)
+            ds = get_dataset(spec, **params)
+        except (VprbenchError, OSError) as exc:
+            if Path(spec).name == name or spec == name or params.get("name") == name:
+                return None, f"cannot open {spec} ({str(exc).splitlines()[0][:160]})"
+            continue
+        if ds.name != name:
+            continue
+        if recorded.get("fingerprint") and ds.fingerprint() != recorded["fingerprint"]:
+            return None, f"its frames or ground truth at {spec} changed since the run"
+        return ds, ""
+    return None, "run.json names no dataset spec that opens as it"
+
+
+class Thumbnails:
+    """Test frames of one dataset as thumbnails, each decoded once per report (cells share queries)."""
+
+    def __init__(self, ds: Any) -> None:
+        self.ds = ds
+        self._memo: dict[tuple[str, int], np.ndarray] = {}
+
+    def get(self, condition: str, local: np.ndarray) -> np.ndarray:
+        """``(N, H, W, 3)`` uint8 thumbnails of test frames ``local`` of ``condition``."""
+        local = [int(i) for i in local]
+        todo = sorted({i for i in local if (condition, i) not in self._memo})
+        if todo:
+            for i, img in zip(todo, self.ds.test_frames_at(condition, np.array(todo), THUMB)):
+                self._memo[(condition, i)] = img
+        return np.stack([self._memo[(condition, i)] for i in local])
+
+
+def _bordered(img: np.ndarray, color: tuple[int, int, int] | None) -> np.ndarray:
+    out = np.full((img.shape[0] + 2 * BORDER, img.shape[1] + 2 * BORDER, 3), 255, np.uint8)
+    if color is not None:
+        out[:] = color
+    out[BORDER:-BORDER, BORDER:-BORDER] = img
+    return out
+
+
+def example_figure(thumbs: Thumbnails, run: Run, dataset: str, method: str, label: str, ref: str, query: str, pair: str,
+                   matchers: list[str], out: Path, formats: tuple[str, ...], name_suffix: str = "",
+                   n: int = N_EXAMPLES) -> Figure | None:
+    """One cell's strip: per matcher a row of queries above the reference each was matched to."""
+    path = predictions_path(run.path, dataset, method, ref, query)
+    if not path.is_file():
+        return None
+    pred = pd.read_csv(path, keep_default_na=True)
+    if list(pred.columns) != PREDICTION_COLUMNS:
+        return None
+    blocks = []
+    for matcher in matchers:
+        picked = pick_examples(pred[pred["matcher"] == matcher], n)
+        if len(picked):
+            blocks.append((matcher, picked))
+    if not blocks:
+        return None
+    w, h = THUMB[0] + 2 * BORDER, THUMB[1] + 2 * BORDER
+    gap = 18  # pixels of white under each row for its captions
+    canvas = np.full((len(blocks) * 2 * (h + gap), n * w, 3), 255, np.uint8)
+    captions: list[tuple[float, float, str, str]] = []
+    for b, (matcher, picked) in enumerate(blocks):
+        queries = thumbs.get(query, picked["query"].to_numpy())
+        refs = thumbs.get(ref, picked["best_ref"].to_numpy())
+        top = b * 2 * (h + gap)
+        for k, row in enumerate(picked.itertuples()):
+            verdict = "correct" if row.correct else "wrong"
+            canvas[top:top + h, k * w:(k + 1) * w] = _bordered(queries[k], None)
+            canvas[top + h + gap:top + 2 * h + gap, k * w:(k + 1) * w] = _bordered(refs[k], COLORS[verdict])
+            captions.append((k * w + w / 2, top + h + 2, f"q{row.query} · {row.confidence:.2f}", "black"))
+            note = "no true match" if not row.has_match else ("correct" if row.correct else "wrong")
+            captions.append((k * w + w / 2, top + 2 * h + gap + 2, f"r{row.best_ref} · {note}",
+                             "#2ca02c" if row.correct else "#d62728"))
+    scale = 1.0 / DPI
+    fig = MplFigure(figsize=(canvas.shape[1] * scale * 1.25, canvas.shape[0] * scale * 1.25 + 0.3))
+    ax = fig.add_axes((0, 0, 1, canvas.shape[0] * scale * 1.25 / fig.get_figheight()))
+    ax.imshow(canvas, interpolation="nearest")
+    ax.set_axis_off()
+    for x, y, text, color in captions:
+        ax.text(x, y, text, ha="center", va="top", fontsize=6, color=color)
+    for b, (matcher, _) in enumerate(blocks):
+        ax.text(2, b * 2 * (h + gap) + 2, MATCHER_TITLES.get(matcher, matcher), fontsize=6, va="top",
+                color="white", bbox={"facecolor": "black", "alpha": 0.6, "pad": 1, "linewidth": 0})
+    title = f"Examples: {label}, {dataset} {pair} ({ref} → {query})"
+    fig.suptitle(title, fontsize=8, y=0.99)
+    fig_name = f"examples_{safe_name(dataset)}_{safe_name(method)}_{safe_name(pair)}{name_suffix}"
+    caption = (f"Top row: query (index · confidence); bottom row: the reference it was matched to, border green "
+               f"if correct, red if wrong; the most confident false positives first, then the most confident "
+               f"correct matches (at most {n}). \"no true match\": the query has no true reference, so any match is "
+               "a false positive.")
+    return Figure(fig_name, title, caption, _save(fig, out, fig_name, formats))
+
+
+def all_example_figures(rs: RunSet, out: Path, matchers: list[str], formats: tuple[str, ...],
+                        n: int = N_EXAMPLES) -> tuple[list[Figure], list[str]]:
+    """Every cell's example strip (runs with predictions files only) and the notes on datasets
+    whose frames could not be opened (one line each)."""
+    figures, notes = [], []
+    several = len(rs.runs) > 1
+    for run in rs.runs:
+        metrics = run.metrics
+        if metrics.empty or not (run.path / "predictions").is_dir():
+            continue
+        for dataset in dict.fromkeys(metrics["dataset"]):
+            ds, why = open_recorded_dataset(run, dataset)
+            if ds is None:
+                notes.append(f"example figures for {dataset} ({run.run_id}) skipped: {why}")
+                continue
+            thumbs = Thumbnails(ds)
+            rows = metrics[metrics["dataset"] == dataset]
+            cells = rows[["method", "method_label", "ref_condition", "query_condition", "pair"]].drop_duplicates(
+                ["method", "ref_condition", "query_condition"])
+            for cell in cells.itertuples():
+                ok = rows[(rows["method"] == cell.method) & (rows["ref_condition"] == cell.ref_condition)
+                          & (rows["query_condition"] == cell.query_condition) & (rows["status"] == "ok")]
+                usable = [m for m in matchers if m in set(ok["matcher"])] or list(dict.fromkeys(ok["matcher"]))
+                fig = example_figure(thumbs, run, dataset, cell.method, cell.method_label, cell.ref_condition,
+                                     cell.query_condition, cell.pair, usable, out, formats,
+                                     f"_{safe_name(run.run_id)}" if several else "", n)
+                if fig is not None:
+                    figures.append(fig)
+    return figures, notes
