@@ -169,3 +169,37 @@ def test_both_layouts_run_and_report_end_to_end(tmp_path, restore_registry, caps
     assert "example figures for stlucia (r) skipped: cannot open" in printed
     assert "examples_stlucia_seqslam-sad_100-180.png" not in {p.name for p in (run / "figures").iterdir()}
     assert "examples_pitts_seqslam-sad_dat-que.png" in {p.name for p in (run / "figures").iterdir()}
+
+
+# ------------------------------------------------------------------------------------ real data
+def _tutorial_copy(real_data, root, soft):
+    """The real Nordland clip as a VPR_Tutorial folder (symlinks): GThard ±2 frames, GTsoft ±5."""
+    clip = real_data / "nordland_640x360_clip"
+    root.mkdir()
+    for c in ("summer", "winter"):
+        (root / c).symlink_to(clip / c, target_is_directory=True)
+    n = len(list((clip / "summer").iterdir()))
+    gap = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :])
+    np.savez(root / "GT.npz", GThard=gap <= 2, **({"GTsoft": gap <= 5} if soft else {}))
+    return root
+
+
+def test_real_clip_gt_matrices_agree_with_the_aligned_folder_and_soft_only_removes_false_positives(real_data,
+                                                                                                    tmp_path):
+    import vprbench.runner as runner_mod
+    from vprbench.config import build_config
+
+    def values(spec, sets=()):
+        cfg = build_config(None, ["matcher.ds=4", *sets], methods=["seqslam-sad"], datasets=[str(spec)])
+        run = runner_mod.run(cfg, tmp_path / "out")
+        return pd.read_csv(run.path / "metrics.csv").set_index("matcher")[["auc", "r_at_1", "r_at_100p"]]
+
+    folder = values(real_data / "nordland_640x360_clip", ["dataset.tolerance=2"])
+    hard = values(_tutorial_copy(real_data, tmp_path / "hard", soft=False))
+    soft = values(_tutorial_copy(real_data, tmp_path / "soft", soft=True))
+    pd.testing.assert_frame_equal(hard, folder)  # GThard = aligned ±2: the very same numbers
+    assert (soft["r_at_1"] == hard["r_at_1"]).all()  # R@1 counts true matches only
+    assert (soft["auc"] >= hard["auc"] - 1e-9).all()  # fewer false positives, same true ones
+    # single-image matching picks neighbours 3-5 frames off for some queries: no longer false positives
+    # (measured: AUC 0.216 hard-only, 0.235 with GTsoft; SeqSLAM 0.645 both)
+    assert soft.loc["single", "auc"] > hard.loc["single", "auc"]
