@@ -203,3 +203,15 @@ def test_real_clip_gt_matrices_agree_with_the_aligned_folder_and_soft_only_remov
     # single-image matching picks neighbours 3-5 frames off for some queries: no longer false positives
     # (measured: AUC 0.216 hard-only, 0.235 with GTsoft; SeqSLAM 0.645 both)
     assert soft.loc["single", "auc"] > hard.loc["single", "auc"]
+
+
+def test_sequence_length_is_not_checked_where_seqslam_does_not_run(tmp_path):
+    import vprbench.runner as runner_mod
+    from vprbench.config import build_config
+    from vprbench.errors import ConfigError
+
+    root = utm_layout(tmp_path / "p", train=False)  # 10 queries: too few for SeqSLAM's default ds=10
+    runner_mod.prepare_run(build_config(None, [], methods=["seqslam-sad"], datasets=[str(root)]))
+    with pytest.raises(ConfigError, match="needs at least 11"):
+        runner_mod.prepare_run(build_config(None, ["dataset.ordered=true"], methods=["seqslam-sad"],
+                                            datasets=[str(root)]))
