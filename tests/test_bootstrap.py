@@ -20,7 +20,7 @@ def _cell(rng, nq=40, nr=40):
 def test_weighted_auc_equals_the_auc_of_the_resampled_queries(trial):
     rng = np.random.default_rng(trial)
     gt, best, conf = _cell(rng)
-    outcome = pr_curve(best, conf, gt).outcome
+    outcome = QueryOutcome.of(best, conf, gt)
     assert bootstrap_auc(outcome, np.ones((1, gt.n_query)))[0] == pytest.approx(auc(pr_curve(best, conf, gt)), abs=1e-12)
     idx = rng.integers(0, gt.n_query, gt.n_query)
     resampled = GroundTruth.explicit([gt.matches[i] for i in idx], gt.n_ref)

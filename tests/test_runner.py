@@ -64,7 +64,7 @@ def test_run_writes_the_run_folder(route, tmp_path):
     meth = pd.read_csv(summary.path / "methods.csv")
     assert meth.loc[0, "status"] == "ok" and meth.loc[0, "bytes_per_descriptor"] == 64 * 32 * 4
     assert (summary.path / "pr" / "route" / "seqslam-sad" / "dawn__dusk__seqslam.csv").is_file()
-    assert (summary.path / "queries" / "route" / "seqslam-sad" / "dawn__dusk__seqslam.csv").is_file()
+    assert (summary.path / "predictions" / "route" / "seqslam-sad" / "dawn__dusk.csv").is_file()
 
 
 def test_ordered_pairs(route, tmp_path):

@@ -34,6 +34,7 @@ def seeded_run(tmp_path_factory):
     import os
 
     root = tmp_path_factory.mktemp("seeds")
+    before = os.environ.get("VPRBENCH_CACHE")
     os.environ["VPRBENCH_CACHE"] = str(root / "cache")
     saved = registry.snapshot()
     try:
@@ -45,7 +46,10 @@ def seeded_run(tmp_path_factory):
         return runner_mod.run(cfg, root / "out")
     finally:
         registry.restore(saved)
-        del os.environ["VPRBENCH_CACHE"]
+        if before is None:
+            del os.environ["VPRBENCH_CACHE"]
+        else:
+            os.environ["VPRBENCH_CACHE"] = before
 
 
 def test_learned_methods_run_once_per_seed_fixed_methods_once(seeded_run):
@@ -65,8 +69,8 @@ def test_learned_methods_run_once_per_seed_fixed_methods_once(seeded_run):
 def test_per_query_files_reproduce_the_stored_auc(seeded_run):
     rs = load_runs([str(seeded_run.path)], seeded_run.path.parent)
     for r in rs.metrics.itertuples():
-        o = _read_outcome(rs.run(r.run_id).queries_path(r.dataset, r.base_method, r.ref_condition, r.query_condition,
-                                                       r.matcher, r.seed))
+        o = _read_outcome(rs.run(r.run_id).predictions_path(r.dataset, r.base_method, r.ref_condition,
+                                                           r.query_condition, r.seed), r.matcher)
         assert len(o.best_ref) == r.n_queries
         got = bootstrap_auc(o, np.ones((1, len(o.best_ref))))[0]
         assert got == pytest.approx(r.auc, abs=5e-6)  # metrics.csv holds %.6g

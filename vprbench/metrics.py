@@ -9,6 +9,11 @@ Definitions (also in README.md):
   positive). ``precision = TP / (TP + FP)``; ``recall = TP / Q⁺`` where **Q⁺ is the number of
   queries with at least one true match** — queries the matcher could not score stay in Q⁺.
   Tied confidences enter together (one point per distinct threshold).
+* **Soft ground truth** (VPR_Tutorial's ``GTsoft``): a query whose best reference is one of its
+  soft, "don't care" references (near the place but not a required match) is left out of the
+  sweep — neither a true nor a false positive — and stays in Q⁺ if it has a true match. This is
+  how ``createPR(S, GThard, GTsoft)`` of Schubert et al. (2023) keeps such matches from counting
+  as false positives; without soft references every number is as before.
 * **AUC**: trapezoid-rule area under the curve, starting from (recall 0, precision 1).
 * **R@100P**: the largest recall among points with precision 1 (0 if there is none).
 * **EP** (Extended Precision, VPR-Bench): ``(P_R0 + R_P100) / 2`` with ``P_R0`` the precision at
@@ -43,10 +48,15 @@ class QueryOutcome:
     correct: np.ndarray
     has_match: np.ndarray
 
-    def columns(self) -> dict[str, np.ndarray]:
-        """The outcome as the columns of a run folder's ``queries/`` file."""
-        return {"query": np.arange(len(self.best_ref)), "best_ref": self.best_ref, "confidence": self.confidence,
-                "correct": self.correct.astype(np.int8), "has_match": self.has_match.astype(np.int8)}
+    @classmethod
+    def of(cls, best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> "QueryOutcome":
+        """The outcome of a matcher's output against ``gt`` (a query matched to a soft reference
+        is left out of the sweep, as in :func:`pr_curve`)."""
+        best_ref = np.asarray(best_ref, dtype=np.int64)
+        soft = gt.is_soft(best_ref)
+        scored = (best_ref >= 0) & ~soft
+        return cls(np.where(scored, best_ref, -1), np.where(scored, np.asarray(confidence, dtype=np.float64), np.nan),
+                   gt.is_correct(best_ref) & scored, np.asarray(gt.has_match, dtype=bool))
 
 
 @dataclass
@@ -64,8 +74,6 @@ class PRCurve:
     precision: np.ndarray
     recall: np.ndarray
     n_positive: int
-    #: The per-query outcome the curve was computed from (``None`` for curves read from files).
-    outcome: QueryOutcome | None = None
 
 
 def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> PRCurve:
@@ -76,17 +84,16 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
         raise ValueError(f"{len(best_ref)} predictions for {gt.n_query} queries")
     correct = gt.is_correct(best_ref)
     n_pos = int(gt.has_match.sum())
-    outcome = QueryOutcome(best_ref.astype(np.int64), np.where(best_ref >= 0, confidence, np.nan), correct.astype(bool),
-                           np.asarray(gt.has_match, dtype=bool))
+
     # Only NaN means "not scored": +inf is the surest a matcher can be, -inf the least sure.
-    scored = (best_ref >= 0) & ~np.isnan(confidence)
+    scored = (best_ref >= 0) & ~np.isnan(confidence) & ~gt.is_soft(best_ref)
     conf = confidence[scored]
     corr = correct[scored]
     order = np.argsort(-conf, kind="stable")
     conf, corr = conf[order], corr[order]
     if len(conf) == 0:
         empty = np.zeros(0)
-        return PRCurve(empty, empty, empty, n_pos, outcome)
+        return PRCurve(empty, empty, empty, n_pos)
     tp = np.cumsum(corr)
     fp = np.cumsum(~corr)
     # One point per distinct threshold: the last position of each run of equal confidences.
@@ -95,7 +102,7 @@ def pr_curve(best_ref: np.ndarray, confidence: np.ndarray, gt: GroundTruth) -> P
     tp, fp = tp[last].astype(np.float64), fp[last].astype(np.float64)
     precision = tp / (tp + fp)
     recall = tp / n_pos if n_pos else np.zeros_like(tp)
-    return PRCurve(conf[last], precision, recall, n_pos, outcome)
+    return PRCurve(conf[last], precision, recall, n_pos)
 
 
 def auc(curve: PRCurve) -> float:

@@ -15,10 +15,11 @@ import numpy as np
 import pandas as pd
 
 from .errors import RunFolderError
+from .ground_truth import GroundTruth
 from .metrics import PRCurve
 from .run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
-                         QUERY_COLUMNS, RUN_JSON, diagnostics_path, metric_columns, pr_path, queries_path,
-                         training_path)
+                         PREDICTION_COLUMNS, RUN_JSON, diagnostics_path, metric_columns, pr_path,
+                         predictions_path, training_path)
 from .storage import atomic_write
 from .storage import atomic_write_text as _atomic_write_text
 
@@ -100,13 +101,11 @@ class RunFolder:
                 for r in self.metrics}
 
     def add_cell(self, rows: Iterable[dict[str, Any]], curves: dict[str, PRCurve], dataset: str, method: str,
-                 ref: str, query: str, seed: str = "", queries: dict[str, dict[str, np.ndarray]] | None = None) -> None:
-        """Store one cell: its metric rows (one per matcher), PR curves and per-query outcomes, then
-        rewrite metrics.csv (last, so a cell counts as done only once all its files are there)."""
+                 ref: str, query: str, seed: str = "") -> None:
+        """Store one cell: its metric rows (one per matcher) and PR curves, then rewrite
+        metrics.csv (last, so a cell counts as done only once all its files are there)."""
         for matcher, curve in curves.items():
             self.write_curve(dataset, method, ref, query, matcher, curve, seed)
-        for matcher, outcome in (queries or {}).items():
-            self.write_queries(dataset, method, ref, query, matcher, outcome, seed)
         self.metrics.extend(as_text(r) for r in rows)
         frame = pd.DataFrame(self.metrics, columns=metric_columns(k for r in self.metrics for k in r))
         _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
@@ -118,12 +117,22 @@ class RunFolder:
         _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
         return path
 
-    def write_queries(self, dataset: str, method: str, ref: str, query: str, matcher: str,
-                      outcome: dict[str, np.ndarray], seed: str = "") -> Path:
-        """Per-query outcome (:data:`QUERY_COLUMNS`); confidences at full precision, so the report's
-        bootstrap reproduces the stored AUC exactly (``%.6g`` could merge or split ties)."""
-        path = queries_path(self.path, dataset, method, ref, query, matcher, seed)
-        frame = pd.DataFrame({c: outcome[c] for c in QUERY_COLUMNS})
+    def write_predictions(self, dataset: str, method: str, ref: str, query: str, results: dict[str, Any],
+                          gt: GroundTruth, seed: str = "") -> Path:
+        """Per-query best reference and confidence of every matcher in ``results`` (name →
+        :class:`~vprbench.matching.MatchResult`), with correctness from ``gt`` (for the report's
+        example figures, and the bootstrap intervals: ``confidence`` at full precision, so ties are
+        those of the PR curve — ``%.6g`` could merge or split them)."""
+        parts = []
+        for matcher, res in results.items():
+            best = np.asarray(res.best_ref, dtype=np.int64)
+            parts.append(pd.DataFrame({
+                "matcher": matcher, "query": np.arange(len(best)), "best_ref": best,
+                "confidence": np.asarray(res.confidence, dtype=np.float64),
+                "correct": gt.is_correct(best).astype(int), "has_match": gt.has_match.astype(int),
+                "soft": gt.is_soft(best).astype(int)}, columns=PREDICTION_COLUMNS))
+        frame = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=PREDICTION_COLUMNS)
+        path = predictions_path(self.path, dataset, method, ref, query, seed)
         _atomic_write_text(path, frame.to_csv(index=False))
         return path
 

@@ -73,11 +73,10 @@ NUMERIC_COLUMNS = {*(m.column for m in METRICS), *COUNT_COLUMNS, "ms_per_image",
                    "bytes_per_descriptor", "descriptor_dim", "n_described", "timed_frames", "threads", "batch_size",
                    "match_ms_per_query"}
 CURVE_COLUMNS = ["threshold", "precision", "recall"]
-#: Per-query outcome of one matcher in one cell (what bootstrap intervals resample): the best
-#: reference (−1: not scored), its confidence (empty: not scored), whether it is a true match, and
-#: whether the query has any true match (the recall denominator Q⁺ counts these).
-QUERY_COLUMNS = ["query", "best_ref", "confidence", "correct", "has_match"]
-
+#: ``predictions/…csv``: one row per matcher × query of a cell (``best_ref`` -1 and ``confidence``
+#: empty where the matcher did not score the query; ``correct``, ``has_match``, ``soft`` as 0/1
+#: from the cell's ground truth, so the report needs no ground truth of its own).
+PREDICTION_COLUMNS = ["matcher", "query", "best_ref", "confidence", "correct", "has_match", "soft"]
 
 #: Recall@N values every run reports (``r_at_1``, ``r_at_5``); ``--set metrics.recall_at=…`` adds more.
 DEFAULT_RECALL_AT = (1, 5)
@@ -144,11 +143,10 @@ def pr_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher:
             / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv")
 
 
-def queries_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher: str,
-                 seed: str | int | None = "") -> Path:
-    """``queries/<dataset>/<method>[@seed<k>]/<ref>__<query>__<matcher>.csv`` (columns :data:`QUERY_COLUMNS`)."""
-    return (Path(run) / "queries" / safe_name(dataset) / method_folder(method, seed)
-            / f"{safe_name(ref)}__{safe_name(query)}__{matcher}.csv")
+def predictions_path(run: Path, dataset: str, method: str, ref: str, query: str, seed: str | int | None = "") -> Path:
+    """``predictions/<dataset>/<method>[@seed<k>]/<ref>__<query>.csv`` (columns :data:`PREDICTION_COLUMNS`)."""
+    return (Path(run) / "predictions" / safe_name(dataset) / method_folder(method, seed)
+            / f"{safe_name(ref)}__{safe_name(query)}.csv")
 
 
 def training_path(run: Path, dataset: str, method: str, seed: str | int | None = "") -> Path:

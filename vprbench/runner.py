@@ -178,21 +178,25 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
             if (ds.name, name, seed, ref, query) in done:
                 continue
             r, q = described.descriptors[ref], described.descriptors[query]
-            gt, t0 = ds.ground_truth(ref, query), time.perf_counter()
+            gt, predictions, skip = ds.ground_truth(ref, query), {}, ds.unavailable_matchers()
+            t0 = time.perf_counter()
             if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
                 rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, gt, cfg.matcher,
-                                                              cfg.single_confidence, cfg.metrics.recall_at)
+                                                              cfg.single_confidence, cfg.metrics.recall_at,
+                                                              skip=skip, predictions=predictions)
             else:
                 D = pairwise_distances(r, q, method.metric)
                 if not np.isfinite(D).all():
                     raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
                                       f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-                rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, cfg.metrics.recall_at)
+                rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, cfg.metrics.recall_at,
+                                             skip=skip, predictions=predictions)
             match_seconds, matched_queries = match_seconds + time.perf_counter() - t0, matched_queries + len(q)
             cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
                     "inputs_fingerprint": inputs_fingerprint(inputs)}
+            folder.write_predictions(ds.name, name, ref, query, predictions, gt, seed)  # before the cell counts as done
             folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query,
-                            seed, {m: c.outcome.columns() for m, c in curves.items() if c.outcome is not None})
+                            seed)
             for m, vals in rows.items():
                 if vals["status"] != "ok":
                     say(f"[{ds.name}] {tag} {labels[(ref, query)]} {m}: n/a — {vals['reason']}")

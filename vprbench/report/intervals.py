@@ -1,9 +1,10 @@
 """Bootstrap intervals for the report: how sure is a mean AUC, and is a difference real?
 
 A cell's AUC comes from its queries (the run folder keeps each query's outcome under
-``queries/``), and a learned method's from its training seed. The report resamples both:
+``predictions/``), and a learned method's from its training seed. The report resamples both:
 
-* **queries**: each bootstrap draw gives every query of a dataset a count (multinomial, as a
+* **queries** (the run folder's ``predictions/`` files): each bootstrap draw gives every query
+  of a dataset a count (multinomial, as a
   resample with replacement); where every condition pair of the dataset has the same number of
   queries — aligned traversals, query ``i`` is place ``i`` — the same counts are used for every
   pair, so a draw resamples *places*. The AUC under counts is
@@ -48,12 +49,19 @@ class Interval:
         return bool(self.low <= 0.0 <= self.high)
 
 
-def _read_outcome(path) -> QueryOutcome | None:
+def _read_outcome(path, matcher: str) -> QueryOutcome | None:
+    """One matcher's per-query outcome from a cell's ``predictions/`` file (``None`` if absent).
+    A query matched to a soft ("don't care") reference is left out of the sweep, as in the metrics."""
     if not path.is_file():
         return None
     f = pd.read_csv(path)
+    f = f[f["matcher"] == matcher].sort_values("query")
+    if f.empty:
+        return None
+    soft = f["soft"].to_numpy().astype(bool) if "soft" in f else np.zeros(len(f), bool)
+    best = np.where(soft, -1, f["best_ref"].to_numpy(dtype=np.int64))
     conf = pd.to_numeric(f["confidence"], errors="coerce").to_numpy(dtype=np.float64)
-    return QueryOutcome(f["best_ref"].to_numpy(dtype=np.int64), conf, f["correct"].to_numpy().astype(bool),
+    return QueryOutcome(best, np.where(soft, np.nan, conf), f["correct"].to_numpy().astype(bool) & ~soft,
                         f["has_match"].to_numpy().astype(bool))
 
 
@@ -88,8 +96,8 @@ class Bootstrap:
             for _, rep in rows.groupby(["run_id", "seed"], sort=False):
                 per_pair = []
                 for r in rep.itertuples():
-                    outcome = _read_outcome(self.rs.run(r.run_id).queries_path(
-                        dataset, r.base_method, r.ref_condition, r.query_condition, self.matcher, r.seed))
+                    outcome = _read_outcome(self.rs.run(r.run_id).predictions_path(
+                        dataset, r.base_method, r.ref_condition, r.query_condition, r.seed), self.matcher)
                     if outcome is None:
                         self._cache[key] = None
                         return None

@@ -48,9 +48,9 @@ class Run:
         """Path of one PR curve CSV (``threshold, precision, recall``)."""
         return fmt.pr_path(self.path, dataset, method, ref, query, matcher, seed)
 
-    def queries_path(self, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str = "") -> Path:
-        """Path of one cell's per-query outcome CSV (absent in runs written before it existed)."""
-        return fmt.queries_path(self.path, dataset, method, ref, query, matcher, seed)
+    def predictions_path(self, dataset: str, method: str, ref: str, query: str, seed: str = "") -> Path:
+        """Path of one cell's per-query predictions CSV (absent in runs written before it existed)."""
+        return fmt.predictions_path(self.path, dataset, method, ref, query, seed)
 
     def training_path(self, dataset: str, method: str, seed: str = "") -> Path:
         """Path of a learned method's per-epoch training log."""
