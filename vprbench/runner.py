@@ -153,6 +153,8 @@ def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, rec
                                                     "from_cache": fit.from_cache, **fit.provenance}
         folder.write_training_log(ds.name, name, fit.log, seed)
         folder.write_diagnostics(ds.name, name, fit.diagnostics, seed)
+        if fit.diagnostics:  # what the validation slice of the training frames said (no test frame used)
+            record["methods"][key]["diagnostics"] = {k: v for k, v in fit.diagnostics.items() if not k.endswith("_image")}
         described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
         warnings = degenerate_warnings(described.descriptors, method.metric)
         for w in warnings:

@@ -21,7 +21,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         encoder_norm="batch", d_norm="spectral", d_dropout=0.5, probe_frames=256,
     ),
     "paper": dict(
-        latent_dim=200, width=64, d_hidden=1024, epochs=100, batch_size=128,
+        latent_dim=200, width=64, d_hidden=1024, epochs=50, batch_size=128,
         lr=2e-4, betas=(0.5, 0.999), weight_decay=2.5e-5, prior="gaussian", loss="flipped",
         encoder_norm="batch", d_norm="spectral", d_dropout=0.2, probe_frames=1024,
     ),

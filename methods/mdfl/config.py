@@ -26,7 +26,7 @@ from vprbench.params import check, param
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"epochs": 12, "batch_size": 64, "max_train_frames": 2400},
     "standard": {"epochs": 30, "batch_size": 64, "max_train_frames": 2400},
-    "paper": {"epochs": 100, "batch_size": 64, "max_train_frames": 0},
+    "paper": {"epochs": 30, "batch_size": 256, "max_train_frames": 0},
 }
 
 #: What chose each profile's schedule and the loss defaults (validation slice = the last
@@ -34,7 +34,8 @@ PROFILES: dict[str, dict[str, Any]] = {
 PROFILE_CHOICES: dict[str, str] = {
     "quick": "12 epochs: the default run's time budget (≤ 2 min per dataset on 2 CPU cores)",
     "standard": "30 epochs: the largest schedule within 10 min per dataset on 2 CPU cores",
-    "paper": "100 epochs of the full training set: a GPU schedule (not validated here: no GPU was lent)",
+    "paper": "30 epochs of all 4 × 16,885 frames at batch 256: sized for tests/gpu/paper_profile.py to train MDFL "
+             "and BiGAN in under 8 minutes on one datacenter GPU (an estimate: no GPU was lent to validate it)",
 }
 
 

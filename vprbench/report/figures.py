@@ -345,6 +345,48 @@ def training_figure(rs: RunSet, method: str, out: Path, colors: dict[str, str],
     return Figure(name, title, caption, _save(fig, out, name, formats))
 
 
+DIAGNOSTIC_IMAGES = {
+    "swap": ("Feature swap", "Columns: the same validation places. Rows: condition A frames, condition B frames, "
+             "decode(z of A), decode(z_G of A with z_C of B), decode(z of B), decode(z_G of B with z_C of A). If z_C "
+             "held the condition and z_G the place, rows 4 and 6 would show A's place in B's condition and back."),
+    "reconstruction": ("Reconstruction", "Pairs of rows per condition: validation frames, then G(E(x)). "
+                       "A code that carries the place decodes to the same scene."),
+}
+
+
+def diagnostic_image_figures(rs: RunSet, out: Path, formats: tuple[str, ...]) -> list[Figure]:
+    """The images a learned method drew at the end of training (swap, reconstruction), for its
+    first seed on each dataset, shown with a caption that says what each row is."""
+    import json
+
+    import matplotlib.image as mpimg
+
+    made = []
+    rows = rs.methods[(rs.methods["status"] == "ok") & rs.methods["learned"].astype(str).str.lower().isin(["true", "1"])]
+    for r in rows.drop_duplicates(["dataset", "method"]).itertuples():
+        path = rs.run(r.run_id).diagnostics_path(r.dataset, r.base_method, r.seed)
+        try:
+            diagnostics = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        for key, (what, caption) in DIAGNOSTIC_IMAGES.items():
+            name = diagnostics.get(f"{key}_image")
+            image_path = path.with_name(name) if isinstance(name, str) else None
+            if image_path is None or not image_path.is_file():
+                continue
+            image = mpimg.imread(image_path)
+            h, w = image.shape[:2]
+            fig = MplFigure(figsize=(max(3.0, w / 60), h / 60 + 0.5))
+            ax = fig.add_axes((0, 0, 1, h / 60 / (h / 60 + 0.5)))
+            ax.imshow(image, interpolation="nearest")
+            ax.set_axis_off()
+            title = f"{what} — {rs.labels.get(r.method, r.method)}, {r.dataset}" + (f", seed {r.seed}" if r.seed else "")
+            fig.suptitle(title, fontsize=9, y=0.98)
+            fname = f"{key}_{safe_name(r.dataset)}_{safe_name(r.method)}"
+            made.append(Figure(fname, title, caption, _save(fig, out, fname, formats)))
+    return made
+
+
 def all_figures(rs: RunSet, out: Path, matchers: list[str],
                 formats: tuple[str, ...] = ("png", "pdf")) -> list[Figure]:
     """Every figure of the report, in page order; ``formats`` must include ``png`` first."""
@@ -360,4 +402,5 @@ def all_figures(rs: RunSet, out: Path, matchers: list[str],
     learned = rs.methods[rs.methods["learned"].astype(str).str.lower().isin(["true", "1"])]
     for method in dict.fromkeys(learned["method"]):
         made.append(training_figure(rs, method, out, colors, formats))
+    made += diagnostic_image_figures(rs, out, formats)
     return [f for f in made if f is not None]
