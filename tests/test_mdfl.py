@@ -239,7 +239,7 @@ def test_training_on_builtin_data_lowers_loss_and_learns_conditions():
     ds = get_dataset("synthetic-seasons", train_frames=24, test_frames=12, width=128, height=80)
     ds.use_disk_cache = False
     train = ds.train_set((64, 64), "rgb")
-    m = MDFL({**TINY, "epochs": 12}, seed=0)
+    m = MDFL({**TINY, "epochs": 12, "lr": 1e-3}, seed=0)  # 4 × 24 frames: a faster rate than the default
     m.fit(train)
     log = m.training_log
     assert log[-1]["joint"] < log[0]["joint"]

@@ -20,6 +20,13 @@ PROFILES: dict[str, dict[str, Any]] = {
         lr=2e-4, betas=(0.5, 0.999), weight_decay=2.5e-5, prior="gaussian", loss="flipped",
         encoder_norm="batch", d_norm="spectral", d_dropout=0.5, probe_frames=256,
     ),
+    # quick's model, trained longer: on the Nordland dev validation slice (seeds 0, 1) the AUC of the
+    # 12-epoch runs was still swinging between epochs (0.30 / 0.53 at epoch 12), so 16 epochs.
+    "standard": dict(
+        latent_dim=64, width=16, d_hidden=256, epochs=16, batch_size=64,
+        lr=2e-4, betas=(0.5, 0.999), weight_decay=2.5e-5, prior="gaussian", loss="flipped",
+        encoder_norm="batch", d_norm="spectral", d_dropout=0.5, probe_frames=256,
+    ),
     "paper": dict(
         latent_dim=200, width=64, d_hidden=1024, epochs=50, batch_size=128,
         lr=2e-4, betas=(0.5, 0.999), weight_decay=2.5e-5, prior="gaussian", loss="flipped",
@@ -32,7 +39,7 @@ class BiGANConfig:
     """Parameters of the ``bigan`` method (``None`` = the profile's value).
 
     Attributes:
-        profile: ``"quick"`` (CPU, default) or ``"paper"`` (GPU).
+        profile: ``"quick"`` (CPU, default), ``"standard"`` (CPU, the README's tables) or ``"paper"`` (GPU).
         latent_dim: size ``d`` of ``z`` = the descriptor length (``4·d`` bytes as float32).
         width: channels of the first conv layer of E, G and D's image path (DCGAN's ``ndf``/``ngf``).
         d_hidden: width of D's latent path and joint MLP.
@@ -52,7 +59,7 @@ class BiGANConfig:
             :mod:`vprbench.diagnostics`); ``0`` trains on everything.
     """
 
-    profile: Literal["quick", "paper"] = "quick"
+    profile: Literal["quick", "standard", "paper"] = "quick"
     latent_dim: int | None = param(None, ge=1)
     width: int | None = param(None, ge=1)
     d_hidden: int | None = param(None, ge=1)

@@ -25,7 +25,7 @@ from vprbench.params import check, param
 #: frames — is in :data:`PROFILE_CHOICES` (recorded in every checkpoint and ``run.json``).
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"epochs": 12, "batch_size": 64, "max_train_frames": 2400},
-    "standard": {"epochs": 30, "batch_size": 64, "max_train_frames": 2400},
+    "standard": {"epochs": 16, "batch_size": 64, "max_train_frames": 0},
     "paper": {"epochs": 30, "batch_size": 256, "max_train_frames": 0},
 }
 
@@ -33,7 +33,9 @@ PROFILES: dict[str, dict[str, Any]] = {
 #: ``validation_share`` of the training places; see :mod:`vprbench.diagnostics`).
 PROFILE_CHOICES: dict[str, str] = {
     "quick": "12 epochs: the default run's time budget (≤ 2 min per dataset on 2 CPU cores)",
-    "standard": "30 epochs: the largest schedule within 10 min per dataset on 2 CPU cores",
+    "standard": "16 epochs of all training frames: on the validation slice of the Nordland dev training split "
+                "(lr 2e-4, seeds 0 and 1) the SeqSLAM AUC rose until epochs 9-12 and was flat after epoch 6 at "
+                "lr 1e-3; 16 epochs leave a margin and fit 10 min per dataset on 2 CPU cores",
     "paper": "30 epochs of all 4 × 16,885 frames at batch 256: sized for tests/gpu/paper_profile.py to train MDFL "
              "and BiGAN in under 8 minutes on one datacenter GPU (an estimate: no GPU was lent to validate it)",
 }
@@ -51,10 +53,12 @@ class MDFLConfig:
             epoch; ``0`` = all. Bounds the ``quick`` profile's time on large training sets.
 
     Optimisation:
-        lr, beta1, beta2: Adam for the encoder/decoder/classifier and the discriminator alike:
-            DCGAN's betas ``(0.5, 0.999)``, but ``lr=1e-3`` rather than DCGAN's 2e-4 — the quick
-            schedule has only ~450 steps, and at 2e-4 the condition classifier was still at
-            chance after 3 epochs on synthetic-seasons (training accuracy 0.50, vs 1.00 at 1e-3).
+        lr, beta1, beta2: Adam for the encoder/decoder/classifier and the discriminator alike,
+            at DCGAN's values (Radford et al. 2016: ``lr=2e-4``, ``β₁=0.5`` against the
+            oscillation of alternating GAN updates). Chosen on the validation slice of the Nordland
+            dev training split (12 epochs, seeds 0 and 1): SeqSLAM AUC 0.727 / 0.747 at 2e-4
+            against 0.749 / 0.707 at 1e-3 (the earlier default) — equal within the seed spread, so
+            the literature's value, whose curve was still rising at epoch 12.
         d_steps: discriminator steps per generator step (the alternation of Eq. 11).
 
     Validation (:mod:`vprbench.diagnostics`):
@@ -109,7 +113,7 @@ class MDFLConfig:
     batch_size: int | None = param(None, ge=1)
     max_train_frames: int | None = param(None, ge=0)
     # optimisation
-    lr: float = param(1e-3, gt=0)
+    lr: float = param(2e-4, gt=0)
     beta1: float = param(0.5, ge=0, lt=1)
     beta2: float = param(0.999, ge=0, lt=1)
     d_steps: int = param(1, ge=1)
