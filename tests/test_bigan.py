@@ -249,7 +249,7 @@ def test_fingerprint_follows_profile_values(monkeypatch):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ({"profile": "huge"}, "is not 'quick' or 'paper'"),
+    ({"profile": "huge"}, "is not 'quick' or 'standard' or 'paper'"),
     ({"prior": "cauchy"}, "prior"),
     ({"epochs": "many"}, "epochs"),
     ({"betas": "0.5"}, "betas"),

@@ -72,7 +72,7 @@ def test_colliding_condition_names_keep_every_pair_in_the_report(tmp_path):
     # Table 1's mean is the mean of exactly the three per-pair values the pair table shows.
     seq = m[m.matcher == "seqslam"]
     t1 = mean_auc_table(rs)
-    assert t1.display.iloc[0, 0] == f"{seq['auc'].mean():.3f}"
+    assert t1.display.iloc[0, 0].split(" [")[0] == f"{seq['auc'].mean():.3f}"  # then its bootstrap interval
 
 
 def test_report_relabels_old_runs_whose_labels_collide(tmp_path):
