@@ -5,6 +5,7 @@ import pytest
 from test_runner import make_route
 
 import vprbench.runner as runner_mod
+import vprbench.tasks as tasks_mod
 from vprbench.config import build_config
 from vprbench.distances import pairwise_distances
 from vprbench.evaluate import evaluate_cell, evaluate_cell_from_descriptors
@@ -30,6 +31,6 @@ def test_the_runner_switches_paths_without_changing_a_byte(tmp_path, monkeypatch
     route = make_route(tmp_path / "route", conditions=("a", "b", "c"), n=40)
     cfg = lambda: build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad"], datasets=[str(route)])  # noqa: E731
     dense = runner_mod.run(cfg(), tmp_path / "dense")
-    monkeypatch.setattr(runner_mod, "TILED_CELLS", 0)  # every cell through the tiled path
+    monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)  # every cell through the tiled path
     tiled = runner_mod.run(cfg(), tmp_path / "tiled")
     assert (dense.path / "metrics.csv").read_bytes() == (tiled.path / "metrics.csv").read_bytes()

@@ -21,6 +21,7 @@ import pytest
 from test_runner import make_route
 
 import vprbench.runner as runner_mod
+import vprbench.tasks as tasks_mod
 from vprbench import registry
 from vprbench.cli import main
 from vprbench.config import build_config
@@ -67,7 +68,7 @@ def fresh_values(route, tmp_path, monkeypatch, **kw) -> pd.DataFrame:
 
 
 def interrupt_after_first_cell(monkeypatch):
-    real = runner_mod.evaluate_cell
+    real = tasks_mod.evaluate_cell
     calls = []
 
     def flaky(*a, **k):
@@ -76,8 +77,8 @@ def interrupt_after_first_cell(monkeypatch):
             raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(runner_mod, "evaluate_cell", flaky)
-    return lambda: monkeypatch.setattr(runner_mod, "evaluate_cell", real)
+    monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)
+    return lambda: monkeypatch.setattr(tasks_mod, "evaluate_cell", real)
 
 
 def swap_frames(folder: Path, seed: int = 99) -> None:

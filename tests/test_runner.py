@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 import vprbench.runner as runner_mod
+import vprbench.tasks as tasks_mod
 from vprbench import Method, MethodUnavailable, register_method
 from vprbench.cli import main
 from vprbench.config import build_config
@@ -73,7 +74,7 @@ def test_ordered_pairs(route, tmp_path):
 
 
 def test_interrupted_run_resumes_without_recomputing(route, tmp_path, monkeypatch):
-    real = runner_mod.evaluate_cell
+    real = tasks_mod.evaluate_cell
     calls = []
 
     def flaky(*a, **k):
@@ -82,7 +83,7 @@ def test_interrupted_run_resumes_without_recomputing(route, tmp_path, monkeypatc
             raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(runner_mod, "evaluate_cell", flaky)
+    monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)
     with pytest.raises(KeyboardInterrupt):
         runner_mod.run(config(route, ["seqslam-sad"]), tmp_path / "out")
     (folder,) = (tmp_path / "out").iterdir()

@@ -20,6 +20,7 @@ EPILOG_RUN = """examples:
       --set dataset.train_frames=788 --set dataset.test_frames=1000 --set dataset.tolerance=1
   vprbench run --datasets nordland --data-root /data/nordland --device cuda --set mdfl.profile=paper
   vprbench run --config run.toml --plugin my_method.py
+  vprbench run --methods seqslam-sad,mdfl --executor ray --address HEAD:6379 --device cuda
 
 A run writes results/<run-id>/ (run.json, metrics.csv, methods.csv, pr/, training/). Descriptors and
 checkpoints are cached under $VPRBENCH_CACHE (default ~/.cache/vprbench); an interrupted run is
@@ -67,6 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--run-id", help="name of the run folder (default: UTC timestamp + random suffix)")
     p_run.add_argument("--ordered-pairs", action="store_true", default=None,
                        help="score every ordered condition pair, not only first-named-as-reference")
+    p_run.add_argument("--executor", choices=("local", "ray"),
+                       help="where the tasks run: local (this process, default) or ray (a Ray cluster; pip install "
+                            "\"vprbench[ray]\"); the results are the same")
+    p_run.add_argument("--address", dest="ray_address", metavar="HOST:PORT",
+                       help="the Ray cluster for --executor ray (default: a local Ray instance on this machine)")
     p_run.add_argument("--no-resume", action="store_true", help="start a new run even if a partial one matches")
 
     p_report = sub.add_parser("report", allow_abbrev=False, help="tables and figures from finished runs",
@@ -118,7 +124,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     # The configuration is checked before torch is imported (seconds): input errors come at once.
     cfg = build_config(args.config, args.overrides, methods=args.methods, datasets=args.datasets, plugins=args.plugins,
                        device=args.device, seed=args.seed, seeds=args.seeds, threads=args.threads,
-                       data_root=args.data_root, ordered_pairs=args.ordered_pairs)
+                       data_root=args.data_root, ordered_pairs=args.ordered_pairs, executor=args.executor,
+                       ray_address=args.ray_address)
     from .runner import run
 
     command = "vprbench " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -8,6 +8,7 @@ TOML layout (every key optional)::
     seeds = [0, 1, 2]                          # learned methods once per seed (default: [seed])
     threads = 0                                # torch threads (0 = torch's default)
     device = "cpu"
+    executor = "local"                         # or "ray" (ray_address = "HOST:6379" for a cluster)
     ordered_pairs = false
     single_confidence = "ratio"                # or "distance"
 
@@ -88,6 +89,10 @@ class RunConfig:
     single_confidence: Literal["ratio", "distance"] = "ratio"
     data_root: str | None = None
     plugins: list[str] = field(default_factory=list)
+    #: Where the grid's tasks run: ``local`` (this process) or ``ray`` (a Ray cluster; see
+    #: :mod:`vprbench.executors`). Neither changes a number, so neither is part of the run's key.
+    executor: Literal["local", "ray"] = "local"
+    ray_address: str | None = None  # ``ray.init(address=…)``; None: a local Ray instance
     matcher: SeqSLAMConfig = field(default_factory=SeqSLAMConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     method_config: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -109,7 +114,9 @@ class RunConfig:
         return dataclasses.asdict(self)
 
 
-SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "data_root")
+SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "data_root", "executor", "ray_address")
+#: Fields that say where a run executes, not what it computes (left out of its config fingerprint).
+EXECUTION_KEYS = ("executor", "ray_address")
 LISTS = ("methods", "datasets", "plugins")
 DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 

@@ -107,8 +107,20 @@ class RunFolder:
         for matcher, curve in curves.items():
             self.write_curve(dataset, method, ref, query, matcher, curve, seed)
         self.metrics.extend(as_text(r) for r in rows)
+        self._write_metrics()
+
+    def _write_metrics(self) -> None:
         frame = pd.DataFrame(self.metrics, columns=metric_columns(k for r in self.metrics for k in r))
         _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
+
+    def _write_methods(self) -> None:
+        frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
+        _atomic_write_text(self.path / METHODS_CSV, frame.to_csv(index=False, float_format="%.6g"))
+
+    def write_tables(self) -> None:
+        """Rewrite metrics.csv and methods.csv from the rows held (after reordering them)."""
+        self._write_metrics()
+        self._write_methods()
 
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve,
                     seed: str = "") -> Path:
@@ -144,8 +156,7 @@ class RunFolder:
         if isinstance(row.get("extra"), dict):
             row = {**row, "extra": json.dumps(row["extra"], sort_keys=True)}
         self.methods[(row["dataset"], row["method"], str(row.get("seed", "")))] = as_text(row)
-        frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
-        _atomic_write_text(self.path / METHODS_CSV, frame.to_csv(index=False, float_format="%.6g"))
+        self._write_methods()
 
     def write_diagnostics(self, dataset: str, method: str, diagnostics: dict[str, Any], seed: str = "") -> Path | None:
         """End-of-training diagnostics of a learned method as JSON (nothing written if empty)."""

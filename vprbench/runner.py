@@ -6,7 +6,6 @@ method × condition pair, resumable cell by cell (see ``docs/results-format.md``
 from __future__ import annotations
 
 import time
-import traceback
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -16,24 +15,23 @@ import numpy as np
 import torch
 
 from .cache import fingerprint
-from .config import RunConfig
-from .descriptors import degenerate_warnings, describe_dataset
-from .distances import pairwise_distances
-from .errors import MethodError, MethodUnavailable, VprbenchError
-from .evaluate import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
-from .fitting import ensure_fitted
+from .config import EXECUTION_KEYS, RunConfig
+from .executors import make_executor
 from .pairs import pair_labels
 from .preflight import dataset_notes, describe_conditions, load_datasets, make_method, method_label, prepare_run
-from .progress import logging_to, progress, say
+from .progress import logging_to, say
 from .provenance import git_commit, machine, source_info, versions
 from .registry import method_source
 from .results import RunFolder
 from .resume import cell_inputs, inputs_fingerprint, open_run_folder
-from .run_format import ERRORS_LOG, RUN_LOG, method_key
+from .run_format import ERRORS_LOG, MATCHERS, RUN_LOG, method_key
 from .storage import OutputError
+from .tasks import CellResult, DatasetRef, DescribeResult, FitResult, TaskContext, TaskFailure, Unit
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
+
+__all__ = ["RunSummary", "load_datasets", "prepare_run", "run", "seed_plan"]
 
 
 @dataclass
@@ -50,12 +48,17 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     A partial run with the same config is resumed unless ``resume`` is false or ``run_id`` names
     another folder. Errors in the configuration, datasets or method names are raised before any
     work starts; a method that fails or is unavailable is recorded and the others go on.
+    ``cfg.executor`` picks where the tasks run (:mod:`vprbench.executors`); the run folder is
+    written here, by this process alone, whichever it is.
     """
     names, datasets = prepare_run(cfg)
+    executor = make_executor(cfg.executor, cfg.ray_address)  # before any folder: a missing Ray is one line
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
 
     config_dict = cfg.to_dict()
+    for key in EXECUTION_KEYS:  # where tasks run changes no number: a run resumes under either executor
+        config_dict.pop(key)
     config_dict["methods"] = names
     config_fp = fingerprint(config_dict)
     plan = seed_plan(names, cfg)
@@ -74,6 +77,7 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
         "seed": cfg.seed,
         "seeds": cfg.run_seeds(),
         "threads": torch.get_num_threads(),
+        "executor": {key: getattr(cfg, key) for key in EXECUTION_KEYS},
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)]}
                      for d in datasets},
         "inputs": inputs,
@@ -90,29 +94,18 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
         say(f"run {folder.run_id}: {command or 'vprbench run'}")
         if resumed:
             say(f"resuming run {folder.run_id} ({len(folder.done_cells())} cells already done)")
-        clock = time.perf_counter()
-
-        def write_record() -> None:  # total_seconds adds up every segment of a resumed run
-            nonlocal clock
-            now = time.perf_counter()
-            record["timings"]["total_seconds"] = record["timings"].get("total_seconds", 0.0) + now - clock
-            clock = now
-            folder.write_record(record)
-
-        for ds in datasets:
-            shown: set[str] = set()
-            for line in describe_conditions(ds, cfg) + dataset_notes(ds, shown):
-                say(line)
-            for name, seed in plan:
-                try:
-                    _run_method(name, ds, cfg, folder, record, summary, inputs[method_key(ds.name, name, seed)], seed)
-                finally:
-                    write_record()
-                for line in dataset_notes(ds, shown):  # e.g. mixed image sizes, seen when frames load
-                    say(line)
+        driver = _Driver(cfg, datasets, plan, folder, record, summary, inputs)
+        try:
+            executor.start(TaskContext(cfg, torch.get_num_threads()), {d.name: d for d in datasets})
+            driver.drive(executor)
+        finally:
+            executor.close()
+            driver.write_record()
+        if executor.name != "local":  # results arrived as they finished: the local executor's row order
+            driver.restore_order()
         record["status"] = "complete"
         record["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        write_record()
+        driver.write_record()
     return summary
 
 
@@ -126,105 +119,190 @@ def seed_plan(names: list[str], cfg: RunConfig) -> list[tuple[str, str]]:
     return plan
 
 
-def _run_method(name: str, ds: "Dataset", cfg: RunConfig, folder: RunFolder, record: dict[str, Any],
-                summary: RunSummary, inputs: dict[str, Any], seed: str = "") -> None:
-    key = method_key(ds.name, name, seed)
-    pairs = ds.condition_pairs(cfg.ordered_pairs)
-    done = folder.done_cells()
-    prior = folder.method_row(ds.name, name, seed)
-    if prior and prior.get("status") == "ok" and all((ds.name, name, seed, r, q) in done for r, q in pairs):
-        return
-    method = make_method(name, cfg, int(seed) if seed else None)
-    label = method_label(name, method)
-    base = {"dataset": ds.name, "method": name, "method_label": label, "seed": seed, "learned": method.learned}
-    tag = f"{name} (seed {seed})" if seed and len(cfg.run_seeds()) > 1 else name
-    record["methods"][key] = {"status": "running", "reason": None, "label": label, "learned": method.learned,
-                              "config": method.config_dict(), "fingerprint": method.fingerprint(),
-                              "metric": method.metric, "source": method_source(name)}
-    try:
-        if method.learned and not ds.has_train():
-            raise MethodUnavailable(f"dataset {ds.name!r} has no training frames for the learned method {name!r}")
-        method.prepare()  # e.g. missing weights: skip before rendering or decoding any frame
-        fit = ensure_fitted(method, ds)
-        if fit.checkpoint is not None:
-            say(f"[{ds.name}] {tag}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
-        if fit.provenance:
-            record["methods"][key]["checkpoint"] = {"path": str(fit.checkpoint) if fit.checkpoint else None,
-                                                    "from_cache": fit.from_cache, **fit.provenance}
-        folder.write_training_log(ds.name, name, fit.log, seed)
-        folder.write_diagnostics(ds.name, name, fit.diagnostics, seed)
-        described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
-        warnings = degenerate_warnings(described.descriptors, method.metric)
-        for w in warnings:
-            say(f"[{ds.name}] {tag}: WARNING — {w}")
-        extra = method.test_metrics({c: ds.frames(c, "test", method.input_size, method.color) for c in ds.conditions}
-                                    ) if method.reads_frames else {}
-        any_desc = next(iter(described.descriptors.values()))
-        timing = {"ms_per_image": described.ms_per_image, "timed_frames": described.timed_frames,
-                  "device": str(method.device), "threads": torch.get_num_threads(),
-                  "batch_size": getattr(method, "batch_size", None)}
-        folder.set_method_row({**base, "status": "ok", "reason": "", **timing,
-                               "fit_seconds": fit.fit_seconds, "bytes_per_descriptor": any_desc.shape[1] * any_desc.itemsize,
-                               "descriptor_dim": any_desc.shape[1], "descriptor_dtype": str(any_desc.dtype),
-                               "n_described": described.n_frames, "extra": extra, "warnings": "; ".join(warnings)})
-        record["methods"][key]["warnings"] = warnings
-        record["timings"][key] = {"fit_seconds": fit.fit_seconds, "fit_from_cache": fit.from_cache,
-                                  "describe_seconds": described.seconds,
-                                  "descriptors_from_cache": described.from_cache, **timing}
-        labels = pair_labels(ds.conditions, pairs)
-        seq_aucs = []
-        match_seconds, matched_queries = 0.0, 0  # distances + both matchers + metrics, per query
-        for ref, query in progress(pairs, desc=f"{ds.name} · {name}", unit="pair", leave=False):
-            if (ds.name, name, seed, ref, query) in done:
-                continue
-            r, q = described.descriptors[ref], described.descriptors[query]
-            gt, predictions, skip = ds.ground_truth(ref, query), {}, ds.unavailable_matchers()
-            t0 = time.perf_counter()
-            if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
-                rows, curves = evaluate_cell_from_descriptors(r, q, method.metric, gt, cfg.matcher,
-                                                              cfg.single_confidence, cfg.metrics.recall_at,
-                                                              skip=skip, predictions=predictions)
+@dataclass
+class _UnitState:
+    """What the driver knows of one (dataset, method, seed) while its tasks run."""
+
+    unit: Unit
+    key: str
+    base: dict[str, Any]
+    tag: str
+    label: str
+    inputs_fp: str
+    cells_left: int
+    seq_aucs: list[float] = field(default_factory=list)
+    match_seconds: float = 0.0
+    matched_queries: int = 0
+    from_cache: list[str] = field(default_factory=list)
+    ms_per_image: float = float("nan")
+    n_conditions: int = 0
+    done: bool = False
+
+
+class _Driver:
+    """Submits the grid's tasks to an executor and writes each result to the run folder as it
+    arrives (the same writes, in the same order per unit, as the one-process runner made)."""
+
+    def __init__(self, cfg: RunConfig, datasets: list["Dataset"], plan: list[tuple[str, str]], folder: RunFolder,
+                 record: dict[str, Any], summary: RunSummary, inputs: dict[str, Any]) -> None:
+        self.cfg, self.datasets, self.plan, self.folder = cfg, {d.name: d for d in datasets}, plan, folder
+        self.record, self.summary, self.inputs = record, summary, inputs
+        self.shown: dict[str, set[str]] = {d.name: set() for d in datasets}
+        self.units: dict[Unit, _UnitState] = {}
+        self.order = [(d.name, n, s) for d in datasets for n, s in plan]  # run order of (dataset, method, seed)
+        self.prior_rows, self.prior_methods = len(folder.metrics), list(folder.methods)
+        self.clock = time.perf_counter()
+        specs = dict(zip((d.name for d in datasets), cfg.datasets))
+        self.refs = {d.name: DatasetRef(specs[d.name], dict(cfg.dataset_config.get(specs[d.name], {})), d.name)
+                     for d in datasets}
+
+    def write_record(self) -> None:  # total_seconds adds up every segment of a resumed run
+        now = time.perf_counter()
+        self.record["timings"]["total_seconds"] = self.record["timings"].get("total_seconds", 0.0) + now - self.clock
+        self.clock = now
+        self.folder.write_record(self.record)
+
+    # --------------------------------------------------------------------------- submission
+    def drive(self, executor) -> None:
+        for ds in self.datasets.values():
+            for line in describe_conditions(ds, self.cfg) + dataset_notes(ds, self.shown[ds.name]):
+                say(line)
+            for name, seed in self.plan:
+                self._submit(executor, ds, name, seed)
+        for handle, result in executor.completed():
+            state = self.units[handle.unit]
+            if state.done:
+                continue  # the unit failed already: its other tasks' results do not count
+            if isinstance(result, TaskFailure):
+                self._problem(state, result)
+                executor.release(handle.unit)
             else:
-                D = pairwise_distances(r, q, method.metric)
-                if not np.isfinite(D).all():
-                    raise MethodError(f"method {name!r}: the {method.metric} distances between {ref!r} and {query!r} "
-                                      f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-                rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, cfg.metrics.recall_at,
-                                             skip=skip, predictions=predictions)
-            match_seconds, matched_queries = match_seconds + time.perf_counter() - t0, matched_queries + len(q)
-            cell = {**base, "ref_condition": ref, "query_condition": query, "pair": labels[(ref, query)],
-                    "inputs_fingerprint": inputs_fingerprint(inputs)}
-            folder.write_predictions(ds.name, name, ref, query, predictions, gt, seed)  # before the cell counts as done
-            folder.add_cell([{**cell, "matcher": m, **vals} for m, vals in rows.items()], curves, ds.name, name, ref, query,
-                            seed)
-            for m, vals in rows.items():
-                if vals["status"] != "ok":
-                    say(f"[{ds.name}] {tag} {labels[(ref, query)]} {m}: n/a — {vals['reason']}")
-            seq_aucs.append(rows["seqslam"]["auc"])
-        if matched_queries:  # cells computed in this segment of the run (a resumed run: the new ones)
-            row = {**folder.method_row(ds.name, name, seed), "match_ms_per_query": 1000.0 * match_seconds / matched_queries}
-            folder.set_method_row(row)
-            record["timings"][key]["match_ms_per_query"] = row["match_ms_per_query"]
-        record["methods"][key]["status"] = "ok"
-        finite = [a for a in seq_aucs if np.isfinite(a)]
+                getattr(self, f"_on_{handle.kind}")(state, result, handle)
+                if handle.kind != "score" or not state.cells_left:
+                    if not state.cells_left and handle.kind != "fit":
+                        self._finish(state)
+                        executor.release(handle.unit)
+                    self.write_record()
+
+    def _submit(self, executor, ds: "Dataset", name: str, seed: str) -> None:
+        key = method_key(ds.name, name, seed)
+        pairs = ds.condition_pairs(self.cfg.ordered_pairs)
+        done = self.folder.done_cells()
+        prior = self.folder.method_row(ds.name, name, seed)
+        todo = [(r, q) for r, q in pairs if (ds.name, name, seed, r, q) not in done]
+        if prior and prior.get("status") == "ok" and not todo:
+            return
+        method = make_method(name, self.cfg, int(seed) if seed else None)
+        label = method_label(name, method)
+        base = {"dataset": ds.name, "method": name, "method_label": label, "seed": seed, "learned": method.learned}
+        tag = f"{name} (seed {seed})" if seed and len(self.cfg.run_seeds()) > 1 else name
+        self.record["methods"][key] = {"status": "running", "reason": None, "label": label, "learned": method.learned,
+                                       "config": method.config_dict(), "fingerprint": method.fingerprint(),
+                                       "metric": method.metric, "source": method_source(name)}
+        unit = Unit(self.refs[ds.name], name, seed)
+        self.units[unit] = _UnitState(unit, key, base, tag, label, inputs_fingerprint(self.inputs[key]), len(todo))
+        fit = executor.fit(unit)
+        described = executor.describe(unit, fit)
+        skip = ds.unavailable_matchers()
+        for ref, query in todo:
+            executor.score(unit, described, ref, query, method.metric, ds.ground_truth(ref, query), skip)
+
+    # ------------------------------------------------------------------------------ results
+    def _on_fit(self, state: _UnitState, fit: FitResult, handle) -> None:
+        ds_name, name, seed = state.unit.dataset.name, state.unit.method, state.unit.seed
+        if fit.checkpoint is not None:
+            say(f"[{ds_name}] {state.tag}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
+        if fit.provenance:
+            self.record["methods"][state.key]["checkpoint"] = {"path": fit.checkpoint, "from_cache": fit.from_cache,
+                                                               **fit.provenance}
+        self.folder.write_training_log(ds_name, name, fit.log, seed)
+        self.folder.write_diagnostics(ds_name, name, fit.diagnostics, seed)
+
+    def _on_describe(self, state: _UnitState, described: DescribeResult, handle) -> None:
+        for w in described.warnings:
+            say(f"[{state.unit.dataset.name}] {state.tag}: WARNING — {w}")
+        self.folder.set_method_row({**state.base, "status": "ok", "reason": "", **described.row})
+        self.record["methods"][state.key]["warnings"] = described.warnings
+        self.record["timings"][state.key] = described.timing
+        state.from_cache, state.ms_per_image = described.from_cache, described.ms_per_image
+        state.n_conditions = described.n_conditions
+
+    def _on_score(self, state: _UnitState, cell: CellResult, handle) -> None:
+        ds = self.datasets[state.unit.dataset.name]
+        name, seed = state.unit.method, state.unit.seed
+        labels = pair_labels(ds.conditions, ds.condition_pairs(self.cfg.ordered_pairs))
+        row = {**state.base, "ref_condition": cell.ref, "query_condition": cell.query,
+               "pair": labels[(cell.ref, cell.query)], "inputs_fingerprint": state.inputs_fp}
+        gt = ds.ground_truth(cell.ref, cell.query)
+        self.folder.write_predictions(ds.name, name, cell.ref, cell.query, cell.predictions, gt, seed)  # before the cell counts as done
+        self.folder.add_cell([{**row, "matcher": m, **vals} for m, vals in cell.rows.items()], cell.curves, ds.name,
+                             name, cell.ref, cell.query, seed)
+        for m, vals in cell.rows.items():
+            if vals["status"] != "ok":
+                say(f"[{ds.name}] {state.tag} {labels[(cell.ref, cell.query)]} {m}: n/a — {vals['reason']}")
+        state.seq_aucs.append(cell.rows["seqslam"]["auc"])
+        state.match_seconds += cell.seconds
+        state.matched_queries += cell.n_queries
+        state.cells_left -= 1
+
+    def _finish(self, state: _UnitState) -> None:
+        ds_name, name, seed = state.unit.dataset.name, state.unit.method, state.unit.seed
+        if state.matched_queries:  # cells computed in this segment of the run (a resumed run: the new ones)
+            row = {**self.folder.method_row(ds_name, name, seed),
+                   "match_ms_per_query": 1000.0 * state.match_seconds / state.matched_queries}
+            self.folder.set_method_row(row)
+            self.record["timings"][state.key]["match_ms_per_query"] = row["match_ms_per_query"]
+        self.record["methods"][state.key]["status"] = "ok"
+        finite = [a for a in state.seq_aucs if np.isfinite(a)]
         mean = f"mean sequence AUC {np.mean(finite):.3f} over {len(finite)} pairs, " if finite else ""
-        cached = " (descriptors from cache; describe timed on a sample)" if described.from_cache and \
-            len(described.from_cache) == len(ds.conditions) else ""
-        say(f"[{ds.name}] {label}{f' (seed {seed})' if tag != name else ''}: {mean}{described.ms_per_image:.2f} ms/image{cached}")
-    except MethodUnavailable as exc:
-        _record_problem(folder, record, base, key, "skipped", str(exc))
-        summary.skipped.append(f"{key}: {exc}")
-        say(f"[{ds.name}] {tag}: skipped — {exc}")
-    except (KeyboardInterrupt, SystemExit, OutputError):
-        raise  # an output that cannot be written stops the run (finished cells are kept)
-    except Exception as exc:  # noqa: BLE001 - one method's failure must not lose the others' work
-        reason = str(exc) if isinstance(exc, VprbenchError) else f"{type(exc).__name__}: {exc}"
-        _record_problem(folder, record, base, key, "failed", reason)
-        if not isinstance(exc, VprbenchError):
-            with open(folder.path / ERRORS_LOG, "a") as fh:
-                fh.write(f"--- {key}\n{traceback.format_exc()}\n")
-        summary.failed.append(f"{key}: {reason}")
-        say(f"[{ds.name}] {tag}: FAILED — {reason}")
+        cached = " (descriptors from cache; describe timed on a sample)" if state.from_cache and \
+            len(state.from_cache) == state.n_conditions else ""
+        say(f"[{ds_name}] {state.label}{f' (seed {seed})' if state.tag != name else ''}: {mean}"
+            f"{state.ms_per_image:.2f} ms/image{cached}")
+        state.done = True
+        self._notes(ds_name)
+
+    def _problem(self, state: _UnitState, failure: TaskFailure) -> None:
+        if failure.status == "fatal":
+            raise OutputError(failure.reason)  # an output that cannot be written stops the run
+        state.done = True
+        _record_problem(self.folder, self.record, state.base, state.key, failure.status, failure.reason)
+        ds_name = state.unit.dataset.name
+        if failure.status == "skipped":
+            self.summary.skipped.append(f"{state.key}: {failure.reason}")
+            say(f"[{ds_name}] {state.tag}: skipped — {failure.reason}")
+        else:
+            if failure.trace:
+                with open(self.folder.path / ERRORS_LOG, "a") as fh:
+                    fh.write(f"--- {state.key}\n{failure.trace}\n")
+            self.summary.failed.append(f"{state.key}: {failure.reason}")
+            say(f"[{ds_name}] {state.tag}: FAILED — {failure.reason}")
+        self.write_record()
+        self._notes(ds_name)
+
+    def _notes(self, ds_name: str) -> None:
+        for line in dataset_notes(self.datasets[ds_name], self.shown[ds_name]):  # e.g. mixed image sizes
+            say(line)
+
+    def restore_order(self) -> None:
+        """Rows written in this segment of the run, in the order the local executor writes them
+        (run order of units, then condition pairs, then matchers); earlier rows keep their place."""
+        unit_rank = {k: i for i, k in enumerate(self.order)}
+        pair_rank = {name: {p: i for i, p in enumerate(ds.condition_pairs(self.cfg.ordered_pairs))}
+                     for name, ds in self.datasets.items()}
+        matcher_rank = {spec.name: i for i, spec in enumerate(MATCHERS)}
+
+        def cell_rank(r: dict[str, Any]) -> tuple:
+            return (unit_rank.get((r["dataset"], r["method"], str(r.get("seed", ""))), len(unit_rank)),
+                    pair_rank.get(r["dataset"], {}).get((r["ref_condition"], r["query_condition"]), 0),
+                    matcher_rank.get(r["matcher"], len(matcher_rank)))
+
+        rows = self.folder.metrics
+        rows[self.prior_rows:] = sorted(rows[self.prior_rows:], key=cell_rank)
+        prior = set(self.prior_methods)
+        new = sorted((k for k in self.folder.methods if k not in prior), key=lambda k: unit_rank.get(k, len(unit_rank)))
+        self.folder.methods = {k: self.folder.methods[k] for k in [*self.prior_methods, *new]}
+        self.folder.write_tables()
 
 
 def _record_problem(folder: RunFolder, record: dict[str, Any], base: dict[str, Any], key: str, status: str, reason: str) -> None:
