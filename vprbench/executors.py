@@ -156,8 +156,12 @@ def _remote_describe(ctx: TaskContext, unit: Unit, fit):
 
 def _remote_score(ctx: TaskContext, unit: Unit, described, ref, query, metric, gt, skip):
     def body(*args):
+        import warnings
+
         _worker_setup(ctx)
-        return score_task(*args)
+        with warnings.catch_warnings():  # Ray's zero-copy arrays are read-only; the distances only read them
+            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+            return score_task(*args)
 
     return guarded(body, ctx, unit, described, ref, query, metric, gt, skip, fatal_output=True)
 

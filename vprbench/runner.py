@@ -136,6 +136,8 @@ class _UnitState:
     from_cache: list[str] = field(default_factory=list)
     ms_per_image: float = float("nan")
     n_conditions: int = 0
+    stage: int = 0  # 0: waiting for the fit, 1: for the describe, 2: for cells
+    arrived: list = field(default_factory=list)  # results not yet handled (their inputs' are not)
     done: bool = False
 
 
@@ -171,18 +173,31 @@ class _Driver:
                 self._submit(executor, ds, name, seed)
         for handle, result in executor.completed():
             state = self.units[handle.unit]
-            if state.done:
-                continue  # the unit failed already: its other tasks' results do not count
+            state.arrived.append((handle, result))
+            self._handle_ready(executor, state)
+
+    def _handle_ready(self, executor, state: "_UnitState") -> None:
+        """Handle a unit's arrived results in dependency order (fit, describe, then its cells):
+        a remote executor may hand a cell back before the describe summary it came from."""
+        stage = {"fit": 0, "describe": 1, "score": 2}
+        while not state.done:
+            ready = [(h, r) for h, r in state.arrived if stage[h.kind] <= state.stage]
+            if not ready:
+                return
+            handle, result = ready[0]
+            state.arrived.remove((handle, result))
             if isinstance(result, TaskFailure):
                 self._problem(state, result)
                 executor.release(handle.unit)
-            else:
-                getattr(self, f"_on_{handle.kind}")(state, result, handle)
-                if handle.kind != "score" or not state.cells_left:
-                    if not state.cells_left and handle.kind != "fit":
-                        self._finish(state)
-                        executor.release(handle.unit)
-                    self.write_record()
+                return
+            getattr(self, f"_on_{handle.kind}")(state, result, handle)
+            state.stage = max(state.stage, stage[handle.kind] + 1 if handle.kind != "score" else 2)
+            if handle.kind != "fit" and not state.cells_left:
+                self._finish(state)
+                executor.release(handle.unit)
+                self.write_record()
+            elif handle.kind != "score":
+                self.write_record()
 
     def _submit(self, executor, ds: "Dataset", name: str, seed: str) -> None:
         key = method_key(ds.name, name, seed)
