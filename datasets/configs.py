@@ -36,13 +36,16 @@ class VprBenchConfig:
 
 @dataclass
 class NordlandConfig(FolderConfig):
-    """Nordland with the MDFL paper's protocol (first 16885 train, last 1000 test, ±10 frames)."""
+    """Nordland with the MDFL paper's protocol (first 16885 train, last 1000 test, ±10 frames), or
+    ``protocol = "full"``: every frame of the route after the training frames is a test frame."""
 
     root: str | None = param(None, doc="folder holding spring/ summer/ fall/ winter/ (or --data-root)")
     conditions: list[str] | None = param(None, doc="default spring, summer, fall, winter")
     tolerance: int = param(10, ge=0)
+    protocol: Literal["paper", "full"] = param("paper", doc="paper: the last test_frames frames are tested; "
+                                                             "full: every frame after the training frames")
     train_frames: int | None = param(16885, ge=0)
-    test_frames: int | None = param(1000, ge=1)
+    test_frames: int | None = param(1000, ge=1, doc="test frames under protocol=paper (full: the rest of the route)")
 
 
 @dataclass

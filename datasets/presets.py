@@ -2,6 +2,8 @@
 
 * ``nordland`` — spring, summer, fall, winter; 17885 frames per season (12 Hz video); first 16885
   train, last 1000 test; tolerance 10 frames.
+  ``protocol=full`` (``--set dataset.protocol=full``) tests every frame of the route after the
+  training frames instead of the last 1000 (all of them with ``dataset.train_frames=0``).
 * ``gtav`` — sunny, rainy, foggy game footage (Yin et al. 2017); first 9000 train, next 1000 test
   (frames beyond 10000 are ignored); tolerance 10 frames (the paper does not state one).
 
@@ -56,13 +58,22 @@ def _preset(name: str, env: str, conditions: list[str], help_text: str, config: 
             f"dataset {name!r} at {path}: missing image folder(s) {', '.join(missing)}; expected {layout}. Data: {help_text}"
         )
     train_n, test_n = config.train_frames, config.test_frames
+    full = getattr(config, "protocol", "paper") == "full"
+    if full:  # every frame after the training frames; how many the folders hold decides the test split
+        if train_n is None:
+            raise DatasetError(f"dataset {name!r}: protocol=full needs a whole number for train_frames (0: test every frame)")
+        frames = min(len(list_images(path / c)) for c in (config.conditions or conditions))
+        if frames <= train_n:
+            raise DatasetError(f"dataset {name!r} at {path}: {frames} frames per condition leave no test frame after "
+                               f"train_frames={train_n}; lower --set dataset.train_frames=…")
+        test_n = frames - train_n
     if test_n is None or train_n is None:
         raise DatasetError(
             f"dataset {name!r}: the protocol preset needs whole numbers for train_frames and test_frames (got "
             f"{train_n}, {test_n}); give both, or load the folder {path} by path for other splits"
         )
-    folder = {k: v for k, v in vars(replace(config, conditions=config.conditions or conditions,
-                                            name=config.name or name)).items() if k != "root"}
+    folder = {k: v for k, v in vars(replace(config, conditions=config.conditions or conditions, name=config.name or name,
+                                            test_frames=test_n)).items() if k not in ("root", "protocol")}
     ds = FolderDataset(path, **folder)
     n = min(ds.n_frames(c) for c in ds.conditions)
     if n < train_n + test_n:
@@ -70,7 +81,9 @@ def _preset(name: str, env: str, conditions: list[str], help_text: str, config: 
     if n > train_n + test_n:  # use the first train+test frames, as the paper does for GTAV
         for c in ds.conditions:
             ds.files[c] = ds.files[c][: train_n + test_n]
-    ds.description = f"{name} ({', '.join(ds.conditions)}), MDFL protocol: first {train_n} train, last {test_n} test"
+    what = (f"full route: first {train_n} train, every other frame ({test_n}) test" if full else
+            f"MDFL protocol: first {train_n} train, last {test_n} test")
+    ds.description = f"{name} ({', '.join(ds.conditions)}), {what}"
     return ds
 
 

@@ -175,3 +175,21 @@ def test_real_corridor_vpr_bench(real_data):
     gt = ds.ground_truth("ref", "query")
     assert gt.n_query == 111 and gt.has_match.all()
     assert all(abs(int(np.median(m)) - q) <= 2 for q, m in enumerate(gt.matches))
+
+
+def test_nordland_full_route_protocol_tests_every_frame_after_training(tmp_path):
+    for k, c in enumerate(["spring", "summer", "fall", "winter"]):
+        write_traversal(tmp_path / "n" / c, 14, k, size=(8, 8))
+    root = str(tmp_path / "n")
+    paper = get_dataset("nordland", root=root, train_frames=9, test_frames=4)
+    np.testing.assert_array_equal(paper.indices("winter", "test"), [9, 10, 11, 12])  # frame 13: beyond the protocol
+    full = get_dataset("nordland", root=root, train_frames=9, protocol="full")
+    np.testing.assert_array_equal(full.indices("winter", "test"), np.arange(9, 14))  # every frame after training
+    np.testing.assert_array_equal(full.indices("spring", "train"), np.arange(9))
+    assert full.tolerance == 10 and "full route" in full.description
+    whole = get_dataset("nordland", root=root, train_frames=0, protocol="full")
+    assert len(whole.indices("fall", "test")) == 14 and not whole.has_train()
+    with pytest.raises(DatasetError, match="leave no test frame"):
+        get_dataset("nordland", root=root, train_frames=14, protocol="full")
+    with pytest.raises(DatasetError, match="protocol"):
+        get_dataset("nordland", root=root, protocol="route")
