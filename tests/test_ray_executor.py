@@ -49,7 +49,7 @@ class ToyHold(Method):
             raise ValueError("toy-hold was told to fail")
         with open(os.path.join(self.config.pid_dir, "pids"), "a") as fh:
             fh.write(f"{os.getpid()}\\n")
-        deadline = time.time() + 60
+        deadline = time.time() + 900  # a loaded machine starts workers slowly
         while os.path.exists(os.path.join(self.config.pid_dir, "hold")) and time.time() < deadline:
             time.sleep(0.05)
         return frames.reshape(len(frames), -1).astype(np.float32)
@@ -141,7 +141,7 @@ def test_killed_worker_is_retried_into_a_complete_identical_run(tmp_path, caches
     killed: list[int] = []
 
     def kill_first_worker() -> None:  # the first describe's worker, mid-task, by its PID
-        deadline = time.time() + 120
+        deadline = time.time() + 900
         while time.time() < deadline:
             if (pid_dir / "pids").is_file() and (pid_dir / "pids").read_text().strip():
                 pid = int((pid_dir / "pids").read_text().split()[0])

@@ -66,7 +66,8 @@ def _read_outcome(path, matcher: str) -> QueryOutcome | None:
 
 
 class Bootstrap:
-    """Draws of mean AUC per (dataset, method) for one matcher, computed once and reused."""
+    """Draws of mean AUC per (dataset, method) for one matcher, computed once and reused
+    (:func:`bootstrap_for` keeps one per report and matcher)."""
 
     def __init__(self, rs: RunSet, matcher: str, draws: int = DRAWS) -> None:
         self.rs, self.matcher, self.draws = rs, matcher, draws
@@ -141,3 +142,11 @@ class Bootstrap:
         m = self.rs.metrics
         rows = m[(m["dataset"] == dataset) & (m["method"] == method) & (m["matcher"] == self.matcher)]
         return rows.groupby(["run_id", "seed"], sort=False)["auc"].mean().to_numpy()
+
+
+def bootstrap_for(rs: RunSet, matcher: str) -> Bootstrap:
+    """The :class:`Bootstrap` of ``rs`` for ``matcher``, shared by every table of one report."""
+    key = ("bootstrap", matcher)
+    if key not in rs.derived:
+        rs.derived[key] = Bootstrap(rs, matcher)
+    return rs.derived[key]

@@ -79,6 +79,8 @@ class RunSet:
     labels: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     separate: bool = False
+    #: Values derived from the rows once per report (e.g. bootstrap draws), by key.
+    derived: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def merged(self) -> bool:

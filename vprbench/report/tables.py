@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ..run_format import MATCHER_TITLES, MATCHERS, METRIC_LABELS, METRICS, metric_label, recall_n, safe_name
-from .intervals import LEVEL, Bootstrap
+from .intervals import LEVEL, bootstrap_for
 from .load import RunSet
 from .paper import PaperTable
 
@@ -169,7 +169,7 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
                 datasets_of[extra] = d
     display = pd.DataFrame("", index=methods, columns=columns, dtype=object)
     values = pd.DataFrame(np.nan, index=methods, columns=columns)
-    boot = Bootstrap(rs, matcher)
+    boot = bootstrap_for(rs, matcher)
     lows, highs = [], []
     for r in agg.itertuples():
         text = _fmt(r.mean, r.std, r.n, rs.merged_on(r.dataset) or r.n > 1)
@@ -371,7 +371,7 @@ def _timed_on(row) -> str:
 def paired_table(rs: RunSet, matcher: str, against: str, methods: list[str], title: str, name: str) -> Table | None:
     """Paired differences of mean AUC, ``method − against``, per dataset, with their bootstrap
     interval; "within noise" where the interval contains 0 (see :mod:`.intervals`)."""
-    boot = Bootstrap(rs, matcher)
+    boot = bootstrap_for(rs, matcher)
     datasets = [d for d in rs.dataset_order if ((rs.metrics["dataset"] == d) & (rs.metrics["method"] == against)).any()]
     display = pd.DataFrame("", index=methods, columns=datasets, dtype=object)
     records = []
