@@ -299,6 +299,21 @@ class Dataset:
             raise DatasetError(f"dataset {self.name!r} has no condition {condition!r}; it has {', '.join(self.conditions)}")
 
 
+class ImageFileDataset(Dataset):
+    """A dataset whose frames are image files: ``self.files`` maps each condition to its image
+    paths in frame order (the folder, VPR-Bench, VPR-datasets-downloader and VPR_Tutorial kinds)."""
+
+    files: dict[str, list[Path]]
+
+    def n_frames(self, condition: str) -> int:
+        self._check_condition(condition)
+        return len(self.files[condition])
+
+    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        return load_image_files([self.files[condition][i] for i in indices], size, desc=f"load {self.name}/{condition}",
+                                notes=self.order_notes)
+
+
 def load_image_files(paths: Sequence[Path], size: tuple[int, int], desc: str | None = None,
                      notes: list[str] | None = None) -> np.ndarray:
     """Decode and resize image files in parallel threads (OpenCV releases the GIL).

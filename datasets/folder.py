@@ -22,7 +22,7 @@ from vprbench.errors import ConfigError, DatasetError
 from vprbench.params import build
 from vprbench.storage import sha256_bytes
 
-from .base import Dataset, SplitSpec, content_digests, load_image_files
+from .base import ImageFileDataset, SplitSpec, content_digests
 from .configs import FolderConfig
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
@@ -103,7 +103,7 @@ def _folder_rank(name: str) -> int:
     return 1
 
 
-class FolderDataset(Dataset):
+class FolderDataset(ImageFileDataset):
     """One sub-folder of images per condition under ``root``.
 
     Of two conditions, the earlier is the pair's reference (the paper's protocol), so the first
@@ -226,14 +226,6 @@ class FolderDataset(Dataset):
                 label = f"only in {c}" if len(stems) == 2 else f"in {c} but not in every folder"
                 parts.append(f"{label} ({len(extra)}): {', '.join(extra[:shown])}{more}")
         return "; ".join(parts) or "the file names differ only in extension"
-
-    def n_frames(self, condition: str) -> int:
-        self._check_condition(condition)
-        return len(self.files[condition])
-
-    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-        paths = [self.files[condition][i] for i in indices]
-        return load_image_files(paths, size, desc=f"load {self.name}/{condition}", notes=self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         """File names in frame order with their content hashes, positions and ground-truth settings."""

@@ -27,7 +27,7 @@ import numpy as np
 from vprbench.errors import DatasetError
 from vprbench.ground_truth import GroundTruth
 
-from .base import Dataset, SplitSpec, content_digests, load_image_files
+from .base import ImageFileDataset, SplitSpec, content_digests
 from .configs import GtMatrixConfig
 from .folder import _folder_rank, list_images, natural_key
 
@@ -40,7 +40,7 @@ def looks_like_gt_matrix(root: Path) -> bool:
     return (root / NPZ_FILE).is_file() or (root / NPY_FILES[0]).is_file()
 
 
-class GtMatrixDataset(Dataset):
+class GtMatrixDataset(ImageFileDataset):
     """Two image folders (database first) with ``GThard``/``GTsoft`` matrices; test only.
 
     Args:
@@ -77,14 +77,6 @@ class GtMatrixDataset(Dataset):
         self.split = SplitSpec()
         self.description = f"VPR_Tutorial layout at {self.root}"
         self._gt = self._read_ground_truth()
-
-    def n_frames(self, condition: str) -> int:
-        self._check_condition(condition)
-        return len(self.files[condition])
-
-    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-        return load_image_files([self.files[condition][i] for i in indices], size, desc=f"load {self.name}/{condition}",
-                                notes=self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()), "ordered": self.ordered, "gt_sha256": self._gt_sha256,

@@ -26,7 +26,7 @@ import numpy as np
 from vprbench.errors import DatasetError
 from vprbench.ground_truth import GroundTruth
 
-from .base import Dataset, Split, SplitSpec, content_digests, load_image_files
+from .base import ImageFileDataset, Split, SplitSpec, content_digests, load_image_files
 from .configs import UtmLayoutConfig
 from .folder import IMAGE_EXTENSIONS, natural_key
 
@@ -69,7 +69,7 @@ def utm_of(paths: list[Path]) -> np.ndarray:
     return out
 
 
-class UtmLayoutDataset(Dataset):
+class UtmLayoutDataset(ImageFileDataset):
     """A dataset in VPR-datasets-downloader layout; conditions: the database, then each query folder.
 
     Args:
@@ -118,10 +118,6 @@ class UtmLayoutDataset(Dataset):
             self.order_notes.append(f"no images/train/ folder under {self.root}: learned methods have no training frames")
 
     # ------------------------------------------------------------------------ Dataset contract
-    def n_frames(self, condition: str) -> int:
-        self._check_condition(condition)
-        return len(self.files[condition])
-
     def indices(self, condition: str, split: Split) -> np.ndarray:
         if split == "train":
             return np.arange(len(self.train_files.get(condition, [])))

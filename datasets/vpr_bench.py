@@ -16,7 +16,7 @@ import numpy as np
 
 from vprbench.errors import DatasetError
 
-from .base import Dataset, SplitSpec, content_digests, load_image_files
+from .base import ImageFileDataset, SplitSpec, content_digests
 from .folder import list_images
 from vprbench.ground_truth import GroundTruth
 
@@ -27,7 +27,7 @@ def looks_like_vpr_bench(root: Path) -> bool:
     return (root / "query").is_dir() and (root / "ref").is_dir() and (root / GT_FILE).is_file()
 
 
-class VprBenchDataset(Dataset):
+class VprBenchDataset(ImageFileDataset):
     """A VPR-Bench dataset folder; conditions are ``ref`` (reference) and ``query``."""
 
     def __init__(self, root: str | Path, *, name: str | None = None) -> None:
@@ -44,14 +44,6 @@ class VprBenchDataset(Dataset):
         self.split = SplitSpec()
         self.description = f"VPR-Bench format at {self.root}"
         self._gt = self._read_ground_truth()
-
-    def n_frames(self, condition: str) -> int:
-        self._check_condition(condition)
-        return len(self.files[condition])
-
-    def _load_frames(self, condition: str, indices: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-        return load_image_files([self.files[condition][i] for i in indices], size, desc=f"load {self.name}/{condition}",
-                                notes=self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()),
