@@ -18,11 +18,12 @@ from typing import Any, Literal
 from vprbench.errors import ConfigError
 from vprbench.params import check, param
 
-#: Schedule per profile. ``quick``: the default run's, ≤ 2 min of training per dataset on 2 CPU
-#: cores; ``standard``: the README's tables, ≤ 10 min per dataset on 2 CPU cores; ``paper``: the
-#: paper's protocol (4 seasons × 16,885 frames at 64×64×3) on a GPU (the paper gives no schedule).
-#: How each value was chosen — on the validation slice of the training frames, never on test
-#: frames — is in :data:`PROFILE_CHOICES` (recorded in every checkpoint and ``run.json``).
+#: Schedule per profile. ``quick``: the default run's (160 s of training on ``synthetic-seasons``
+#: on an idle 2-core machine, per-epoch diagnostics included); ``standard``: the README's tables,
+#: ≤ 10 min per dataset on 2 CPU cores; ``paper``: the paper's protocol (4 seasons × 16,885
+#: frames at 64×64×3) on a GPU (the paper gives no schedule). How each value was chosen — on the
+#: validation slice of the training frames, never on test frames — is in :data:`PROFILE_CHOICES`
+#: (recorded in every checkpoint and ``run.json``).
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"epochs": 12, "batch_size": 64, "max_train_frames": 2400},
     "standard": {"epochs": 16, "batch_size": 64, "max_train_frames": 0},
@@ -32,7 +33,7 @@ PROFILES: dict[str, dict[str, Any]] = {
 #: What chose each profile's schedule and the loss defaults (validation slice = the last
 #: ``validation_share`` of the training places; see :mod:`vprbench.diagnostics`).
 PROFILE_CHOICES: dict[str, str] = {
-    "quick": "12 epochs: the default run's time budget (≤ 2 min per dataset on 2 CPU cores)",
+    "quick": "12 epochs: the default run's schedule (its time budget, not a validation choice)",
     "standard": "16 epochs of all training frames: on the validation slice of the Nordland dev training split "
                 "(lr 2e-4, seeds 0 and 1) the SeqSLAM AUC rose until epochs 9-12 and was flat after epoch 6 at "
                 "lr 1e-3; 16 epochs leave a margin and fit 10 min per dataset on 2 CPU cores",
