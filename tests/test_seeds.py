@@ -112,3 +112,12 @@ def test_seeds_and_variants_are_checked():
         from vprbench.preflight import make_method
 
         make_method("mdfl[w_gan]", build_config(None, None))
+
+
+def test_query_counts_follow_each_cells_number_of_queries(seeded_run):
+    rs = load_runs([str(seeded_run.path)], seeded_run.path.parent)
+    boot = Bootstrap(rs, "seqslam")
+    a, b = boot._counts("route", "a-b", 20, True), boot._counts("route", "a-b", 12, True)
+    assert a.shape == (boot.draws, 20) and b.shape == (boot.draws, 12)
+    assert (a.sum(axis=1) == 20).all() and (b.sum(axis=1) == 12).all()
+    np.testing.assert_array_equal(a, boot._counts("route", "x-y", 20, True))  # shared across pairs

@@ -71,11 +71,12 @@ class Bootstrap:
 
     def __init__(self, rs: RunSet, matcher: str, draws: int = DRAWS) -> None:
         self.rs, self.matcher, self.draws = rs, matcher, draws
-        self._weights: dict[tuple[str, str], np.ndarray] = {}
+        self._weights: dict[tuple[str, str, int], np.ndarray] = {}
         self._cache: dict[tuple[str, str], np.ndarray | None] = {}
 
     def _counts(self, dataset: str, pair: str, n: int, shared: bool) -> np.ndarray:
-        key = (dataset, "" if shared else pair)
+        # n in the key: merged runs of one dataset may hold different numbers of queries
+        key = (dataset, "" if shared else pair, n)
         if key not in self._weights:
             rng = np.random.default_rng([SEED, zlib.crc32(f"{dataset}/{key[1]}".encode())])
             self._weights[key] = rng.multinomial(n, np.full(n, 1.0 / n), size=self.draws)
