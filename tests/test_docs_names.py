@@ -75,3 +75,12 @@ def test_every_dotted_name_resolves(page):
     names = sorted({m.group(1).rstrip(".") for m in DOTTED.finditer(page.read_text())})
     missing = [n for n in names if not resolves(n)]
     assert missing == [], f"{page.relative_to(ROOT)} names code that does not exist: {missing}"
+
+
+def test_no_comment_cites_a_document_outside_the_repository():
+    """Comments and pages cite docs/architecture.md; the design card they came from is not shipped."""
+    cites = [f"{p.relative_to(ROOT)}:{i}" for room in ("vprbench", "methods", "datasets", "docs", "tests")
+             for p in sorted((ROOT / room).rglob("*")) if p.suffix in (".py", ".md", ".toml")
+             for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1)
+             if "DESIGN" + ".md" in line]
+    assert cites == [], f"cite docs/architecture.md instead: {cites}"

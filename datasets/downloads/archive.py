@@ -1,6 +1,6 @@
 """Unpack a zip or tar archive, member by member, only where every member stays inside the target.
 
-Every member is checked before anything is written (DESIGN.md invariant 8: nothing leaves its
+Every member is checked before anything is written (docs/architecture.md invariant 8: nothing leaves its
 folder): an absolute path, a drive letter, a ``..`` component, a link, a device or a FIFO refuses
 the whole archive in one line naming the member. Backslashes count as separators (archives made on
 Windows). Only regular files and folders are written; no permission bits, owners or times are

@@ -1,4 +1,4 @@
-"""Everything a run checks before it starts work (DESIGN.md invariant 5: wrong input fails before
+"""Everything a run checks before it starts work (docs/architecture.md invariant 5: wrong input fails before
 work starts, in one line that names the thing and the fix).
 
 :func:`prepare_run` loads plugins, resolves the device, builds every selected method and every
@@ -72,7 +72,7 @@ def load_datasets(cfg: RunConfig) -> list["Dataset"]:
 
 
 def check_file_names(cfg: RunConfig, datasets: list["Dataset"], methods: list[str]) -> None:
-    """Every name that becomes a path is one safe component and no two share a file (DESIGN.md
+    """Every name that becomes a path is one safe component and no two share a file (docs/architecture.md
     invariant 8; :mod:`vprbench.store.path_names`): dataset names, condition names, the files of
     each condition pair, method folders. Refused here, before any work, with both names."""
     fix = "give it another name with --set dataset.name=NAME (or [dataset.\"<spec>\"] name = …)"

@@ -1,4 +1,4 @@
-"""Which run folder a run writes to, and whether it may resume one (DESIGN.md invariant 2: a run
+"""Which run folder a run writes to, and whether it may resume one (docs/architecture.md invariant 2: a run
 folder belongs to one configuration and one set of inputs).
 
 Every cell records what it was computed from — the fingerprints of its dataset (the frames'

@@ -3,7 +3,7 @@
 A run records per ``metrics.csv`` row which denominator its recall@N values have (``recall_over``:
 ``matchable``, the queries with a true match; ``all``, every query — absent in runs that kept the
 default, read as ``matchable``). Every table and figure with R@N says which one it shows, and runs
-whose rows of one dataset divide by different denominators are never averaged (DESIGN.md
+whose rows of one dataset divide by different denominators are never averaged (docs/architecture.md
 invariant 3): the merge refuses them (:mod:`vprbench.store.recall_denominator`).
 """
 from __future__ import annotations

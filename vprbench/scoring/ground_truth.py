@@ -1,6 +1,6 @@
 """Ground truth of a (reference, query) traversal pair over their test frames.
 
-Three kinds, as in DESIGN.md: index-aligned with a tolerance in frames, per-frame positions with a
+Three kinds: index-aligned with a tolerance in frames, per-frame positions with a
 radius, or an explicit list of true references per query (VPR-Bench ``ground_truth_new.npy``,
 VPR_Tutorial ``GThard``). All become the same thing: for each query, the sorted array of reference
 indices that are true matches (indices local to the test split).

@@ -296,7 +296,7 @@ def single_image(D: np.ndarray, confidence: str = "distance", r_window: int = 10
 def top_k(D: np.ndarray, k: int, *, block: int = 256) -> np.ndarray:
     """``(n_query, k)`` reference indices sorted by increasing distance, ties by lowest index.
 
-    The rule every matcher keeps (DESIGN.md invariant 7): among references at exactly the same
+    The rule every matcher keeps (docs/architecture.md invariant 7): among references at exactly the same
     distance the lowest index comes first — as ``np.argmin`` picks in :func:`single_image` — also
     where the tie straddles the k-th place. ``argpartition`` alone leaves the order of ties to
     its algorithm; here the k-th smallest distance ``t`` of each query is found by partition, every

@@ -4,7 +4,7 @@ Descriptor, frame and checkpoint caches sit under :func:`cache_root` (``$VPRBENC
 ``~/.cache/vprbench``). Every entry is keyed by fingerprints (short SHA-256 hashes of JSON payloads)
 of everything that determines it, so a changed config, input or code never reads a stale entry.
 
-A cache can only change speed (DESIGN.md, invariant 1):
+A cache can only change speed (docs/architecture.md invariant 1):
 
 * entries are written atomically (:func:`vprbench.store.atomic.atomic_write`), so a crash or two runs
   at once never leave a torn file;

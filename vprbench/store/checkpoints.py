@@ -1,6 +1,6 @@
 """Checkpoints on disk and between processes: ``torch.save`` out, ``torch.load(weights_only=True)`` in.
 
-A checkpoint is data (DESIGN.md invariant 8). torch's weights-only unpickler builds tensors,
+A checkpoint is data (docs/architecture.md invariant 8). torch's weights-only unpickler builds tensors,
 dicts, lists, tuples, sets, strings, numbers and ``None`` — and, allowed here, NumPy arrays,
 scalars and dtypes (:func:`numpy_globals`), which a plugin's ``state_dict`` may hold — and refuses
 every other global, so a file replaced in a shared ``$VPRBENCH_CACHE`` cannot run code when a

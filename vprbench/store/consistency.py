@@ -1,4 +1,4 @@
-"""What the report checks before it believes a run folder's numbers (DESIGN.md invariant 3).
+"""What the report checks before it believes a run folder's numbers (docs/architecture.md invariant 3).
 
 * **Each cell's AUC agrees with its per-query file.** ``metrics.csv`` is a summary a person can
   edit; ``predictions/…csv`` holds every query's best reference, confidence and correctness, from

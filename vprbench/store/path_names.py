@@ -2,7 +2,7 @@
 
 A run id, a dataset, a method and a condition name each become a folder or file name (``results/<run
 id>/``, ``pr/<dataset>/<method>/<ref>__<query>__<matcher>.csv``, the cache's ``<dataset>-<fp>/``).
-DESIGN.md invariant 8: no such name may lead a file outside its folder or over another result. One
+docs/architecture.md invariant 8: no such name may lead a file outside its folder or over another result. One
 rule, checked before any work:
 
 * a **component** holds only letters, digits, ``-``, ``_`` and ``.``, does not start with ``.``

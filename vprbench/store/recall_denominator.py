@@ -3,7 +3,7 @@
 A run records per ``metrics.csv`` row which denominator its recall@N values have (``recall_over``:
 ``matchable``, the queries with a true match; ``all``, every query — absent in runs that kept the
 default, read as ``matchable``). Runs whose rows of one dataset divide by different denominators are
-never averaged (DESIGN.md invariant 3): :func:`recall_over_differences` names them for
+never averaged (docs/architecture.md invariant 3): :func:`recall_over_differences` names them for
 :func:`~vprbench.store.run_reader.merge_runs` to refuse. The report's labels are in
 :mod:`vprbench.report.denominators`.
 """

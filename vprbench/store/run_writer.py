@@ -87,7 +87,7 @@ class RunFolder:
 
     def _own(self, path: Path, folder: str) -> Path:
         """``path`` if it lies inside the run folder's ``folder`` (``pr``, ``predictions``,
-        ``training``): DESIGN.md invariant 8. The names were checked before the run started
+        ``training``): docs/architecture.md invariant 8. The names were checked before the run started
         (:func:`vprbench.engine.preflight.check_file_names`); this guards a caller that skipped it."""
         if (self.path / folder).resolve() not in Path(path).resolve().parents:
             raise OutputError(f"refusing to write {path}: it lies outside {self.path / folder}; a dataset, method "
