@@ -360,13 +360,3 @@ def check_descriptors(desc: Any, n_frames: int, method: str) -> np.ndarray:
         )
     return desc
 
-
-@dataclass
-class MethodInfo:
-    """What ``vprbench list`` shows of a registered method."""
-
-    name: str
-    source: str  # "built-in", "entry point <dist>", "plugin <path>"
-    status: str = "ok"  # "ok", "unavailable: ...", "broken: ..."
-    doc: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
