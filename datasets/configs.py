@@ -26,6 +26,8 @@ class FolderConfig:
     test_frames: int | None = param(None, ge=1, doc="last frames of every traversal for testing (default all)")
     name: str | None = param(None, doc="dataset name in results (default: the folder name)")
     ordered: bool = param(True, doc="frames are in route order: score SeqSLAM too (false: single-image only)")
+    check_names: bool = param(True, doc="index-aligned ground truth: the frame numbers in the file names must "
+                              "agree at every position (false: frame i is the same place whatever the names)")
 
 
 @dataclass

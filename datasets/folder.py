@@ -11,6 +11,7 @@ mixed image sizes) are collected in ``order_notes``.
 from __future__ import annotations
 
 import mimetypes
+import os
 import re
 from collections import Counter
 from pathlib import Path
@@ -26,6 +27,7 @@ from vprbench.store.atomic import sha256_bytes
 
 from .base import ImageFileDataset, SplitSpec, content_digests
 from .configs import FolderConfig
+from .name_alignment import check_aligned_names, name_differences
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 
@@ -78,10 +80,15 @@ def list_images(folder: Path, notes: list[str] | None = None) -> list[Path]:
     Files whose name starts with ``.`` (hidden files, macOS ``._*`` AppleDouble files) are skipped.
     Where ``notes`` is a list, notes on skipped files (hidden ones, images of a type vprbench does
     not read, e.g. ``.gif``) and on names without numbers are appended.
+
+    Raises:
+        DatasetError: an image name is a symbolic link to nothing (:func:`refuse_dangling`).
     """
     folder = Path(folder)
     images, hidden, others = [], 0, []
     for p in folder.iterdir():
+        if p.suffix.lower() in IMAGE_EXTENSIONS and not p.name.startswith("."):
+            refuse_dangling(p)
         if p.suffix.lower() not in IMAGE_EXTENSIONS or not p.is_file():
             if not p.name.startswith(".") and p.is_file():
                 others.append(p)
@@ -106,6 +113,14 @@ def list_images(folder: Path, notes: list[str] | None = None) -> list[Path]:
     return images
 
 
+def refuse_dangling(path: Path, what: str = "its frame") -> None:
+    """Raise :class:`DatasetError` where ``path`` is a symbolic link whose target does not exist: left
+    out, ``what`` would vanish without a word (a frame would also shift index-aligned ground truth)."""
+    if path.is_symlink() and not path.exists():
+        raise DatasetError(f"{path} is a symbolic link to {os.readlink(path)}, which does not exist; restore what "
+                           f"it points to or remove the link (left out, {what} would be lost without a word)")
+
+
 def condition_folders(root: Path, notes: list[str]) -> list[str]:
     """The sub-folders of ``root`` that hold images (names starting with ``.`` skipped), in
     natural order; a sub-folder that holds none is never dropped without a word.
@@ -113,11 +128,14 @@ def condition_folders(root: Path, notes: list[str]) -> list[str]:
     Raises:
         DatasetError: a sub-folder holds only images of a type vprbench does not read (``.gif``,
             ``.heic``, …): it is meant as a condition, and leaving it out would average Table 1
-            over fewer pairs.
+            over fewer pairs; an entry of ``root`` is a symbolic link to nothing.
 
     An empty sub-folder, or one with other files only, is left out with a note in ``notes``.
     """
     found = []
+    for p in Path(root).iterdir():
+        if not p.name.startswith("."):
+            refuse_dangling(p, "a condition folder")
     for p in sorted((p for p in Path(root).iterdir() if p.is_dir() and not p.name.startswith(".")),
                     key=lambda p: natural_key(Path(p.name))):
         if list_images(p):
@@ -169,17 +187,20 @@ class FolderDataset(ImageFileDataset):
         name: dataset name in results (default: the folder name).
         ordered: the frames are in route order (default): SeqSLAM is scored; false: single-image
             matching only (SeqSLAM's rows are n/a, with the reason).
+        check_names: index-aligned ground truth is refused where the frame numbers in the file names
+            disagree at a position (:mod:`~vprbench.datasets.name_alignment`); false: positions alone pair frames.
     """
 
     def __init__(self, root: str | Path, *, conditions: Sequence[str] | None = None, reference: str | None = None,
                  tolerance: int = 1, radius: float | None = 10.0, train_frames: int | None = None,
-                 test_frames: int | None = None, name: str | None = None, ordered: bool = True) -> None:
+                 test_frames: int | None = None, name: str | None = None, ordered: bool = True,
+                 check_names: bool = True) -> None:
         super().__init__()
         if isinstance(conditions, str):  # Python callers may pass "a,b,c" like --set does
             conditions = [c.strip() for c in conditions.split(",") if c.strip()]
         checked = typed_folder_config(root, conditions=conditions, reference=reference, tolerance=tolerance,
                                       radius=radius, train_frames=train_frames, test_frames=test_frames, name=name,
-                                      ordered=ordered)
+                                      ordered=ordered, check_names=check_names)
         self.ordered = checked.ordered
         conditions, reference, tolerance, radius = checked.conditions, checked.reference, checked.tolerance, checked.radius
         train_frames, test_frames, name = checked.train_frames, checked.test_frames, checked.name
@@ -215,9 +236,14 @@ class FolderDataset(ImageFileDataset):
                 detail = ", ".join(f"{c}: {n}" for c, n in lengths.items())
                 raise DatasetError(
                     f"dataset {self.name!r}: traversals have unequal lengths ({detail}) but ground truth is "
-                    f"index-aligned; {self._name_differences()}; give every condition folder the same frames, or add "
+                    f"index-aligned; {name_differences(self.files)}; give every condition folder the same frames, or add "
                     "positions.csv (x,y in metres) to every condition folder"
                 )
+            if checked.check_names:
+                check_aligned_names(self.name, self.files, self.order_notes)
+            else:
+                self.order_notes.append("index-aligned ground truth is not checked against the file names "
+                                        "(check_names=false): frame i of every condition is taken as the same place")
         for c in self.conditions:  # validate the split early, with the condition in the message
             self.indices(c, "test")
             if self.split.train_frames is not None:
@@ -264,21 +290,6 @@ class FolderDataset(ImageFileDataset):
         else:
             self.order_notes.append(f"reference condition: {order[0]} (first folder in natural name order; {hint})")
         return order
-
-    def _name_differences(self, shown: int = 3) -> str:
-        """Which file names (compared without extension) are not in every condition folder."""
-        stems = {c: {p.stem: p.name for p in f} for c, f in self.files.items()}
-        common = set.intersection(*(set(s) for s in stems.values()))
-        if not common:
-            return "the folders share no file names, so they cannot be compared by name"
-        parts = []
-        for c, by_stem in stems.items():
-            extra = [by_stem[s] for s in sorted(set(by_stem) - common, key=lambda n: natural_key(Path(n)))]
-            if extra:
-                more = f", … ({len(extra) - shown} more)" if len(extra) > shown else ""
-                label = f"only in {c}" if len(stems) == 2 else f"in {c} but not in every folder"
-                parts.append(f"{label} ({len(extra)}): {', '.join(extra[:shown])}{more}")
-        return "; ".join(parts) or "the file names differ only in extension"
 
     def source_fingerprint(self) -> dict[str, Any]:
         """File names in frame order with their content hashes, positions and ground-truth settings."""
@@ -341,6 +352,11 @@ class FolderDataset(ImageFileDataset):
                         "image of the folder"
                     )
                 coords = coords[[row_of[n] for n in names]]
+                unused = [n for n in listed if n not in set(names)]
+                if unused:
+                    self.order_notes.append(
+                        f"{path} has rows for {len(unused)} file(s) that {c}/ does not hold (first: {unused[0]}); "
+                        "those rows are unused — restore the files if a copy lost them")
             elif len(table) != len(self.files[c]):
                 raise DatasetError(f"{path} has {len(table)} rows for {len(self.files[c])} images; one row per image in file order")
             out[c] = coords

@@ -135,7 +135,26 @@ class GtMatrixDataset(ImageFileDataset):
                 where[fname[:-4]] = path
         self._gt_sha256 = digest.hexdigest()
         checked = [_as_bool_matrix(m, label, where[label], n_r, n_q, self.conditions) for label, m in matrices.items()]
+        if len(checked) > 1:
+            _check_soft_holds_hard(checked[0], checked[1], where["GTsoft"], self.conditions)
         return GroundTruth.from_matrices(checked[0], checked[1] if len(checked) > 1 else None)
+
+
+def _check_soft_holds_hard(hard: np.ndarray, soft: np.ndarray, path: Path, conditions: list[str]) -> None:
+    """``GTsoft`` is ``GThard`` plus the places near enough not to be wrong: every ``GThard`` entry
+    must be in it. Otherwise the two are swapped or unrelated, and a soft-only "don't care" reference
+    would be made of true matches; one line says which entry and the fix."""
+    missing = hard & ~soft
+    if not missing.any():
+        return
+    r, q = (int(i) for i in np.argwhere(missing)[0])
+    if soft.sum() < hard.sum() and not (soft & ~hard).any():
+        why = "GTsoft lies inside GThard, so the two look swapped"
+    else:
+        why = "GTsoft must hold every GThard entry (it is GThard plus the nearby places)"
+    raise DatasetError(
+        f"{path}: {int(missing.sum())} GThard entries are not in GTsoft (first: {conditions[0]} image {r}, "
+        f"{conditions[1]} image {q}); {why} — save GTsoft = GThard | (near places), or leave GTsoft out")
 
 
 def _shape_problem(shape: tuple, label: str, path: Path, n_r: int, n_q: int, conditions: list[str]) -> str | None:

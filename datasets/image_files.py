@@ -15,6 +15,7 @@ from vprbench.errors import DatasetError
 from vprbench.progress import progress
 
 from .decoding import damaged_frames, decoder_messages, pass_on, problems
+from .image_header import check_pixels
 
 
 def resize_frame(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -37,9 +38,15 @@ def read_image(path: Path) -> np.ndarray:
     """Decode an image file with OpenCV to RGB ``(H, W, 3)`` uint8.
 
     Raises:
-        DatasetError: the file is missing or not a readable image (names the file).
+        DatasetError: the file is missing, not a readable image, or larger than
+            :data:`~vprbench.datasets.image_header.MAX_IMAGE_PIXELS` by its header (names the file).
     """
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    check_pixels(path)  # the header's size before any pixel is decoded
+    try:
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    except cv2.error as exc:  # OpenCV's own checks (its pixel limit, …) name no file
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise DatasetError(f"image {path} cannot be decoded (OpenCV: {reason}); replace or remove it and rerun") from None
     if img is None:
         reason = "does not exist" if not Path(path).exists() else "is not a readable image (corrupt or unsupported format)"
         raise DatasetError(f"image {path} {reason}; replace or remove it and rerun")

@@ -18,6 +18,7 @@ user declares ``ordered=true`` (then frames are in natural file-name order).
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,7 @@ from vprbench.scoring.ground_truth import GroundTruth
 from .base import ImageFileDataset, Split, SplitSpec, content_digests
 from .image_files import load_image_files
 from .configs import UtmLayoutConfig
-from .folder import IMAGE_EXTENSIONS, natural_key
+from .folder import IMAGE_EXTENSIONS, natural_key, refuse_dangling
 
 DATABASE_NAMES = ("database", "gallery")
 QUERY_PREFIX = "queries"
@@ -42,9 +43,34 @@ def looks_like_utm_layout(root: Path) -> bool:
 
 
 def list_images_recursive(folder: Path) -> list[Path]:
-    """Image files under ``folder`` (sub-folders included, hidden files skipped), natural order."""
-    found = [p for p in Path(folder).rglob("*")
-             if p.suffix.lower() in IMAGE_EXTENSIONS and not p.name.startswith(".") and p.is_file()]
+    """Image files under ``folder`` (sub-folders included, those that are symbolic links too; hidden
+    files skipped), natural order, paths as reached from ``folder`` (a linked folder keeps its name).
+
+    Raises:
+        DatasetError: an entry is a symbolic link to nothing, or a linked folder leads to one already
+            walked (a loop, or images that would count twice).
+    """
+    folder = Path(folder)
+    found: list[Path] = []
+    walked = {os.path.realpath(folder): folder}
+    def unreadable(exc: OSError) -> None:
+        raise DatasetError(f"cannot list {exc.filename}: {exc.strerror}; make it readable or move it out of {folder}")
+
+    for top, dirs, files in os.walk(folder, followlinks=True, onerror=unreadable):
+        for d in dirs:  # every folder walked is registered first, so two ways to one folder always meet here
+            path = Path(top) / d
+            real = os.path.realpath(path)
+            if real in walked:
+                raise DatasetError(f"{path} leads to {real}, which is already walked as {walked[real]}: its images "
+                                   "would count twice (or a link loops back); remove the symbolic link")
+            walked[real] = path
+        for name in files:
+            path = Path(top) / name
+            if name.startswith("."):
+                continue
+            refuse_dangling(path, "its image" if path.suffix.lower() in IMAGE_EXTENSIONS else "what it held")
+            if path.suffix.lower() in IMAGE_EXTENSIONS and path.is_file():
+                found.append(path)
     found.sort(key=lambda p: natural_key(p.relative_to(folder)))
     return found
 
@@ -100,6 +126,9 @@ class UtmLayoutDataset(ImageFileDataset):
         if not base.is_dir():
             raise DatasetError(f"{self.root}: no images/{split}/ folder (VPR-datasets-downloader layout); "
                                f"choose another split with --set dataset.split=… (test or val)")
+        for p in base.iterdir():
+            if p.name.lower().startswith(QUERY_PREFIX) or p.name in DATABASE_NAMES:
+                refuse_dangling(p, "a query or database folder")
         database = reference or next((d for d in DATABASE_NAMES if (base / d).is_dir()), None)
         if database is None or not (base / database).is_dir():
             raise DatasetError(f"{base}: no database folder {database or 'database/ or gallery/'}; the reference "

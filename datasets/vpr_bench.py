@@ -86,6 +86,11 @@ class VprBenchDataset(ImageFileDataset):
         lists: list[Any] = [None] * n_q
         try:
             for row in raw:
+                if len(row) != 2:
+                    raise DatasetError(
+                        f"{path}: the row for query {row[0]} has {len(row)} entries; a row is [query_index, "
+                        "[ref_indices…]] (VPR-Bench reads the second entry only) — put every true reference in the "
+                        "list of the second entry, e.g. [q, [r1, r2]]")
                 q = _whole(row[0])
                 if q is None:
                     raise DatasetError(f"{path}: query index {row[0]} is not a whole number; indices count images from 0")
