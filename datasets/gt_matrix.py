@@ -30,6 +30,7 @@ from vprbench.scoring.ground_truth import GroundTruth
 
 from .base import ImageFileDataset, SplitSpec, content_digests
 from .configs import GtMatrixConfig
+from .name_alignment import note_text_order
 from .folder import _folder_rank, condition_folders, list_images, natural_key
 
 NPZ_FILE = "GT.npz"
@@ -79,6 +80,7 @@ class GtMatrixDataset(ImageFileDataset):
         self.split = SplitSpec()
         self.description = f"VPR_Tutorial layout at {self.root}"
         self._gt = self._read_ground_truth()
+        note_text_order(self.files, NPZ_FILE if (self.root / NPZ_FILE).is_file() else NPY_FILES[0], self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()), "ordered": self.ordered, "gt_sha256": self._gt_sha256,

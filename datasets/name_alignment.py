@@ -105,3 +105,17 @@ def name_differences(files: dict[str, list[Path]], shown: int = 3) -> str:
             label = f"only in {c}" if len(stems) == 2 else f"in {c} but not in every folder"
             parts.append(f"{label} ({len(extra)}): {', '.join(extra[:shown])}{more}")
     return "; ".join(parts) or "the file names differ only in extension"
+
+
+def note_text_order(files: dict[str, list[Path]], gt_file: str, notes: list[str]) -> None:
+    """For ground truth that counts images by their place in a folder (``ground_truth_new.npy``,
+    ``GThard``): note each folder whose natural order (``img2`` before ``img10``, what vprbench uses)
+    differs from plain text order (``img10`` before ``img2``), as a tool that made the file may have
+    counted in either."""
+    for c, paths in files.items():
+        text = sorted(paths, key=lambda p: p.name)
+        if text != list(paths):
+            i = next(i for i, (a, b) in enumerate(zip(paths, text)) if a != b)
+            notes.append(f"{gt_file} counts the images of {c}/ by their place in the folder: vprbench puts them in "
+                         f"natural order (image {i} is {paths[i].name}), plain text order would put {text[i].name} "
+                         f"there; check that {gt_file} was made in natural order (zero-padded names avoid the doubt)")

@@ -19,6 +19,7 @@ from vprbench.store.object_arrays import UnsafeDataError, load_npy
 
 from .base import ImageFileDataset, SplitSpec, content_digests
 from .folder import list_images
+from .name_alignment import note_text_order
 from vprbench.scoring.ground_truth import GroundTruth
 
 GT_FILE = "ground_truth_new.npy"
@@ -52,6 +53,7 @@ class VprBenchDataset(ImageFileDataset):
         self.split = SplitSpec()
         self.description = f"VPR-Bench format at {self.root}"
         self._gt = self._read_ground_truth()
+        note_text_order(self.files, GT_FILE, self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()),

@@ -270,3 +270,45 @@ def test_an_opencv_exception_names_the_file(tmp_path, monkeypatch):
     monkeypatch.setattr(cv2, "imread", fails)
     with pytest.raises(DatasetError, match=r"image .*x\.png cannot be decoded \(OpenCV: .*CV_IO_MAX_IMAGE_PIXELS\)"):
         read_image(path)
+
+
+# ------------------------------------------------- the same families, further: precomputed files
+def test_precomputed_complex_descriptors_are_refused_not_truncated(tmp_path):
+    from vprbench.errors import ConfigError
+    from vprbench.plugins.method_registry import create_method
+
+    np.save(tmp_path / "d.npy", np.array([[1 + 2j, 3], [4, 5 - 1j]], dtype=np.complex64))
+    (tmp_path / "d.txt").write_text("a/000000\na/000001\n")
+    m = create_method("precomputed", {"file": str(tmp_path / "d.npy"), "metric": "l2"})
+    with pytest.raises(ConfigError, match=r"d\.npy with names .*d\.txt: descriptors are complex64, not real numbers"):
+        m.describe_images(["a/000000"])
+
+
+def test_precomputed_names_with_a_byte_order_mark_or_not_utf8(tmp_path):
+    from vprbench.errors import ConfigError
+    from vprbench.plugins.method_registry import create_method
+
+    np.save(tmp_path / "d.npy", np.arange(4, dtype=np.float32).reshape(2, 2))
+    (tmp_path / "d.txt").write_bytes("\ufeffa/000000\na/000001\n".encode("utf-8"))  # Notepad's UTF-8
+    m = create_method("precomputed", {"file": str(tmp_path / "d.npy"), "metric": "l2"})
+    np.testing.assert_array_equal(m.describe_images(["a/000000"]), [[0, 1]])
+    (tmp_path / "d.txt").write_bytes(b"a/\xe9t\xe9\na/000001\n")  # Latin-1
+    m = create_method("precomputed", {"file": str(tmp_path / "d.npy"), "metric": "l2"})
+    with pytest.raises(ConfigError, match=r"image names .*d\.txt \(for .*d\.npy\) are not readable UTF-8 text"):
+        m.describe_images(["a/000000"])
+
+
+# ---------------------------- ground truth that counts images: natural and plain text order differ
+def test_explicit_ground_truth_notes_names_whose_text_order_differs(tmp_path):
+    for c in ("query", "ref"):
+        for i in range(12):
+            _tiny_png(tmp_path / "vb" / c / f"img{i}.png")
+    gt = np.empty(12, dtype=object)
+    for q in range(12):
+        gt[q] = np.array([q, [q]], dtype=object)
+    np.save(tmp_path / "vb" / "ground_truth_new.npy", gt, allow_pickle=True)
+    ds = get_dataset(str(tmp_path / "vb"))
+    assert any("ground_truth_new.npy counts the images of ref/" in n and "(image 2 is img2.png)" in n
+               and "would put img10.png there" in n for n in ds.order_notes), ds.order_notes
+    root = gt_matrix_layout(tmp_path / "g", n=12)  # zero-padded names: one order, no note
+    assert not any("counts the images" in n for n in get_dataset(str(root)).order_notes)

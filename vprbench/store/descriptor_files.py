@@ -108,6 +108,9 @@ def read_descriptors(path: str | Path, names_file: str | Path | None = None) -> 
                 out = DescriptorFile(list(found), np.stack(list(found.values())), attrs, "hloc")
     except OSError as exc:
         raise ConfigError(f"descriptor file {path} is not a readable HDF5 file ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"descriptor file {path}: its image names are not UTF-8 ({exc}); write them as UTF-8 "
+                          "strings") from None
     return _checked(out, path)
 
 
@@ -141,7 +144,12 @@ def _read_npy(path: Path, names_file: str | Path | None) -> DescriptorFile:
         array = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"descriptor file {path} is not a readable .npy array ({exc})") from None
-    names = [line.strip() for line in names_path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    try:  # utf-8-sig: a byte-order mark (Windows editors) is no part of the first image's name
+        text = names_path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"image names {names_path} (for {path}) are not readable UTF-8 text ({exc}); save them "
+                          "as UTF-8, one name per line") from None
+    names = [line.strip() for line in text.splitlines() if line.strip()]
     return _checked(DescriptorFile(names, array, {}, "npy"), path, names_path)
 
 
@@ -157,7 +165,8 @@ def _checked(out: DescriptorFile, path: Path, names_path: Path | None = None) ->
         seen: set[str] = set()
         dup = next(n for n in out.names if n in seen or seen.add(n))
         raise ConfigError(f"descriptor file {where}: image name {dup!r} appears more than once; names must be unique")
-    if not np.issubdtype(out.descriptors.dtype, np.number):
-        raise ConfigError(f"descriptor file {where}: descriptors are {out.descriptors.dtype}, not numbers")
+    if not np.issubdtype(out.descriptors.dtype, np.number) or np.issubdtype(out.descriptors.dtype, np.complexfloating):
+        raise ConfigError(f"descriptor file {where}: descriptors are {out.descriptors.dtype}, not real numbers; "
+                          "save float32 (or integer) descriptors")
     out.descriptors = out.descriptors.astype(np.float32, copy=False)
     return out
