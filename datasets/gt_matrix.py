@@ -30,6 +30,7 @@ from vprbench.scoring.ground_truth import GroundTruth
 
 from .base import ImageFileDataset, SplitSpec, content_digests
 from .configs import GtMatrixConfig
+from .name_alignment import note_text_order
 from .folder import _folder_rank, condition_folders, list_images, natural_key
 
 NPZ_FILE = "GT.npz"
@@ -79,6 +80,7 @@ class GtMatrixDataset(ImageFileDataset):
         self.split = SplitSpec()
         self.description = f"VPR_Tutorial layout at {self.root}"
         self._gt = self._read_ground_truth()
+        note_text_order(self.files, NPZ_FILE if (self.root / NPZ_FILE).is_file() else NPY_FILES[0], self.order_notes)
 
     def source_fingerprint(self) -> dict[str, Any]:
         return {"root": str(self.root.resolve()), "ordered": self.ordered, "gt_sha256": self._gt_sha256,
@@ -135,7 +137,26 @@ class GtMatrixDataset(ImageFileDataset):
                 where[fname[:-4]] = path
         self._gt_sha256 = digest.hexdigest()
         checked = [_as_bool_matrix(m, label, where[label], n_r, n_q, self.conditions) for label, m in matrices.items()]
+        if len(checked) > 1:
+            _check_soft_holds_hard(checked[0], checked[1], where["GTsoft"], self.conditions)
         return GroundTruth.from_matrices(checked[0], checked[1] if len(checked) > 1 else None)
+
+
+def _check_soft_holds_hard(hard: np.ndarray, soft: np.ndarray, path: Path, conditions: list[str]) -> None:
+    """``GTsoft`` is ``GThard`` plus the places near enough not to be wrong: every ``GThard`` entry
+    must be in it. Otherwise the two are swapped or unrelated, and a soft-only "don't care" reference
+    would be made of true matches; one line says which entry and the fix."""
+    missing = hard & ~soft
+    if not missing.any():
+        return
+    r, q = (int(i) for i in np.argwhere(missing)[0])
+    if soft.sum() < hard.sum() and not (soft & ~hard).any():
+        why = "GTsoft lies inside GThard, so the two look swapped"
+    else:
+        why = "GTsoft must hold every GThard entry (it is GThard plus the nearby places)"
+    raise DatasetError(
+        f"{path}: {int(missing.sum())} GThard entries are not in GTsoft (first: {conditions[0]} image {r}, "
+        f"{conditions[1]} image {q}); {why} — save GTsoft = GThard | (near places), or leave GTsoft out")
 
 
 def _shape_problem(shape: tuple, label: str, path: Path, n_r: int, n_q: int, conditions: list[str]) -> str | None:
