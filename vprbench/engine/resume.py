@@ -15,11 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from vprbench.store.cache import fingerprint
-from vprbench.errors import ConfigError
+from vprbench.errors import ConfigError, RunFolderError
 from vprbench.progress import say
 from vprbench.store.run_writer import RunFolder, new_run_id
 from vprbench.store.path_names import check_run_id
-from vprbench.store.run_format import method_key
+from vprbench.store.run_format import RUN_JSON, method_key
+from vprbench.store.run_record import read_run_record
 from vprbench.store.atomic import check_writable_folder
 
 Inputs = dict[str, dict[str, Any]]  # "<dataset>/<method>[@seed<k>]" → {"dataset": fp, "method": fp, "runtime": {...}}
@@ -66,6 +67,18 @@ def differences(record: dict[str, Any], config: dict[str, Any], inputs: Inputs, 
     return out
 
 
+def _run_folders(out_dir: Path) -> list[Path]:
+    """The folders under ``out_dir`` that hold a ``run.json`` (one this user may not enter: none)."""
+    found = []
+    for path in out_dir.iterdir():
+        try:
+            if (path / RUN_JSON).is_file():
+                found.append(path)
+        except OSError:
+            continue
+    return found
+
+
 def open_run_folder(out_dir: Path, run_id: str | None, resume: bool, config: dict[str, Any],
                     inputs: Inputs) -> tuple[RunFolder, bool]:
     """The run folder to write (created) and whether it resumes an earlier run.
@@ -74,12 +87,14 @@ def open_run_folder(out_dir: Path, run_id: str | None, resume: bool, config: dic
         OutputError: ``out_dir`` cannot hold run folders.
         ConfigError: ``run_id`` names a folder of another configuration or other inputs, or
             (with ``resume=False``) a folder that already holds a run.
+        RunFolderError: ``run_id`` names a folder whose ``run.json`` or tables are damaged (other
+            folders so damaged are skipped with a warning line each).
     """
     out_dir = Path(out_dir)
     check_writable_folder(out_dir, "results folder", "--out")
     if run_id is not None:
         path = out_dir / check_run_id(run_id)
-        if (path / "run.json").is_file():
+        if (path / RUN_JSON).is_file():
             if not resume:
                 raise ConfigError(f"run folder {path} already holds a run; pass another --run-id, or remove the "
                                   "folder to start it afresh")
@@ -93,13 +108,14 @@ def open_run_folder(out_dir: Path, run_id: str | None, resume: bool, config: dic
         path.mkdir(parents=True, exist_ok=True)
         return RunFolder(path), False
     if resume:
-        for path in sorted((p for p in out_dir.iterdir() if (p / "run.json").is_file()), reverse=True):
-            folder = RunFolder(path)
-            try:
-                record = folder.read_record()
-            except (OSError, ValueError):
-                continue
-            if record.get("status") != "partial" or record.get("config_fingerprint") != fingerprint(config):
+        for path in sorted(_run_folders(out_dir), reverse=True):
+            try:  # a damaged sibling folder is no reason to refuse this run: it is named and passed over
+                record = read_run_record(path / RUN_JSON)
+                if record.get("status") != "partial" or record.get("config_fingerprint") != fingerprint(config):
+                    continue
+                folder = RunFolder(path)
+            except RunFolderError as exc:
+                say(f"warning: skipped the run folder {path} while looking for a partial run to resume: {exc}")
                 continue
             diff = differences(record, config, inputs, folder)
             if not diff:

@@ -100,12 +100,12 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
                               "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg)} for d in datasets},
         "inputs": inputs,
-        "methods": record.get("methods", {}),
+        "methods": record.get("methods") or {},
         "versions": versions(),
         "git_commit": git_commit(),
         "source": source_info(),
         "machine": machine(),
-        "timings": record.get("timings", {}),
+        "timings": record.get("timings") or {},
     })
     timings = RunTimings(record["timings"], clock, startup_seconds, executor.name != "local", started)
     folder.write_record(record)

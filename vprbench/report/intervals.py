@@ -57,6 +57,8 @@ class Bootstrap:
         self.rs, self.matcher, self.draws = rs, matcher, draws
         self._weights: dict[tuple[str, str, int], np.ndarray] = {}
         self._cache: dict[tuple[str, str], np.ndarray | None] = {}
+        #: (dataset, method) → why it has no interval (a per-query file missing).
+        self.unavailable: dict[tuple[str, str], str] = {}
 
     def _counts(self, dataset: str, pair: str, n: int, shared: bool) -> np.ndarray:
         # n in the key: merged runs of one dataset may hold different numbers of queries
@@ -82,9 +84,12 @@ class Bootstrap:
             for _, rep in rows.groupby(["run_id", "seed"], sort=False):
                 per_pair = []
                 for r in rep.itertuples():
-                    outcome = outcome_of(self.rs.run(r.run_id).predictions_path(
-                        dataset, r.base_method, r.ref_condition, r.query_condition, r.seed), self.matcher)
+                    path = self.rs.run(r.run_id).predictions_path(dataset, r.base_method, r.ref_condition,
+                                                                  r.query_condition, r.seed)
+                    outcome = outcome_of(path, self.matcher)
                     if outcome is None:
+                        self.unavailable[key] = (f"{path} is missing" if not path.is_file() else
+                                                 f"{path} has no {self.matcher} rows")
                         self._cache[key] = None
                         return None
                     w = self._counts(dataset, r.pair, len(outcome.best_ref), shared)

@@ -4,7 +4,10 @@
   edit; ``predictions/…csv`` holds every query's best reference, confidence and correctness, from
   which the PR curve and its AUC follow exactly (:func:`vprbench.scoring.metrics.bootstrap_auc`
   with unit weights equals ``auc(pr_curve(…))``). A cell whose two disagree beyond the CSV's
-  rounding is refused in one line (:func:`check_auc_against_predictions`).
+  rounding is refused in one line (:func:`check_auc_against_predictions`); a per-query file that is
+  damaged (columns, values) is refused in one line too (:func:`read_predictions`), and a cell without
+  one is listed, so the report says which numbers it could not check (runs written before the files
+  existed, or files removed).
 * **A replicate is a different measurement.** Two runs of the identical command, or a copy of a
   run under another ``run_id``, computed their cells from the same data, configuration, code and
   seed: averaged as two replicates they would read ``± 0.000 (n=2)``. :func:`repeated_cells`
@@ -26,10 +29,51 @@ import pandas as pd
 
 from vprbench.errors import RunFolderError
 from vprbench.scoring.metrics import QueryOutcome, bootstrap_auc
-from vprbench.store.run_format import METRICS_CSV, method_key, predictions_path
+from vprbench.store.run_format import METRICS_CSV, PREDICTION_COLUMNS, method_key, predictions_path
 
 #: ``metrics.csv`` writes ``%.6g``: an AUC in [0, 1] read back differs from its file's by < 5e-7.
 AUC_TOLERANCE = 1e-6
+#: ``predictions/`` columns holding 0 or 1 (``soft`` is absent in runs written before it existed).
+FLAG_COLUMNS = ("correct", "has_match", "soft")
+
+
+def read_predictions(path: Path) -> pd.DataFrame:
+    """One cell's ``predictions/…csv``, checked: the columns of :data:`PREDICTION_COLUMNS` (``soft``
+    may be absent), ``query`` a whole number ≥ 0, ``best_ref`` a whole number ≥ -1 (-1: unscored),
+    ``confidence`` a number or empty, the flags 0 or 1.
+
+    Raises:
+        RunFolderError: the file cannot be read or a value is wrong (naming the file, row and column).
+    """
+    fix = "the file was edited or damaged — rerun the run into a new folder"
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, ValueError, pd.errors.ParserError) as exc:  # UnicodeDecodeError and EmptyDataError too
+        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                             f"{fix}") from None
+    missing = [c for c in PREDICTION_COLUMNS if c not in frame.columns and c != "soft"]
+    if missing:
+        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} (see docs/results-format.md); {fix}")
+    rules = {"query": (0, None), "best_ref": (-1, None), **{c: (0, 1) for c in FLAG_COLUMNS}}
+    for col, (low, high) in rules.items():
+        if col not in frame:
+            continue
+        text = frame[col].str.strip()
+        values = pd.to_numeric(text, errors="coerce")
+        bad = values.isna() | (values < low) | (values != values.round()) | ((values > high) if high is not None else False)
+        if bad.any():
+            row = int(bad.idxmax())
+            raise RunFolderError(f"{path}: row {row + 2}, column {col} holds {text[row]!r}, not a whole number "
+                                 f"{f'from {low} to {high}' if high is not None else f'of {low} or more'}; {fix}")
+        frame[col] = values.astype(np.int64)
+    text = frame["confidence"].str.strip()
+    confidence = pd.to_numeric(text.where(text != "", None), errors="coerce")
+    bad = (text != "") & confidence.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
+    if bad.any():
+        row = int(bad.idxmax())
+        raise RunFolderError(f"{path}: row {row + 2}, column confidence holds {text[row]!r}, not a number; {fix}")
+    frame["confidence"] = confidence.astype(np.float64)
+    return frame
 
 
 def outcome_of(path: Path | pd.DataFrame, matcher: str) -> QueryOutcome | None:
@@ -41,7 +85,7 @@ def outcome_of(path: Path | pd.DataFrame, matcher: str) -> QueryOutcome | None:
     elif not path.is_file():
         return None
     else:
-        f = pd.read_csv(path)
+        f = read_predictions(path)
     f = f[f["matcher"] == matcher].sort_values("query")
     if f.empty:
         return None
@@ -52,21 +96,27 @@ def outcome_of(path: Path | pd.DataFrame, matcher: str) -> QueryOutcome | None:
                         f["has_match"].to_numpy().astype(bool))
 
 
-def check_auc_against_predictions(path: Path, metrics: pd.DataFrame) -> None:
+def check_auc_against_predictions(path: Path, metrics: pd.DataFrame) -> list[str]:
     """Refuse a run whose ``metrics.csv`` AUC of some ``ok`` cell differs from the AUC of that
-    cell's ``predictions/`` file (runs written before those files existed are not checked).
+    cell's ``predictions/`` file; return the rows that could not be checked, as
+    ``"<dataset>, <method>, <pair>, <matcher>"`` (no file, or no rows of that matcher in it: runs
+    written before those files existed, or files removed).
 
     Raises:
-        RunFolderError: naming the row, both values and the fix.
+        RunFolderError: naming the row, both values and the fix; or a damaged per-query file
+            (:func:`read_predictions`).
     """
     rows = metrics[(metrics["status"] == "ok") & metrics["auc"].notna()]
     read: dict[Path, pd.DataFrame | None] = {}  # each cell's file once, for both matchers' rows
+    unchecked = []
     for index, r in zip(rows.index, rows.itertuples()):
         file = predictions_path(path, r.dataset, r.method, r.ref_condition, r.query_condition, r.seed)
         if file not in read:
-            read = {file: pd.read_csv(file) if file.is_file() else None}
+            read = {file: read_predictions(file) if file.is_file() else None}
         outcome = outcome_of(read[file], r.matcher) if read[file] is not None else None
         if outcome is None:
+            unchecked.append(f"{r.dataset}, {r.method}{f' (seed {r.seed})' if r.seed != '' else ''}, {r.pair}, "
+                             f"{r.matcher}")
             continue
         computed = float(bootstrap_auc(outcome, np.ones((1, len(outcome.best_ref))))[0])
         if not np.isfinite(computed) or abs(computed - float(r.auc)) > AUC_TOLERANCE * (1 + abs(computed)):
@@ -74,6 +124,7 @@ def check_auc_against_predictions(path: Path, metrics: pd.DataFrame) -> None:
                 f"{path / METRICS_CSV}: row {int(index) + 2} ({r.dataset}, {r.method}, {r.pair}, {r.matcher}) says AUC "
                 f"{float(r.auc):.6g}, but its per-query file gives {computed:.6g}: one of the two was edited or "
                 "damaged — rerun the run into a new folder")
+    return unchecked
 
 
 def replicate_identity(record: dict[str, Any], dataset: str, method: str, seed: str) -> str | None:

@@ -17,12 +17,15 @@ from pathlib import Path
 import pandas as pd
 
 from vprbench.errors import RunFolderError
+from vprbench.progress import say
 from vprbench.scoring.pairs import pair_labels
 from vprbench.store import run_format as fmt
 from vprbench.store.consistency import (check_auc_against_predictions, repeated_cells, soft_mode_differences,
                                         soft_notes, without_cells)
 from vprbench.store.recall_denominator import recall_over_differences
-from vprbench.store.run_format import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, NUMERIC_COLUMNS, REQUIRED_FILES
+from vprbench.store.run_format import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, REQUIRED_FILES
+from vprbench.store.run_record import parse_run_record
+from vprbench.store.run_tables import read_table
 
 METRICS_COLUMNS = tuple(METRIC_COLUMNS)
 METHODS_COLUMNS = tuple(METHOD_COLUMNS)
@@ -39,6 +42,7 @@ class Run:
         record: the parsed ``run.json``.
         metrics: ``metrics.csv`` rows (one per dataset × method × pair × matcher).
         methods: ``methods.csv`` rows (one per dataset × method).
+        notes: what the report must say about the folder (e.g. rows it could not check).
     """
 
     run_id: str
@@ -46,6 +50,7 @@ class Run:
     record: dict
     metrics: pd.DataFrame
     methods: pd.DataFrame
+    notes: list[str] = field(default_factory=list)
 
     def pr_path(self, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str = "") -> Path:
         """Path of one PR curve CSV (``threshold, precision, recall``)."""
@@ -102,41 +107,6 @@ class RunSet:
         return [r.run_id for r in self.runs]
 
 
-def _read_csv(path: Path, columns: tuple[str, ...], later: dict[str, object]) -> pd.DataFrame:
-    """Read one run CSV; ``later`` columns may be absent (older runs) and get their defaults."""
-    required = tuple(c for c in columns if c not in later)
-    try:
-        # Names stay strings (a condition folder may be called "NA" or "2019"); the rest are numbers
-        # where they parse, NaN where empty.
-        frame = pd.read_csv(path, keep_default_na=False, dtype=str)
-    except pd.errors.EmptyDataError:
-        raise RunFolderError(f"{path} is empty: the run did not finish writing it; "
-                             "re-run `vprbench run` with the same --run-id to resume") from None
-    except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
-        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
-                             "it is not a CSV written by `vprbench run` — rerun the run into a new folder") from None
-    missing = [c for c in required if c not in frame.columns]
-    if missing:
-        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} "
-                             "(see docs/results-format.md); was it written by `vprbench run`?")
-    for col, default in later.items():
-        if col not in frame.columns:
-            frame[col] = default
-    for col in frame.columns:
-        if col in NUMERIC_COLUMNS or fmt.recall_n(col) is not None:  # r_at_<N> of metrics.recall_at
-            text = frame[col].fillna("").astype(str).str.strip()
-            numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
-            bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
-            if bad.any():
-                row = int(bad.idxmax())
-                raise RunFolderError(f"{path}: column {col} holds {text[row]!r} in row {row + 2}, not a number; "
-                                     "the file was edited or damaged — rerun the run into a new folder")
-            frame[col] = numbers
-        elif col == "learned":
-            frame[col] = frame[col].map({"True": True, "False": False, "true": True, "false": False})
-    return frame
-
-
 def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     """Read and validate one run folder.
 
@@ -154,19 +124,14 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     if missing:
         raise RunFolderError(f"run folder {path} is incomplete: {', '.join(missing)} missing; "
                              "finish it with `vprbench run --run-id <id>` (it resumes)")
-    try:
-        record = json.loads((path / fmt.RUN_JSON).read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RunFolderError(f"{path / fmt.RUN_JSON} is not valid JSON: {exc}") from None
-    if not isinstance(record, dict):
-        raise RunFolderError(f"{path / fmt.RUN_JSON} must hold a JSON object")
+    record = parse_run_record(path / fmt.RUN_JSON)
     if record.get("status") != "complete" and not allow_partial:
         raise RunFolderError(f"run {path} has status {record.get('status')!r}, not 'complete': "
                              "resume it with `vprbench run --run-id <id>`, or pass "
                              "--allow-partial to report what it has")
-    methods = _read_csv(path / fmt.METHODS_CSV, METHODS_COLUMNS, LATER_COLUMNS["methods"])
+    methods = read_table(path / fmt.METHODS_CSV, METHODS_COLUMNS, LATER_COLUMNS["methods"])
     if (path / fmt.METRICS_CSV).is_file():
-        metrics = _read_csv(path / fmt.METRICS_CSV, METRICS_COLUMNS, LATER_COLUMNS["metrics"])
+        metrics = read_table(path / fmt.METRICS_CSV, METRICS_COLUMNS, LATER_COLUMNS["metrics"])
     else:
         metrics = pd.DataFrame(columns=list(METRICS_COLUMNS))
     bad = sorted(set(methods["status"].dropna()) - set(STATUSES))
@@ -183,8 +148,13 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     methods["warnings"] = methods["warnings"].fillna("").astype(str)
     methods["reason"] = methods["reason"].astype(object).where(methods["reason"].notna(), None)
     _check_rows(path, record, metrics, methods)
-    check_auc_against_predictions(path, metrics)  # an edited metrics.csv is refused, not believed
-    return Run(str(record.get("run_id") or path.name), path, record, metrics, methods)
+    run_id = str(record.get("run_id") or path.name)
+    unchecked = check_auc_against_predictions(path, metrics)  # an edited metrics.csv is refused, not believed
+    notes = [f"run {run_id}: {len(unchecked)} scored row(s) have no per-query file under predictions/ (first: "
+             f"{unchecked[0]}), so their AUC was not checked against one and they have no bootstrap interval; the run "
+             "was written before those files existed or they were removed — rerun it into a new folder to check them"
+             ] if unchecked else []
+    return Run(run_id, path, record, metrics, methods, notes)
 
 
 MATCHERS_PER_CELL = 2  # seqslam and single rows
@@ -226,27 +196,36 @@ def _no_method_ok(path: Path) -> bool:
 
 
 def _is_run_folder(path: Path) -> bool:
-    return path.is_dir() and (path / fmt.RUN_JSON).is_file()
+    try:
+        return path.is_dir() and (path / fmt.RUN_JSON).is_file()
+    except OSError:  # a folder this user may not enter is no run of theirs
+        return False
 
 
 def newest_run(results: Path) -> Path:
-    """The newest run folder under ``results`` (by ``run.json`` ``created``, then mtime)."""
+    """The newest run folder under ``results`` (by ``run.json`` ``created``, then mtime).
+
+    A folder whose ``run.json`` cannot be read (:func:`~vprbench.store.run_record.parse_run_record`)
+    cannot be ordered: it is skipped with one warning line naming it, so that one damaged folder
+    does not stop the report of every other run.
+    """
     if not results.is_dir():
         raise RunFolderError(f"results folder {results} does not exist; run `vprbench run` "
                              "first or pass --results DIR")
-    candidates = [p for p in results.iterdir() if _is_run_folder(p)]
-    if not candidates:
-        raise RunFolderError(f"no run folder (with run.json) under {results}; run "
-                             "`vprbench run` first or pass a run folder")
-
-    def key(p: Path) -> tuple[str, float]:
+    candidates, skipped = [], 0
+    for p in sorted(results.iterdir()):
+        if not _is_run_folder(p):
+            continue
         try:
-            created = str(json.loads((p / fmt.RUN_JSON).read_text(encoding="utf-8")).get("created", ""))
-        except (OSError, json.JSONDecodeError):
-            created = ""
-        return created, (p / fmt.RUN_JSON).stat().st_mtime
-
-    return max(candidates, key=key)
+            created = str(parse_run_record(p / fmt.RUN_JSON).get("created") or "")
+            candidates.append(((created, (p / fmt.RUN_JSON).stat().st_mtime), p))
+        except (RunFolderError, OSError) as exc:
+            skipped += 1
+            say(f"warning: skipped the run folder {p} while looking for the newest run: {exc}")
+    if not candidates:
+        what = "a readable run.json" if skipped else "run.json"
+        raise RunFolderError(f"no run folder (with {what}) under {results}; run `vprbench run` first or pass a run folder")
+    return max(candidates)[1]
 
 
 def resolve_run_paths(runs: list[str], results: str | Path) -> list[Path]:
@@ -329,7 +308,8 @@ def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
         runs=list(runs), metrics=all_metrics, methods=all_methods,
         method_order=list(dict.fromkeys([*all_methods["method"], *all_metrics["method"]])),
         dataset_order=list(dict.fromkeys([*all_methods["dataset"], *all_metrics["dataset"]])),
-        labels=labels, notes=[*soft_notes(runs), *repeat_notes, *(_merge_notes(runs) if not separate else [])],
+        labels=labels, notes=[*(n for r in runs for n in r.notes), *soft_notes(runs), *repeat_notes,
+                              *(_merge_notes(runs) if not separate else [])],
         separate=separate,
     )
 

@@ -19,6 +19,7 @@ from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.metrics import PRCurve
 from vprbench.store.atomic import OutputError, atomic_write
 from vprbench.store.atomic import atomic_write_text as _atomic_write_text
+from vprbench.store.run_record import read_run_record
 from vprbench.store.run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
                                        PREDICTION_COLUMNS, RUN_JSON, diagnostics_path, pr_path, predictions_path,
                                        training_path, written_metric_columns)
@@ -96,8 +97,8 @@ class RunFolder:
 
     # ------------------------------------------------------------------------------- run.json
     def read_record(self) -> dict[str, Any]:
-        p = self.path / RUN_JSON
-        return json.loads(p.read_text()) if p.is_file() else {}
+        """``run.json``, checked (:func:`~vprbench.store.run_record.read_run_record`; ``{}`` if absent)."""
+        return read_run_record(self.path / RUN_JSON)
 
     def write_record(self, record: dict[str, Any]) -> None:
         _atomic_write_text(self.path / RUN_JSON, json.dumps(record, indent=2, default=str) + "\n")

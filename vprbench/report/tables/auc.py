@@ -60,6 +60,11 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
     data["method_label"] = data["method"].map(rs.labels)
     table_notes = [notes[k] for k in notes if k[0] in datasets and k[1] in methods]
     table_notes += undefined_notes(rs, matcher, datasets) + warning_notes(rs, datasets)
+    lacking = [(d, m, why) for (d, m), why in boot.unavailable.items() if d in datasets and m in methods]
+    if lacking:
+        where = ", ".join(f"{rs.labels.get(m, m)} on {d}" for d, m, _ in lacking)
+        table_notes.append(f"Interval unavailable for {where}: a per-query file under predictions/ is missing or "
+                           f"incomplete ({lacking[0][2]}{', …' if len(lacking) > 1 else ''}).")
     if np.isfinite(lows).any():
         table_notes.append(f"[a, b]: {LEVEL:.0%} bootstrap interval over queries (places, resampled jointly across "
                            "the condition pairs) and over seeds/runs; ± is the standard deviation over seeds/runs (n).")

@@ -1,0 +1,119 @@
+"""Reading a run folder's ``metrics.csv`` and ``methods.csv`` (``docs/results-format.md``) with
+every value checked where it enters.
+
+:func:`read_table` parses a file (names stay text, numbers become numbers) and refuses, in one line
+naming the file, the row, the column and the fix, a value that is not a number or lies outside
+what the column can hold (:func:`check_values`):
+
+* metrics (AUC, recall@N, R@100P, extended precision): in [0, 1] where the row's ``status`` is
+  ``ok``, empty (NaN) where it is ``n/a`` — a number in an ``n/a`` row would be scored silently;
+* query counts (``n_queries``, ``n_queries_with_match``, ``n_unscored``): whole numbers ≥ 0, the
+  latter two at most ``n_queries``;
+* ``methods.csv`` times (``ms_per_image``, ``fit_seconds``, ``match_ms_per_query``): finite, ≥ 0;
+  sizes and counts (``bytes_per_descriptor``, ``descriptor_dim``, ``n_described``, ``timed_frames``,
+  ``threads``, ``batch_size``): whole numbers ≥ 0.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vprbench.errors import RunFolderError
+from vprbench.store.run_format import COUNT_COLUMNS, METRICS, NUMERIC_COLUMNS, recall_n
+
+FIX = "the file was edited or damaged — rerun the run into a new folder"
+#: Metric columns of ``metrics.csv`` (``r_at_<N>`` columns are found by name).
+UNIT_COLUMNS = {m.column for m in METRICS}
+METRIC_STATUSES = ("ok", "n/a")
+TIME_COLUMNS = ("ms_per_image", "fit_seconds", "match_ms_per_query")
+WHOLE_COLUMNS = (*COUNT_COLUMNS, "bytes_per_descriptor", "descriptor_dim", "n_described", "timed_frames", "threads",
+                 "batch_size")
+
+
+def is_metric_column(column: str) -> bool:
+    """True for a column holding a fraction in [0, 1] (AUC, recall@N, R@100P, EP)."""
+    return column in UNIT_COLUMNS or recall_n(column) is not None
+
+
+def read_table(path: Path, columns: tuple[str, ...], later: dict[str, object]) -> pd.DataFrame:
+    """Read one run CSV; ``later`` columns may be absent (older runs) and get their defaults.
+
+    Raises:
+        RunFolderError: the file is empty, unreadable, lacks a column, or holds a value that is
+            not a number or out of its range (:func:`check_values`).
+    """
+    required = tuple(c for c in columns if c not in later)
+    try:
+        # Names stay strings (a condition folder may be called "NA" or "2019"); the rest are numbers
+        # where they parse, NaN where empty.
+        frame = pd.read_csv(path, keep_default_na=False, dtype=str)
+    except pd.errors.EmptyDataError:
+        raise RunFolderError(f"{path} is empty: the run did not finish writing it; "
+                             "re-run `vprbench run` with the same --run-id to resume") from None
+    except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                             "it is not a CSV written by `vprbench run` — rerun the run into a new folder") from None
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} "
+                             "(see docs/results-format.md); was it written by `vprbench run`?")
+    for col, default in later.items():
+        if col not in frame.columns:
+            frame[col] = default
+    raw = frame.copy()
+    for col in frame.columns:
+        if col in NUMERIC_COLUMNS or recall_n(col) is not None:  # r_at_<N> of metrics.recall_at
+            text = frame[col].fillna("").astype(str).str.strip()
+            numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
+            bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
+            if bad.any():
+                row = int(bad.idxmax())
+                raise RunFolderError(f"{path}: column {col} holds {text[row]!r} in row {row + 2}, not a number; {FIX}")
+            frame[col] = numbers
+        elif col == "learned":
+            frame[col] = frame[col].map({"True": True, "False": False, "true": True, "false": False})
+    check_values(path, frame, raw)
+    return frame
+
+
+def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = None) -> None:
+    """Refuse the first value of ``frame`` (rows of ``path``) outside its column's range (see the
+    module docstring); columns the frame lacks are not checked.
+
+    Raises:
+        RunFolderError: naming the file, the row (as a spreadsheet counts it: header = 1), the column,
+            the value as the file holds it (``raw``, the text read; default: ``frame``'s) and the fix.
+    """
+    shown = frame if raw is None else raw
+
+    def refuse(col: str, bad: pd.Series, why: str) -> None:
+        if bad.any():
+            row = bad.idxmax()
+            raise RunFolderError(f"{path}: row {int(row) + 2}, column {col} holds {str(shown.at[row, col]).strip()!r}, "
+                                 f"{why}; {FIX}")
+
+    rows_ok = None
+    if "status" in frame and any(is_metric_column(c) for c in frame.columns):  # metrics.csv
+        status = frame["status"].fillna("").astype(str).replace("", "ok")
+        refuse("status", ~status.isin(METRIC_STATUSES), f"not one of {', '.join(METRIC_STATUSES)}")
+        rows_ok = status == "ok"
+    for col in frame.columns:
+        if not pd.api.types.is_numeric_dtype(frame[col]) or frame[col].dtype == bool:
+            continue
+        values = frame[col].astype(np.float64)
+        given = values.notna()
+        if is_metric_column(col):
+            refuse(col, given & ~values.between(0.0, 1.0), "outside [0, 1]")
+            if rows_ok is not None:
+                refuse(col, given & ~rows_ok, "but the row's status is n/a (its values must be empty)")
+        elif col in WHOLE_COLUMNS:
+            refuse(col, given & ~(np.isfinite(values) & (values >= 0) & (values == np.round(values))),
+                   "not a whole number of 0 or more")
+        elif col in TIME_COLUMNS:
+            refuse(col, given & ~(np.isfinite(values) & (values >= 0)), "not a finite time of 0 or more")
+    if "n_queries" in frame:
+        for col in COUNT_COLUMNS[1:]:
+            if col in frame:
+                refuse(col, frame[col] > frame["n_queries"], "more than the row's n_queries")
