@@ -190,3 +190,33 @@ def test_damaged_siblings_do_not_stop_a_run_into_the_same_folder(made, results, 
     assert main(["run", "--methods", "seqslam-sad", "--datasets", str(route), "--out", str(results),
                  "--run-id", "d", "--set", "matcher.ds=4"]) == 2  # named explicitly: refused in one line
     assert "d/run.json holds a list, not an object" in one_line(capsys)
+
+
+# ------------------------------------- the same family: PR curves, training logs, diagnostics
+def test_a_damaged_pr_curve_is_one_line_naming_it(results, capsys):
+    path = results / "a" / "pr" / "route" / "seqslam-sad" / "dawn__dusk__seqslam.csv"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join([*lines[:2], "0.5,1.7,0.3", *lines[3:]]) + "\n")
+    assert main(["report", "a", "--results", str(results), "--examples", "0", "--figure-format", "png"]) == 2
+    err = one_line(capsys)
+    assert str(path) in err and "row 3, column precision holds 1.7, outside [0, 1]" in err
+    path.write_bytes(b"\xff\xfe")
+    assert main(["report", "a", "--results", str(results), "--examples", "0", "--figure-format", "png"]) == 2
+    assert f"cannot read {path} (UnicodeDecodeError" in one_line(capsys)
+
+
+@pytest.mark.parametrize("what, content, said", [
+    ("log", b"epoch,loss_total\n1,0.5\n2,lots\n", "row 3, column loss_total holds 'lots', not a number"),
+    ("log", b"epoch,loss_total\n", "holds no epoch"),
+    ("diagnostics", b"[1]", "holds a list, not an object"),
+    ("diagnostics", b'{"validation": [0.5]}', "validation is a list, not an object"),
+])
+def test_a_damaged_training_log_or_diagnostics_file_is_one_line_naming_it(tmp_path, capsys, what, content, said):
+    from report_fixtures import write_fake_run
+
+    run = write_fake_run(tmp_path / "results", "fake")
+    path = run / "training" / "gtav" / ("mdfl.csv" if what == "log" else "mdfl.json")
+    path.write_bytes(content)
+    assert report(tmp_path / "results", "fake") == 2
+    err = one_line(capsys)
+    assert str(path) in err and said in err

@@ -5,7 +5,8 @@
 (:mod:`vprbench.engine.resume`) — goes through :func:`read_run_record`, which refuses in one line,
 naming the file, a record that is not UTF-8, not JSON, nested deeper than :data:`MAX_DEPTH` levels,
 not an object, or whose fields that vprbench reads hold the wrong JSON type (a ``datasets`` that is
-a list, a ``created`` that is a number, a ``run_id`` that is no folder name).
+a list, a ``created`` that is a number, a ``run_id`` that is no folder name). A learned method's
+diagnostics (``training/…json``) are read the same way (:func:`read_diagnostics`).
 """
 from __future__ import annotations
 
@@ -99,8 +100,8 @@ def _wrong_field(record: dict[str, Any]) -> str | None:
     return None
 
 
-def parse_run_record(path: Path) -> dict[str, Any]:
-    """``path`` (a ``run.json``) parsed and checked (see the module docstring).
+def parse_json_object(path: Path) -> dict[str, Any]:
+    """``path`` parsed as one JSON object of UTF-8 text at most :data:`MAX_DEPTH` levels deep.
 
     Raises:
         RunFolderError: one line naming the file, what is wrong with it and the fix.
@@ -123,6 +124,16 @@ def parse_run_record(path: Path) -> dict[str, Any]:
         raise RunFolderError(f"{path} holds {_type_name(record)}, not an object; {FIX}")
     if _depth(record) > MAX_DEPTH:
         raise RunFolderError(f"{path} nests objects or lists deeper than {MAX_DEPTH} levels; {FIX}")
+    return record
+
+
+def parse_run_record(path: Path) -> dict[str, Any]:
+    """``path`` (a ``run.json``) parsed and checked (see the module docstring).
+
+    Raises:
+        RunFolderError: one line naming the file, what is wrong with it and the fix.
+    """
+    record = parse_json_object(path)
     wrong = _wrong_field(record)
     if wrong:
         raise RunFolderError(f"{path}: {wrong}; {FIX}")
@@ -130,6 +141,21 @@ def parse_run_record(path: Path) -> dict[str, Any]:
     if run_id and component_problem(run_id):
         raise RunFolderError(f"{path}: run_id {run_id[:60]!r} is not a folder name ({component_problem(run_id)}); {FIX}")
     return record
+
+
+def read_diagnostics(path: Path) -> dict[str, Any]:
+    """A learned method's ``training/…json`` (:func:`parse_json_object`; ``{}`` where there is none),
+    its ``validation`` an object.
+
+    Raises:
+        RunFolderError: the file is damaged (one line naming it).
+    """
+    if not Path(path).is_file():
+        return {}
+    found = parse_json_object(path)
+    if not _fits(found.get("validation"), _OBJ):
+        raise RunFolderError(f"{path}: validation is {_type_name(found['validation'])}, not {_OBJ}; {FIX}")
+    return found
 
 
 def read_run_record(path: Path) -> dict[str, Any]:

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import RunFolderError
-from vprbench.store.run_format import COUNT_COLUMNS, METRICS, NUMERIC_COLUMNS, recall_n
+from vprbench.store.run_format import COUNT_COLUMNS, CURVE_COLUMNS, METRICS, NUMERIC_COLUMNS, recall_n
 
 FIX = "the file was edited or damaged — rerun the run into a new folder"
 #: Metric columns of ``metrics.csv`` (``r_at_<N>`` columns are found by name).
@@ -117,3 +117,53 @@ def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = Non
         for col in COUNT_COLUMNS[1:]:
             if col in frame:
                 refuse(col, frame[col] > frame["n_queries"], "more than the row's n_queries")
+
+
+def _numbers(path: Path, columns: tuple[str, ...] | None = None) -> pd.DataFrame:
+    """A run CSV whose every column (or ``columns``, which it must have) is numeric, read and checked."""
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, ValueError, pd.errors.ParserError) as exc:  # UnicodeDecodeError and EmptyDataError too
+        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                             f"{FIX}") from None
+    missing = [c for c in columns or () if c not in frame.columns]
+    if missing:
+        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} (see docs/results-format.md); {FIX}")
+    for col in frame.columns:
+        text = frame[col].str.strip()
+        numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
+        bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
+        if bad.any():
+            row = int(bad.idxmax())
+            raise RunFolderError(f"{path}: row {row + 2}, column {col} holds {text[row]!r}, not a number; {FIX}")
+        frame[col] = numbers.astype(np.float64)
+    return frame
+
+
+def read_curve(path: Path) -> pd.DataFrame:
+    """One ``pr/…csv`` (columns :data:`~vprbench.store.run_format.CURVE_COLUMNS`), precision and
+    recall checked to lie in [0, 1].
+
+    Raises:
+        RunFolderError: the file cannot be read, lacks a column or holds a value out of range.
+    """
+    curve = _numbers(path, tuple(CURVE_COLUMNS))
+    for col in ("precision", "recall"):
+        bad = ~curve[col].between(0.0, 1.0)
+        if bad.any():
+            row = int(bad.idxmax())
+            raise RunFolderError(f"{path}: row {row + 2}, column {col} holds {curve.at[row, col]:g}, outside [0, 1]; "
+                                 f"{FIX}")
+    return curve
+
+
+def read_training_log(path: Path) -> pd.DataFrame:
+    """One ``training/…csv`` (``epoch``, the logged terms, ``seconds``): every value a number.
+
+    Raises:
+        RunFolderError: the file cannot be read, has no ``epoch`` column or no row, or holds text.
+    """
+    log = _numbers(path, ("epoch",))
+    if log.empty:
+        raise RunFolderError(f"{path} holds no epoch; {FIX}")
+    return log

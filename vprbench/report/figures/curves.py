@@ -11,6 +11,7 @@ import pandas as pd
 
 from vprbench.store.run_format import recall_n, safe_name
 from vprbench.store.run_reader import RunSet
+from vprbench.store.run_tables import read_curve
 from vprbench.store.run_format import MATCHER_TITLES
 from vprbench.report import denominators
 from vprbench.report.figures.common import LINESTYLES, Figure, grid_shape, label_width, missing_note, panels, save_figure
@@ -42,7 +43,7 @@ def pr_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: dict[st
             if not path.is_file():
                 missing.append(str(path))
                 continue
-            curve = pd.read_csv(path)
+            curve = read_curve(path)
             recall = np.concatenate([[0.0], curve["recall"].to_numpy()])
             precision = np.concatenate([[1.0], curve["precision"].to_numpy()])
             ax.plot(recall, precision, color=colors[r.method], lw=1.4,

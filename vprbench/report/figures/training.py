@@ -7,11 +7,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import pandas as pd
 from matplotlib.figure import Figure as MplFigure
 
 from vprbench.store.run_format import safe_name
 from vprbench.store.run_reader import RunSet
+from vprbench.store.run_record import read_diagnostics
+from vprbench.store.run_tables import read_training_log
 from vprbench.report.figures.common import LINESTYLES, Figure, grid_shape, panels, save_figure
 
 
@@ -26,7 +27,7 @@ def training_figure(rs: RunSet, method: str, out: Path, colors: dict[str, str],
         if path.is_file():
             name = (r.dataset + (f", run {r.run_id}" if len(rs.runs) > 1 else "")
                     + (f", seed {r.seed}" if rows["seed"].nunique() > 1 else ""))
-            logs.append((name, pd.read_csv(path)))
+            logs.append((name, read_training_log(path)))
     terms = list(dict.fromkeys(c for _, log in logs for c in log.columns
                                if c not in ("epoch", "seconds")))
     if not terms:
@@ -76,18 +77,13 @@ DIAGNOSTIC_IMAGES = {
 def diagnostic_image_figures(rs: RunSet, out: Path, formats: tuple[str, ...]) -> list[Figure]:
     """The images a learned method drew at the end of training (swap, reconstruction), for its
     first seed on each dataset, shown with a caption that says what each row is."""
-    import json
-
     import matplotlib.image as mpimg
 
     made = []
     rows = rs.methods[(rs.methods["status"] == "ok") & rs.methods["learned"].astype(str).str.lower().isin(["true", "1"])]
     for r in rows.drop_duplicates(["dataset", "method"]).itertuples():
         path = rs.run(r.run_id).diagnostics_path(r.dataset, r.base_method, r.seed)
-        try:
-            diagnostics = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
+        diagnostics = read_diagnostics(path)
         for key, (what, caption) in DIAGNOSTIC_IMAGES.items():
             name = diagnostics.get(f"{key}_image")
             image_path = path.with_name(name) if isinstance(name, str) else None

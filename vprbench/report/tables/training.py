@@ -7,6 +7,8 @@ import pandas as pd
 
 from vprbench.report.tables.common import Table, fmt_cell, fmt_quantity
 from vprbench.store.run_reader import RunSet
+from vprbench.store.run_record import read_diagnostics
+from vprbench.store.run_tables import read_training_log
 
 DIAGNOSTIC_COLUMNS = {
     "val_auc": "val AUC (SeqSLAM)", "val_pixels": "val AUC raw pixels", "probe_z_G": "probe z_G",
@@ -14,15 +16,6 @@ DIAGNOSTIC_COLUMNS = {
     "recon_mse": "recon MSE", "recon_const": "const image", "recon_cond_mean": "cond. mean image",
     "fit_seconds": "fit s",
 }
-
-
-def _read_json(path) -> dict:
-    import json
-
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
 
 
 def diagnostics_table(rs: RunSet) -> Table | None:
@@ -33,9 +26,9 @@ def diagnostics_table(rs: RunSet) -> Table | None:
     records = []
     for r in learned.itertuples():
         run = rs.run(r.run_id)
-        d = _read_json(run.diagnostics_path(r.dataset, r.base_method, r.seed))
+        d = read_diagnostics(run.diagnostics_path(r.dataset, r.base_method, r.seed))
         log_path = run.training_path(r.dataset, r.base_method, r.seed)
-        last = pd.read_csv(log_path).iloc[-1].to_dict() if log_path.is_file() else {}
+        last = read_training_log(log_path).iloc[-1].to_dict() if log_path.is_file() else {}
         val = d.get("validation") or {}
         records.append({"dataset": r.dataset, "method": r.method, "seed": r.seed,
                         "val_auc": val.get("auc_seqslam"), "val_pixels": val.get("pixels_auc_seqslam"),
