@@ -78,7 +78,11 @@ def unpack(archive: Path, target: Path) -> list[Path]:
     try:
         tf = tarfile.open(archive)
     except (tarfile.TarError, EOFError) as exc:
-        raise ArchiveError(f"{archive.name} is neither a zip nor a tar archive ({exc}); delete it and download it "
+        with open(archive, "rb") as fh:
+            head = fh.read(512).lstrip().lower()
+        what = ("an HTML page (the server's error or login page?)" if head.startswith((b"<!doctype html", b"<html"))
+                else " ".join(str(exc).split()))  # tarfile lists one reason per compression, one per line
+        raise ArchiveError(f"{archive.name} is neither a zip nor a tar archive ({what}); delete it and download it "
                            "again") from None
     with tf:
         try:

@@ -11,7 +11,8 @@ On disk, under the data root (:func:`data_root`)::
 The order makes every failure safe: a file is downloaded whole (resumable) before it is checked; its
 SHA-256 is compared with the catalogue's, or the user's pin, **before** anything is unpacked (a file
 whose digest nobody published is unpacked only with ``trust_unverified``, which pins the digest so
-the next download of it is checked, or an explicit ``sha256``); the archive is unpacked and converted
+the next download of it is checked — once it unpacked and converted, never before: a corrupt file or an
+HTML error page is not pinned —, or an explicit ``sha256``); the archive is unpacked and converted
 in a hidden sibling folder, the manifest is written into it, and only then is it renamed to
 ``<root>/<name>`` — one atomic step. An interrupted, full-disk or corrupt attempt leaves no folder
 under the dataset's name; :func:`installed` reads only folders with a complete manifest.
@@ -148,6 +149,8 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
         DatasetError: no direct download, unreachable, checksum mismatch, unverified digest,
             unsafe or damaged archive, full disk, or a folder in the way.
     """
+    from .archive import ArchiveError
+    from .convert import ConversionError
     from .fetch import fetch, sha256_of
 
     root = data_root(root)
@@ -162,6 +165,7 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
     downloads = root / DOWNLOADS / entry.name
     pins, given = read_pins(root), dict(sha256 or {})
     checked: list[dict] = []
+    new_pins: dict[str, dict] = {}  # written once the files unpacked and converted (a corrupt file is never pinned)
     for f in entry.files:
         url = f"{mirror.rstrip('/')}/{entry.name}/{f.filename}" if mirror else f.url
         path = downloads / f.filename
@@ -173,9 +177,14 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
         want, origin = _expected(f, entry, pins, given)
         if want is not None and digest != want:
             path.unlink()
+            key = f"{entry.name}/{f.filename}"
+            pinned = (f" If you trust the new file, remove {key!r} from {_pins_path(root)} and download it again "
+                      "with --trust-unverified or --sha256." if not f.sha256 and f.filename not in given
+                      and key in pins else "")
             raise DatasetError(f"{entry.name}: {f.filename} ({how}) has SHA-256 {digest}, expected {want} ({origin}); "
                                "the file was deleted and nothing was unpacked — run the command again to download it "
-                               "anew, and if it fails again the source has changed (see docs/datasets-download.md)")
+                               "anew, and if it fails again the source has changed (see docs/datasets-download.md)."
+                               + pinned)
         if want is None:
             if not trust_unverified:
                 raise DatasetError(
@@ -184,14 +193,31 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
                     f"rerun with --sha256 {f.filename}={digest}, or with --trust-unverified to unpack it and pin "
                     "this digest for later downloads")
             origin = f"trusted on first use ({time.strftime('%Y-%m-%d')}, --trust-unverified)"
-            pins[f"{entry.name}/{f.filename}"] = {"sha256": digest, "origin": origin, "url": url}
-            _write_pins(root, pins)
-            say(f"{entry.name}: {f.filename} had no published SHA-256; pinned {digest} in {_pins_path(root)}")
+            new_pins[f"{entry.name}/{f.filename}"] = {"sha256": digest, "origin": origin, "url": url}
         elif f.filename in given:
-            pins[f"{entry.name}/{f.filename}"] = {"sha256": digest, "origin": "given with --sha256", "url": url}
-            _write_pins(root, pins)
+            new_pins[f"{entry.name}/{f.filename}"] = {"sha256": digest, "origin": "given with --sha256", "url": url}
         checked.append({"file": f.filename, "url": url, "sha256": digest, "sha256_origin": origin})
-    notes = _unpack_and_rename(entry, root, downloads, checked)
+    try:
+        notes = _unpack_and_rename(entry, root, downloads, checked)
+    except ArchiveError as exc:
+        if not new_pins:
+            raise
+        for key in new_pins:  # vouched for only now and no archive: fetched anew next time, never pinned
+            (downloads / key.split("/", 1)[1]).unlink(missing_ok=True)
+        raise DatasetError(f"{str(exc).removesuffix('; delete it and download it again')}; nothing was pinned and "
+                           f"the file was deleted from {downloads} — run the command again to download it anew") \
+            from None
+    except ConversionError as exc:
+        if not new_pins:
+            raise
+        raise DatasetError(f"{exc}; nothing was pinned — the downloaded file is kept in {downloads} (delete it to "
+                           "download it anew)") from None
+    if new_pins:  # only what unpacked and converted becomes the digest later downloads must have
+        _write_pins(root, {**read_pins(root), **new_pins})
+        for key, pin in new_pins.items():
+            if pin["origin"] != "given with --sha256":
+                say(f"{entry.name}: {key.split('/', 1)[1]} had no published SHA-256; pinned {pin['sha256']} in "
+                    f"{_pins_path(root)}")
     if not keep_archives:
         shutil.rmtree(downloads, ignore_errors=True)
     return Outcome(target, notes=notes)
