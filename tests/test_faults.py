@@ -74,7 +74,7 @@ def interrupt_after_first_cell(monkeypatch):
     def flaky(*a, **k):
         calls.append(1)
         if len(calls) == 2:
-            raise KeyboardInterrupt
+            signal.raise_signal(signal.SIGINT)  # a real Ctrl-C (a KeyboardInterrupt raised by a method fails only it)
         return real(*a, **k)
 
     monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)

@@ -1,5 +1,6 @@
 """End to end through the runner and the CLI on a small generated folder dataset."""
 import json
+import signal
 
 import cv2
 import numpy as np
@@ -80,7 +81,7 @@ def test_interrupted_run_resumes_without_recomputing(route, tmp_path, monkeypatc
     def flaky(*a, **k):
         calls.append(1)
         if len(calls) == 2:
-            raise KeyboardInterrupt
+            signal.raise_signal(signal.SIGINT)  # a real Ctrl-C (a KeyboardInterrupt raised by a method fails only it)
         return real(*a, **k)
 
     monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)

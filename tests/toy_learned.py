@@ -1,10 +1,11 @@
 """A tiny learned plugin for the fault-injection tests: a linear layer trained with the shared
 epoch loop (so it checkpoints per epoch and resumes), small enough to train in a second.
 
-``TOY_INTERRUPT_AT=E`` raises KeyboardInterrupt at the start of epoch ``E`` (0-based), as a
+``TOY_INTERRUPT_AT=E`` sends this process a SIGINT at the start of epoch ``E`` (0-based), as a
 Ctrl-C would; ``toy-learned.sleep`` adds seconds per epoch (to measure resumed fit times).
 """
 import os
+import signal
 import time
 from dataclasses import dataclass
 
@@ -53,7 +54,7 @@ class ToyLearned(Method):
 
         def epoch_fn(epoch, generator):
             if os.environ.get("TOY_INTERRUPT_AT") == str(epoch):
-                raise KeyboardInterrupt
+                signal.raise_signal(signal.SIGINT)
             time.sleep(self.config.sleep)
             loss = ((self.net(x) - x[:, :8]) ** 2).mean()
             opt.zero_grad()

@@ -294,10 +294,52 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``vprbench`` command; returns its exit status.
+
+    ``argv=None`` is this process's own command line (the ``vprbench`` console script): then,
+    once everything is written, the process ends without waiting for threads that a plugin left
+    running (:func:`_exit_past_lingering_threads`). A list of arguments (the Python API, tests)
+    returns normally."""
+    console = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
+    code = _main(argv)
+    if console:
+        _exit_past_lingering_threads(code)
+    return code
+
+
+def _exit_past_lingering_threads(code: int) -> None:
+    """Exit now with ``code`` if threads that are no daemons are still running (a plugin's: the
+    interpreter would wait for them forever after ``run.json`` says ``complete``), naming them in
+    one warning; return otherwise (the normal exit)."""
+    import os
+    import threading
+
+    lingering = [t for t in threading.enumerate() if t is not threading.current_thread() and t.is_alive()
+                 and not t.daemon]
+    if not lingering:
+        return
+    names = ", ".join(f"{t.name!r}" + (f" ({getattr(t, '_target', None).__qualname__})"
+                                       if callable(getattr(t, "_target", None)) else "") for t in lingering)
+    print(f"warning: {len(lingering)} thread(s) that are not daemons were still running when vprbench finished: "
+          f"{names}; exiting without waiting for them (a plugin that starts a thread should make it a daemon "
+          "or stop it)", file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def _main(argv: list[str]) -> int:
+    from vprbench.plugins.containment import watching_interrupts
+
     _cpu_policy_before_torch()
     parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
+    with watching_interrupts():  # a KeyboardInterrupt a method raises itself is that method's failure
+        return _dispatch(args)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         if args.command == "run":
             return cmd_run(args)

@@ -16,7 +16,8 @@ import numpy as np
 
 from vprbench.engine.config import RunConfig, split_variant
 from vprbench.plugins.dataset_registry import dataset_config, get_dataset
-from vprbench.errors import ConfigError
+from vprbench.errors import ConfigError, MethodError, VprbenchError
+from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import Method
 from vprbench.scoring.pairs import pair_labels
 from vprbench.store.path_names import check_unique, name_component
@@ -94,7 +95,16 @@ def make_method(name: str, cfg: RunConfig, seed: int | None = None) -> Method:
     its own (typed and range-checked like ``--set``)."""
     base, own = split_variant(name)
     params = {**(cfg.method_config.get(base) or {}), **own}
-    return create_method(base, params or None, device=cfg.device, seed=cfg.seed if seed is None else int(seed))
+    try:
+        with kept_process_state(f"method {base!r} (construction)"):
+            return create_method(base, params or None, device=cfg.device, seed=cfg.seed if seed is None else int(seed))
+    except VprbenchError:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - its constructor's own error, in one line
+        if stop_exception(exc):
+            raise
+        raise MethodError(f"method {base!r} cannot be created: {type(exc).__name__}: {exc} (its __init__ failed; "
+                          "fix the method, or leave it out of --methods)") from None
 
 
 def method_label(name: str, method: Method) -> str:

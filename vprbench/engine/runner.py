@@ -5,6 +5,7 @@ method × condition pair, resumable cell by cell (see ``docs/results-format.md``
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -24,6 +25,7 @@ from vprbench.engine.preflight import dataset_notes, describe_conditions, load_d
 from vprbench.progress import logging_to, say
 from vprbench.store.path_names import check_run_id
 from vprbench.store.provenance import git_commit, machine, source_info, versions
+from vprbench.plugins.containment import kept_process_state, watching_interrupts
 from vprbench.plugins.method_registry import method_source
 from vprbench.store.run_writer import RunFolder
 from vprbench.engine.resume import cell_inputs, inputs_fingerprint, open_run_folder
@@ -61,8 +63,13 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     """
     if run_id is not None:
         check_run_id(run_id)  # one folder under out_dir, or an error before any work
-    with recording() as clock:
-        return _run(cfg, Path(out_dir), run_id, resume, command, clock, startup_seconds)
+    # Paths are fixed before any method code runs: a plugin that changes the working directory
+    # moves neither the run folder nor the cache.
+    out_dir = Path(os.path.abspath(os.path.expanduser(out_dir)))
+    if os.environ.get("VPRBENCH_CACHE"):
+        os.environ["VPRBENCH_CACHE"] = os.path.abspath(os.path.expanduser(os.environ["VPRBENCH_CACHE"]))
+    with watching_interrupts(), recording() as clock:
+        return _run(cfg, out_dir, run_id, resume, command, clock, startup_seconds)
 
 
 def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, command: str, clock: StageClock,
@@ -80,8 +87,12 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         config_dict["methods"] = names
         config_fp = fingerprint(config_dict)
         plan = seed_plan(names, cfg)
-        inputs = {method_key(ds.name, n, s): cell_inputs(ds, make_method(n, cfg, s or None)) for ds in datasets
-                  for n, s in plan}
+        inputs = {}
+        for ds in datasets:
+            for n, s in plan:
+                method = make_method(n, cfg, s or None)
+                with kept_process_state(f"method {n!r} (fingerprint)"):
+                    inputs[method_key(ds.name, n, s)] = cell_inputs(ds, method)
         folder, resumed = open_run_folder(out_dir, run_id, resume, config_dict, inputs)
     path = folder.path
     record = folder.read_record() if resumed else {}
@@ -198,7 +209,10 @@ class _Driver:
         for ds in self.datasets.values():
             for line in describe_conditions(ds, self.cfg) + dataset_notes(ds, self.shown[ds.name]):
                 say(line)
-            needs = [need for name, seed in self.plan for need in self._submit(executor, ds, name, seed)]
+            needs = []
+            for name, seed in self.plan:
+                with kept_process_state(f"method {name!r} (config)"):  # its label, config_dict, fingerprint
+                    needs += self._submit(executor, ds, name, seed)
             if hasattr(ds, "plan_frames"):  # each frame decoded (or rendered) once for all the sizes the run wants
                 ds.plan_frames(needs)
             if hasattr(executor, "plan_frames"):

@@ -24,6 +24,7 @@ import numpy as np
 from vprbench.engine.config import RunConfig
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import MethodError, MethodUnavailable, VprbenchError
+from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
 from vprbench.scoring.cell import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult
@@ -165,8 +166,12 @@ def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kw
     upstream = next((a for a in args if isinstance(a, TaskFailure)), None)
     if upstream is not None:
         return upstream
+    unit = next((a for a in args if isinstance(a, Unit)), None)
+    name = unit.method if unit else next((getattr(a, "name", "?") for a in args if hasattr(a, "describe")), "?")
+    what = f"method {name!r} ({fn.__name__.removesuffix('_task').replace('timed_here', 'describe')})"
     try:
-        return fn(*args, **kwargs)
+        with kept_process_state(what):  # a chdir, umask, thread count… of its code ends with it
+            return fn(*args, **kwargs)
     except MethodUnavailable as exc:
         return TaskFailure("skipped", str(exc))
     except OutputError as exc:
@@ -177,10 +182,10 @@ def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kw
         if isinstance(exc, VprbenchError):
             return TaskFailure("failed", str(exc))
         return TaskFailure("failed", f"{type(exc).__name__}: {exc}", traceback.format_exc())
-    except SystemExit as exc:  # sys.exit() inside a method ends that method, not the run
-        return TaskFailure("failed", f"the method called sys.exit({exc.code!r}); a method reports a problem by "
-                                     "raising an exception (vprbench.MethodError), never by exiting",
-                           traceback.format_exc())
+    except BaseException as exc:  # sys.exit(), a KeyboardInterrupt it raised itself, GeneratorExit…
+        if stop_exception(exc):  # a real Ctrl-C stops the run, keeping what it finished
+            raise
+        return TaskFailure("failed", contained_reason(exc), traceback.format_exc())
 
 
 # ----------------------------------------------------------------------------------- tasks

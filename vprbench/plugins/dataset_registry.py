@@ -10,6 +10,7 @@ it (unknown key, wrong type, out of range: one line) and then calls the kind's f
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -150,7 +151,18 @@ def get_dataset(spec: str, **params: Any) -> Any:
     """
     kind = dataset_kind(spec)
     config = dataset_config(spec, params)
+    if spec not in named_kinds():  # a folder: opened by its absolute path, so no later chdir moves it
+        spec = _absolute(spec)
+    root = getattr(config, "root", None)
+    if isinstance(root, (str, Path)) and str(root) and dataclasses.is_dataclass(config):
+        config = dataclasses.replace(config, root=type(root)(_absolute(str(root))))
     return kind.resolve("factory")(spec, config)
+
+
+def _absolute(path: str) -> str:
+    """``path`` from the working directory of now, not normalised (``route/a/..`` keeps its name ``..``)."""
+    p = Path(path).expanduser()
+    return str(p if p.is_absolute() else Path.cwd() / p)
 
 
 def download_command():

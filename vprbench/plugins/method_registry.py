@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, TypeVar
 
 from vprbench.errors import MethodError
+from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import Method
 
 M = TypeVar("M", bound=type[Method])
@@ -212,8 +213,11 @@ def _load_entry_points() -> None:
         dist = getattr(ep.dist, "name", "?") if ep.dist is not None else "?"
         _LOADING.append(f"entry point ({dist})")
         try:
-            obj = ep.load()
-        except Exception as exc:  # noqa: BLE001
+            with kept_process_state(f"entry point {ep.name!r} (import)"):
+                obj = ep.load()
+        except BaseException as exc:  # noqa: BLE001 - sys.exit() or a KeyboardInterrupt of its own included
+            if stop_exception(exc):
+                raise
             _PLUGIN_ERRORS[f"entry point {ep.name!r} ({ep.value})"] = f"{type(exc).__name__}: {exc}"
             continue
         finally:
@@ -266,13 +270,15 @@ def load_plugin(spec: str) -> list[str]:
             sys.modules[mod_name] = module
             _LOADING.append(f"plugin {spec}")
             try:
-                spec_obj.loader.exec_module(module)
+                with kept_process_state(f"plugin {spec!r} (import)"):
+                    spec_obj.loader.exec_module(module)
             finally:
                 _LOADING.pop()
         else:
             _LOADING.append(f"plugin {spec}")
             try:
-                module = importlib.import_module(target)
+                with kept_process_state(f"plugin {spec!r} (import)"):
+                    module = importlib.import_module(target)
             finally:
                 _LOADING.pop()
         if attr:
@@ -283,7 +289,9 @@ def load_plugin(spec: str) -> list[str]:
                 register_method(cls.name or cls.__name__.lower(), source=f"plugin {spec}")(cls)
     except MethodError:
         raise
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - one line naming the plugin and its error
+    except BaseException as exc:  # noqa: BLE001 - one line naming the plugin and its error
+        if stop_exception(exc):  # a real Ctrl-C while importing
+            raise
         raise MethodError(
             f"plugin {spec!r} failed to import: {type(exc).__name__}: {exc} "
             "(fix the plugin or leave it out of --plugin)"
