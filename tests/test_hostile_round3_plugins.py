@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import shutil
 import textwrap
 import warnings
 from pathlib import Path
@@ -251,3 +252,45 @@ def test_an_interrupt_raised_at_import_or_construction_is_one_line(tmp_path, cac
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("error: ") and want.format(p=path) in err, err
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------ the same families, other commands
+def test_export_of_a_run_whose_plugin_changes_the_cwd_writes_under_its_out(tmp_path, cache, monkeypatch, capsys):
+    work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    make_route(work / "route", n=16)
+    plugin(work, "wanderer", f"os.chdir({str(elsewhere)!r})")
+    monkeypatch.chdir(work)
+    assert main(run_args("route", "results", "--plugin", "wanderer.py", methods="wanderer,seqslam-sad")) == 0
+    shutil.rmtree(cache)  # descriptors recomputed by the export: the plugin's describe runs again
+    assert main(["export", "r", "--results", "results", "--out", "exported"]) == 0, capsys.readouterr().err
+    assert os.getcwd() == str(work) and list(elsewhere.iterdir()) == []
+    assert sorted(p.name for p in (work / "exported").rglob("*.h5")) == ["seqslam-sad.h5", "wanderer.h5"]
+
+
+def test_a_keyboard_interrupt_raised_by_fit_under_train_is_one_line(tmp_path, cache, capsys):
+    route = make_route(tmp_path / "route", n=16)
+    path = tmp_path / "learner.py"
+    path.write_text(textwrap.dedent("""\
+        import numpy as np
+        from vprbench import Method, register_method
+
+        @register_method("learner")
+        class Learner(Method):
+            \"\"\"Raises KeyboardInterrupt while training.\"\"\"
+            learned = True
+            input_size = (16, 8)
+
+            def fit(self, train, workdir=None):
+                raise KeyboardInterrupt
+
+            def describe(self, frames):
+                return frames.reshape(len(frames), -1)[:, :8].astype(np.float32)
+        """))
+    assert main(["train", "learner", "--plugin", str(path), "--datasets", str(route),
+                 "--set", "dataset.tolerance=1", "--set", "dataset.train_frames=8", "--set", "dataset.test_frames=8"]) \
+        == 2  # before: 130, "interrupted"
+    err = capsys.readouterr().err.strip()
+    assert err == ("error: method 'learner' failed to train: the method raised KeyboardInterrupt without any Ctrl-C; "
+                   "a method reports a problem by raising an Exception (vprbench.MethodError), and only a real "
+                   "Ctrl-C stops the run")

@@ -260,10 +260,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     from vprbench.engine.fitting import ensure_fitted
     from vprbench.plugins.method_registry import load_plugin
     from vprbench.engine.preflight import apply_threads, load_datasets, make_method
+    from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
     from vprbench.plugins.tensors import resolve_device
+    from vprbench.store.cache import anchor_cache_root
 
     cfg = build_config(args.config, args.overrides, datasets=args.datasets, plugins=args.plugins,
                        device=args.device, seed=args.seed, threads=args.threads, data_root=args.data_root)
+    anchor_cache_root()  # the checkpoint goes where `vprbench run` from here reads it, whatever a plugin's cwd
     if len(cfg.datasets) != 1:
         raise VprbenchError(f"vprbench train takes one dataset, got {', '.join(cfg.datasets)}; "
                             "train once per dataset (or let `vprbench run` train every one)")
@@ -275,7 +278,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     method = make_method(args.method, cfg)
     if not method.learned:
         raise VprbenchError(f"method {args.method!r} learns nothing; `vprbench train` is for learned methods (e.g. mdfl, bigan)")
-    outcome = ensure_fitted(method, ds, force=args.force)
+    try:
+        with kept_process_state(f"method {args.method!r} (fit)"):
+            outcome = ensure_fitted(method, ds, force=args.force)
+    except BaseException as exc:  # sys.exit(), or a KeyboardInterrupt without Ctrl-C, from its fit: one line
+        if isinstance(exc, Exception) or stop_exception(exc):
+            raise
+        raise VprbenchError(f"method {args.method!r} failed to train: {contained_reason(exc)}") from None
     verb = "already trained; reused" if outcome.from_cache else f"trained in {outcome.fit_seconds:.1f} s; saved"
     print(f"{method.label} on {ds.name}: {verb} checkpoint {outcome.checkpoint}")
     return 0

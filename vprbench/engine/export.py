@@ -19,6 +19,7 @@ descriptors would not be the run's.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,14 +78,17 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
     from vprbench.store.run_reader import load_run
     from vprbench.engine.resume import cell_inputs, inputs_fingerprint
     from vprbench.store.run_format import method_folder, method_key
+    from vprbench.plugins.containment import kept_process_state
+    from vprbench.store.cache import anchor_cache_root
 
     if top_k < 1:
         raise RunFolderError(f"--top-k {top_k}: give at least 1 prediction per query")
     loaded = load_run(run)
     record = loaded.record
     cfg = config_from_record(record.get("config") or {})
+    folder = Path(os.path.abspath(Path(out) if out is not None else loaded.path / "export"))  # before any plugin code
+    anchor_cache_root()
     _, datasets = prepare_run(cfg)
-    folder = Path(out) if out is not None else loaded.path / "export"
     summary = ExportSummary(folder)
     ok = loaded.methods[loaded.methods["status"] == "ok"]
     for ds in datasets:
@@ -103,9 +107,10 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
                     f"run {loaded.path}: the {' and '.join(what)} of {key} changed since the run (its "
                     f"{', '.join(what)} fingerprint differs), so its descriptors cannot be exported as the run's; "
                     "run `vprbench run` again with this code and data and export that run")
-            method.prepare()
-            fit = ensure_fitted(method, ds)
-            described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
+            with kept_process_state(f"method {name!r} (export)"):  # a chdir of its code ends with it
+                method.prepare()
+                fit = ensure_fitted(method, ds)
+                described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
             if len(described.from_cache) < len(ds.conditions):
                 summary.recomputed.append(key)
             names = [n for c in ds.conditions for n in ds.image_names(c, "test")]

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from vprbench.store.cache import fingerprint
+from vprbench.store.cache import anchor_cache_root, fingerprint
 from vprbench.engine.config import EXECUTION_KEYS, RunConfig
 from vprbench.engine.executors import make_executor
 from vprbench.engine.frame_plan import frame_needs
@@ -66,8 +66,7 @@ def run(cfg: RunConfig, out_dir: Path, *, run_id: str | None = None, resume: boo
     # Paths are fixed before any method code runs: a plugin that changes the working directory
     # moves neither the run folder nor the cache.
     out_dir = Path(os.path.abspath(os.path.expanduser(out_dir)))
-    if os.environ.get("VPRBENCH_CACHE"):
-        os.environ["VPRBENCH_CACHE"] = os.path.abspath(os.path.expanduser(os.environ["VPRBENCH_CACHE"]))
+    anchor_cache_root()
     with watching_interrupts(), recording() as clock:
         return _run(cfg, out_dir, run_id, resume, command, clock, startup_seconds)
 

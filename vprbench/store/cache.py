@@ -35,6 +35,14 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "vprbench"
 
 
+def anchor_cache_root() -> None:
+    """Make a relative ``$VPRBENCH_CACHE`` absolute (from the working directory of now), so that
+    code that changes the working directory later (a plugin's) does not move the cache."""
+    env = os.environ.get("VPRBENCH_CACHE")
+    if env and not Path(env).expanduser().is_absolute():
+        os.environ["VPRBENCH_CACHE"] = os.path.abspath(os.path.expanduser(env))
+
+
 def cache_writable() -> bool:
     """True if entries can be written under :func:`cache_root` (checked once per folder; a
     read-only cache gives one warning and the run continues without writing entries)."""
