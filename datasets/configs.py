@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from vprbench.params import param
+from vprbench.params import MAX_FRAMES, MAX_SIDE, param
 
 
 @dataclass
@@ -20,10 +20,10 @@ class FolderConfig:
 
     conditions: list[str] | None = param(None, doc="condition folders to use, in order (first = reference)")
     reference: str | None = param(None, doc="the reference condition (put first)")
-    tolerance: int = param(1, ge=0, doc="frames either side that count as the same place")
+    tolerance: int = param(1, ge=0, le=MAX_FRAMES, doc="frames either side that count as the same place")
     radius: float | None = param(10.0, gt=0, doc="metres, for positions.csv ground truth")
-    train_frames: int | None = param(None, ge=0, doc="first frames of every traversal for training")
-    test_frames: int | None = param(None, ge=1, doc="last frames of every traversal for testing (default all)")
+    train_frames: int | None = param(None, ge=0, le=MAX_FRAMES, doc="first frames of every traversal for training")
+    test_frames: int | None = param(None, ge=1, le=MAX_FRAMES, doc="last frames of every traversal for testing (default all)")
     name: str | None = param(None, doc="dataset name in results (default: the folder name)")
     ordered: bool = param(True, doc="frames are in route order: score SeqSLAM too (false: single-image only)")
 
@@ -43,11 +43,11 @@ class NordlandConfig(FolderConfig):
 
     root: str | None = param(None, doc="folder holding spring/ summer/ fall/ winter/ (or --data-root)")
     conditions: list[str] | None = param(None, doc="default spring, summer, fall, winter")
-    tolerance: int = param(10, ge=0)
+    tolerance: int = param(10, ge=0, le=MAX_FRAMES)
     protocol: Literal["paper", "full"] = param("paper", doc="paper: the last test_frames frames are tested; "
                                                              "full: every frame after the training frames")
-    train_frames: int | None = param(16885, ge=0)
-    test_frames: int | None = param(1000, ge=1, doc="test frames under protocol=paper (full: the rest of the route)")
+    train_frames: int | None = param(16885, ge=0, le=MAX_FRAMES)
+    test_frames: int | None = param(1000, ge=1, le=MAX_FRAMES, doc="test frames under protocol=paper (full: the rest of the route)")
 
 
 @dataclass
@@ -56,27 +56,27 @@ class GTAVConfig(FolderConfig):
 
     root: str | None = param(None, doc="folder holding sunny/ rainy/ foggy/ (or --data-root)")
     conditions: list[str] | None = param(None, doc="default sunny, rainy, foggy")
-    tolerance: int = param(10, ge=0)
-    train_frames: int | None = param(9000, ge=0)
-    test_frames: int | None = param(1000, ge=1)
+    tolerance: int = param(10, ge=0, le=MAX_FRAMES)
+    train_frames: int | None = param(9000, ge=0, le=MAX_FRAMES)
+    test_frames: int | None = param(1000, ge=1, le=MAX_FRAMES)
 
 
 @dataclass
 class SyntheticConfig:
     """A procedurally rendered route (``synthetic-seasons``, ``synthetic-weather``)."""
 
-    train_frames: int = param(600, ge=0, doc="frames of every traversal for training")
-    test_frames: int = param(350, ge=1, doc="frames of every traversal for testing")
-    train_used: int | None = param(None, ge=1, doc="train on the first N training frames only (default: all); "
+    train_frames: int = param(600, ge=0, le=MAX_FRAMES, doc="frames of every traversal for training")
+    test_frames: int = param(350, ge=1, le=MAX_FRAMES, doc="frames of every traversal for testing")
+    train_used: int | None = param(None, ge=1, le=MAX_FRAMES, doc="train on the first N training frames only (default: all); "
                                    "the route and its test split stay those of train_frames (a size curve)")
-    gap: int = param(20, ge=0, doc="unused frames between the splits")
-    seed: int = param(0, ge=0, doc="route, camera paths, cars, clouds and noise")
-    spacing_m: float = param(2.0, gt=0, doc="nominal distance between frames (m)")
-    width: int = param(320, ge=16, doc="native render width (px)")
-    height: int = param(192, ge=16, doc="native render height (px)")
+    gap: int = param(20, ge=0, le=MAX_FRAMES, doc="unused frames between the splits")
+    seed: int = param(0, ge=0, le=2**32 - 1, doc="route, camera paths, cars, clouds and noise")
+    spacing_m: float = param(2.0, gt=0, le=1000, doc="nominal distance between frames (m)")
+    width: int = param(320, ge=16, le=MAX_SIDE, doc="native render width (px)")
+    height: int = param(192, ge=16, le=MAX_SIDE, doc="native render height (px)")
     tolerance: float = param(1.5, gt=0, doc="ground-truth radius in nominal frame spacings")
-    viewpoint_scale: float = param(1.0, ge=0, doc="scales the lateral/yaw/pitch/height jitter")
-    native_cache_mb: float = param(512.0, ge=0, doc="memory for rendered native frames")
+    viewpoint_scale: float = param(1.0, ge=0, le=100, doc="scales the lateral/yaw/pitch/height jitter")
+    native_cache_mb: float = param(512.0, ge=0, le=2**30, doc="memory for rendered native frames")
     name: str | None = param(None, doc="dataset name in results")
 
 

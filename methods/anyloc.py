@@ -41,6 +41,7 @@ from torch import nn
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import batch, side
 
 from .dinov2_backbone import ARCHS, PATCH_SIZE, DinoVisionTransformer, ViTArch, check_patch_multiple, dinov2_weights
 from .vpr_pretrained import PretrainedVPRMethod, WeightsSource, hub_dir, l2_normalize, locate_weights, read_checkpoint
@@ -104,9 +105,9 @@ class AnyLocConfig:
     domain: Literal["urban", "indoor", "aerial", "structured", "unstructured", "global"] = "urban"
     weights_file: str = ""
     vocabulary_file: str = ""
-    width: int = 322
-    height: int = 322
-    batch_size: int = 4
+    width: int = side(322)
+    height: int = side(322)
+    batch_size: int = batch(4)
 
 
 @register_method("anyloc")

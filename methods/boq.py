@@ -35,6 +35,7 @@ from torchvision.models import resnet50
 
 from vprbench.errors import ConfigError
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import batch, side
 
 from .dinov2_backbone import DinoVisionTransformer, check_patch_multiple, patch_grid
 from .vpr_pretrained import PretrainedVPRMethod, WeightsSource, hub_dir, l2_normalize
@@ -136,9 +137,9 @@ class BoQConfig:
 
     backbone: Literal["dinov2", "resnet50"] = "dinov2"
     weights_file: str = ""
-    width: int | None = None
-    height: int | None = None
-    batch_size: int = 16
+    width: int | None = side(None)
+    height: int | None = side(None)
+    batch_size: int = batch(16)
 
 
 @register_method("boq")

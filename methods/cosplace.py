@@ -34,6 +34,7 @@ from torchvision.models.vgg import cfgs, make_layers
 
 from vprbench.errors import ConfigError
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import MAX_DIM, batch, param, side
 
 from .vpr_pretrained import PretrainedVPRMethod, WeightsSource, hub_dir, l2_normalize
 
@@ -124,11 +125,11 @@ class GeoLocalizationConfig:
     """
 
     backbone: str = "ResNet50"
-    descriptor_dim: int = 2048
+    descriptor_dim: int = param(2048, ge=1, le=MAX_DIM, doc="output dimension, one published for the backbone")
     weights_file: str = ""
-    width: int = 512
-    height: int = 512
-    batch_size: int = 16
+    width: int = side(512)
+    height: int = side(512)
+    batch_size: int = batch(16)
 
 
 class _GeoLocalizationMethod(PretrainedVPRMethod):

@@ -36,6 +36,7 @@ from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from vprbench.errors import MethodUnavailable
+from vprbench.params import batch, side
 
 from .cnn_features import CNNFeatureMethod
 
@@ -68,9 +69,9 @@ class EffNetLite0Config:
 
     layer: Literal["stage3", "stage4", "stage5", "stage6", "stage7", "head"] = "stage5"
     pooling: str = "none"
-    width: int = 224
-    height: int = 224
-    batch_size: int = 32
+    width: int = side(224)
+    height: int = side(224)
+    batch_size: int = batch(32)
 
 
 #: What chose the default ``layer``/``pooling``/size (recorded in ``run.json`` under the method's

@@ -38,6 +38,7 @@ from torch import nn
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import batch, side
 
 from .dinov2_backbone import PATCH_SIZE, DinoVisionTransformer, check_patch_multiple, patch_grid
 from .salad import SALADAggregator, check_more_patches_than_clusters
@@ -121,9 +122,9 @@ class MegaLocConfig:
 
     weights: Literal["huggingface", "github-v1"] = "huggingface"
     weights_file: str = ""
-    width: int = 322
-    height: int = 322
-    batch_size: int = 16
+    width: int = side(322)
+    height: int = side(322)
+    batch_size: int = batch(16)
 
 
 @register_method("megaloc")

@@ -30,6 +30,7 @@ from torchvision.models import resnet50
 
 from vprbench.errors import ConfigError
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import MAX_DIM, batch, param
 
 from .vpr_pretrained import PretrainedVPRMethod, WeightsSource, hub_dir, l2_normalize
 
@@ -109,9 +110,9 @@ class MixVPRConfig:
         batch_size: frames per forward pass (memory only). The input is always 320×320.
     """
 
-    descriptor_dim: int = 4096
+    descriptor_dim: int = param(4096, ge=1, le=MAX_DIM, doc="4096, 512 or 128")
     weights_file: str = ""
-    batch_size: int = 16
+    batch_size: int = batch(16)
 
 
 @register_method("mixvpr")

@@ -47,6 +47,7 @@ from torchvision.models.vgg import cfgs, make_layers
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import MAX_DIM, batch, param, side
 
 from .vpr_pretrained import PretrainedVPRMethod, WeightsSource, extract_state_dict, hub_dir, l2_normalize, \
     read_checkpoint
@@ -196,11 +197,11 @@ class NetVLADConfig:
     """
 
     weights: str = "pitts30k"
-    descriptor_dim: int = 4096
+    descriptor_dim: int = param(4096, ge=1, le=MAX_DIM, doc="4096 (whitened PCA) or 32768")
     weights_file: str = ""
-    width: int = 640
-    height: int = 480
-    batch_size: int = 8
+    width: int = side(640)
+    height: int = side(480)
+    batch_size: int = batch(8)
 
 
 @register_method("netvlad")

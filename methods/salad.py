@@ -36,6 +36,7 @@ from torch import nn
 
 from vprbench.errors import ConfigError
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import batch, side
 
 from .dinov2_backbone import PATCH_SIZE, DinoVisionTransformer, check_patch_multiple, patch_grid
 from .vpr_pretrained import PretrainedVPRMethod, WeightsSource, hub_dir, l2_normalize
@@ -140,9 +141,9 @@ class SALADConfig:
     """
 
     weights_file: str = ""
-    width: int = 322
-    height: int = 322
-    batch_size: int = 16
+    width: int = side(322)
+    height: int = side(322)
+    batch_size: int = batch(16)
 
 
 @register_method("salad")

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vprbench.errors import ConfigError
+from vprbench.params import MAX_SIDE, param
 from vprbench.plugins.method import Method
 from vprbench.plugins.method_registry import register_method
 from vprbench.scoring.patch_norm import patch_normalize
@@ -22,9 +23,9 @@ from vprbench.scoring.patch_norm import patch_normalize
 class SeqSLAMSADConfig:
     """Attributes: ``width``/``height`` of the downsampled image (px); ``patch``: normalisation patch side (px)."""
 
-    width: int = 64
-    height: int = 32
-    patch: int = 8
+    width: int = param(64, ge=1, le=MAX_SIDE, doc="downsampled width (px), a multiple of patch")
+    height: int = param(32, ge=1, le=MAX_SIDE, doc="downsampled height (px), a multiple of patch")
+    patch: int = param(8, ge=1, le=MAX_SIDE, doc="side of the normalisation patches (px)")
 
 
 @register_method("seqslam-sad")
@@ -40,7 +41,8 @@ class SeqSLAMSAD(Method):
         super().__init__(config, **kwargs)
         c = self.config
         if c.width % c.patch or c.height % c.patch:
-            raise ConfigError(f"seqslam-sad: width {c.width} and height {c.height} must be multiples of patch {c.patch}")
+            raise ConfigError(f"seqslam-sad: width {c.width} and height {c.height} must be multiples of patch {c.patch}; "
+                              "e.g. --set seqslam-sad.width=64 --set seqslam-sad.height=32 --set seqslam-sad.patch=8")
 
     @property
     def input_size(self) -> tuple[int, int]:

@@ -49,6 +49,7 @@ from torchvision.models.vgg import cfgs, make_layers
 
 from vprbench.errors import ConfigError, MethodError
 from vprbench.plugins.method_registry import register_method
+from vprbench.params import batch, side
 
 from .cnn_features import CNNFeatureMethod, hub_checkpoint_path, load_torchvision_weights
 
@@ -74,9 +75,9 @@ class VGG16Config:
     pooling: str = "none"
     weights: str = "imagenet"
     weights_file: str = ""
-    width: int = 224
-    height: int = 224
-    batch_size: int = 16
+    width: int = side(224)
+    height: int = side(224)
+    batch_size: int = batch(16)
 
 
 @register_method("vgg16")

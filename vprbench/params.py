@@ -28,6 +28,22 @@ from vprbench.errors import ConfigError
 
 TRUE = ("1", "true", "yes", "on")
 FALSE = ("0", "false", "no", "off")
+#: Every integer parameter lies in int64 (NumPy's, numba's and torch's integers), whatever its
+#: declared range: ``1e20`` for an int field is "not an integer in range", never an overflow.
+INT64 = (-(2**63), 2**63 - 1)
+#: More frames than any dataset holds (per condition): the upper bound of frame counts and
+#: window lengths that only the dataset bounds more tightly (checked again in preflight).
+MAX_FRAMES = 10**9
+#: Largest image side in pixels a method resizes to (beyond this nothing fits in memory).
+MAX_SIDE = 8192
+#: Largest batch of frames described or trained at once.
+MAX_BATCH = 65536
+#: Largest descriptor dimension a method may be asked for.
+MAX_DIM = 2**20
+#: Largest layer width (channels, hidden units, capsules) of a learned method's network.
+MAX_WIDTH = 2**16
+#: Most epochs (or epochs between diagnostics) a learned method may be asked to train.
+MAX_EPOCHS = 10**6
 
 
 @dataclass(frozen=True)
@@ -40,13 +56,28 @@ class Range:
     lt: float | None = None
 
     def violated(self, value: Any) -> str | None:
+        """What is wrong with ``value`` (a number, or every item of a list or tuple), or None."""
+        if isinstance(value, (list, tuple)):
+            return next((f"has an item {item!r} that {why}" for item in value if (why := self.violated(item))), None)
         if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
             return None
         for bound, ok, words in ((self.ge, lambda b: value >= b, ">="), (self.gt, lambda b: value > b, ">"),
                                  (self.le, lambda b: value <= b, "<="), (self.lt, lambda b: value < b, "<")):
             if bound is not None and not ok(bound):
-                return f"must be {words} {int(bound) if float(bound).is_integer() else bound}"
+                return f"must be {words} {_num(bound)}"
         return None
+
+    def int_span(self) -> tuple[int, int]:
+        """The integers allowed: the declared bounds within :data:`INT64`."""
+        lo = INT64[0] if self.ge is None and self.gt is None else (
+            math.ceil(self.ge) if self.gt is None else math.floor(self.gt) + 1)
+        hi = INT64[1] if self.le is None and self.lt is None else (
+            math.floor(self.le) if self.lt is None else math.ceil(self.lt) - 1)
+        return max(lo, INT64[0]), min(hi, INT64[1])
+
+
+def _num(bound: float) -> str:
+    return str(int(bound)) if float(bound).is_integer() else str(bound)
 
 
 def param(default: Any = dataclasses.MISSING, *, ge: float | None = None, gt: float | None = None,
@@ -57,6 +88,16 @@ def param(default: Any = dataclasses.MISSING, *, ge: float | None = None, gt: fl
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+def side(default: Any, doc: str = "input side (px)") -> Any:
+    """An image side in pixels: ``1 … MAX_SIDE`` (``None`` allowed where the default is ``None``)."""
+    return param(default, ge=1, le=MAX_SIDE, doc=doc)
+
+
+def batch(default: Any, doc: str = "frames per forward pass (memory only)") -> Any:
+    """A batch size in frames: ``1 … MAX_BATCH``."""
+    return param(default, ge=1, le=MAX_BATCH, doc=doc)
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -78,7 +119,7 @@ def _type_name(tp: Any) -> str:
 
 
 class _Bad(Exception):
-    pass
+    """Not of the type; ``args[0]``, if given, the words that say why (e.g. ``is not finite``)."""
 
 
 def convert(value: Any, tp: Any) -> Any:
@@ -90,12 +131,13 @@ def convert(value: Any, tp: Any) -> Any:
         args = typing.get_args(tp)
         if type(None) in args and (value is None or (isinstance(value, str) and value.strip().lower() in ("none", ""))):
             return None
+        why = None
         for arg in (a for a in args if a is not type(None)):
             try:
                 return convert(value, arg)
-            except _Bad:
-                continue
-        raise _Bad
+            except _Bad as exc:
+                why = why or (exc.args[0] if exc.args else None)
+        raise _Bad(*([why] if why else []))
     if origin is Literal:
         choices = typing.get_args(tp)
         for c in choices:
@@ -110,10 +152,13 @@ def convert(value: Any, tp: Any) -> Any:
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(items) != len(args):
                 raise _Bad
-            out = [convert(v, a) for v, a in zip(items, args)]
+            kinds = list(args)
         else:
-            inner = args[0] if args else Any
-            out = [convert(v, inner) for v in items]
+            kinds = [args[0] if args else Any] * len(items)
+        try:
+            out = [convert(v, a) for v, a in zip(items, kinds)]
+        except _Bad as exc:
+            raise _Bad(*([f"has an item that {exc.args[0]}"] if exc.args else [])) from None
         return tuple(out) if origin is tuple else list(out)
     if tp is bool:
         if isinstance(value, bool):
@@ -125,15 +170,19 @@ def convert(value: Any, tp: Any) -> Any:
         if isinstance(value, bool):
             raise _Bad
         if isinstance(value, int):
-            return value
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        if isinstance(value, str):
+            out = value
+        elif isinstance(value, float) and value.is_integer():
+            out = int(value)
+        elif isinstance(value, str):
             try:
-                return int(value.strip())
+                out = int(value.strip())
             except ValueError:
                 raise _Bad from None
-        raise _Bad
+        else:
+            raise _Bad
+        if not INT64[0] <= out <= INT64[1]:
+            raise _Bad(f"is not an integer in range {INT64[0]}..{INT64[1]}")
+        return out
     if tp is float:
         if isinstance(value, bool):
             raise _Bad
@@ -148,6 +197,8 @@ def convert(value: Any, tp: Any) -> Any:
             raise _Bad
         if math.isnan(out):
             raise _Bad
+        if math.isinf(out):
+            raise _Bad("is not a finite number")
         return out
     if tp is str:
         if isinstance(value, str):
@@ -169,15 +220,18 @@ def _fields(cls: type) -> dict[str, dataclasses.Field]:
 def _check_value(owner: str, name: str, value: Any, tp: Any, f: dataclasses.Field, label: str) -> Any:
     shown = f"{label}.{name}" if label else name
     key = f"{owner}.{name}" if owner else name
-    try:
-        value = convert(value, tp)
-    except _Bad:
-        raise ConfigError(f"{shown}={value!r} is not {_type_name(tp)}; e.g. --set {key}={_example(f)}") from None
     rng = f.metadata.get("range") if f.metadata else None
-    problem = rng.violated(value) if rng else None
+    try:
+        typed = convert(value, tp)
+    except _Bad as exc:
+        words = exc.args[0] if exc.args else f"is not {_type_name(tp)}"
+        if rng is not None:  # the declared bounds, not int64's
+            words = words.replace("{}..{}".format(*INT64), "{}..{}".format(*rng.int_span()))
+        raise ConfigError(f"{shown}={value!r} {words}; e.g. --set {key}={_example(f)}") from None
+    problem = rng.violated(typed) if rng else None
     if problem:
-        raise ConfigError(f"{shown}={value!r} {problem}; e.g. --set {key}={_example(f)}")
-    return value
+        raise ConfigError(f"{shown}={typed!r} {problem}; e.g. --set {key}={_example(f)}")
+    return typed
 
 
 def check_value(name: str, value: Any, tp: Any, f: dataclasses.Field, owner: str = "") -> Any:
@@ -186,8 +240,8 @@ def check_value(name: str, value: Any, tp: Any, f: dataclasses.Field, owner: str
 
 
 def _example(f: dataclasses.Field) -> str:
-    if f.default is not dataclasses.MISSING and f.default is not None:
-        d = f.default
+    d = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+    if d is not dataclasses.MISSING and d is not None:
         return ",".join(map(str, d)) if isinstance(d, (tuple, list)) else str(d).lower() if isinstance(d, bool) else str(d)
     return "…"
 

@@ -26,6 +26,10 @@ EPILOG = """examples:
   vprbench datasets download sped --sha256 SPEDTEST.zip=<64 hex digits> --root /data/vpr"""
 
 
+#: Most reconnections ``--retries`` may ask for (each waits twice as long as the one before).
+MAX_RETRIES = 100
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``datasets`` sub-commands."""
     sub = parser.add_subparsers(dest="datasets_command", required=True, metavar="ACTION")
@@ -65,6 +69,11 @@ def main(args: argparse.Namespace) -> int:
                      "downloadable" if e.downloadable else "by hand")
             print(f"  {e.name:<18} {e.kind:<24} {state:<14} {e.title}")
         return 0
+    if not 0 <= args.retries <= MAX_RETRIES:
+        from vprbench.errors import ConfigError
+
+        raise ConfigError(f"--retries {args.retries}: give the reconnections after a cut connection, 0 to {MAX_RETRIES} "
+                          "(default 5)")
     for name in args.names:
         e = entry(name)
         outcome = install(e, root, mirror=args.mirror, sha256=parse_sha256_options(args.sha256, e),

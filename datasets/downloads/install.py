@@ -118,6 +118,26 @@ class Outcome:
     notes: list[str] = field(default_factory=list)
 
 
+MIRROR_SCHEMES = ("http", "https", "file")
+
+
+def check_mirror(mirror: str) -> str:
+    """``--mirror`` as given, if it is an ``http://``, ``https://`` or ``file://`` URL with a place.
+
+    Raises:
+        DatasetError: anything else (a bare folder gets the ``file://`` URL to give instead).
+    """
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(mirror.strip())
+    if parts.scheme.lower() in MIRROR_SCHEMES and (parts.netloc or (parts.scheme.lower() == "file" and parts.path)):
+        return mirror.strip()
+    hint = (f" (for the folder {mirror!r}: --mirror {Path(mirror).expanduser().resolve().as_uri()})"
+            if mirror.strip() and not parts.scheme else "")
+    raise DatasetError(f"--mirror {mirror!r} is not an http(s):// or file:// URL; give e.g. --mirror "
+                       f"https://HOST/PATH or --mirror file:///ABSOLUTE/FOLDER{hint}")
+
+
 def _expected(file: RemoteFile, entry: Entry, pins: dict, given: dict[str, str]) -> tuple[str | None, str]:
     """The digest a file must have and where it comes from (``None``: nobody vouched for one)."""
     key = f"{entry.name}/{file.filename}"
@@ -150,6 +170,8 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
     """
     from .fetch import fetch, sha256_of
 
+    if mirror is not None:
+        mirror = check_mirror(mirror)
     root = data_root(root)
     target = root / entry.name
     if not entry.downloadable:

@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from vprbench.params import check, param
+from vprbench.params import MAX_BATCH, MAX_EPOCHS, MAX_FRAMES, MAX_WIDTH, check, param
 
 #: Profile name → every hyper-parameter. ``quick``: 12 epochs of 1024 frames (about 5 CPU-seconds an
 #: epoch at one thread on ``synthetic-seasons``, half the earlier 12 epochs of all 2040 frames); on the
@@ -68,22 +68,22 @@ class BiGANConfig:
     """
 
     profile: Literal["quick", "standard", "paper"] = "quick"
-    latent_dim: int | None = param(None, ge=1)
-    width: int | None = param(None, ge=1)
-    d_hidden: int | None = param(None, ge=1)
-    epochs: int | None = param(None, ge=0)
-    batch_size: int | None = param(None, ge=1)
-    max_train_frames: int | None = param(None, ge=0)
-    diagnostics_every: int | None = param(None, ge=1)
+    latent_dim: int | None = param(None, ge=1, le=MAX_WIDTH)
+    width: int | None = param(None, ge=1, le=MAX_WIDTH)
+    d_hidden: int | None = param(None, ge=1, le=MAX_WIDTH)
+    epochs: int | None = param(None, ge=0, le=MAX_EPOCHS)
+    batch_size: int | None = param(None, ge=1, le=MAX_BATCH)
+    max_train_frames: int | None = param(None, ge=0, le=MAX_FRAMES)
+    diagnostics_every: int | None = param(None, ge=1, le=MAX_EPOCHS)
     lr: float | None = param(None, gt=0)
-    betas: tuple[float, float] | None = None
+    betas: tuple[float, float] | None = param(None, ge=0, lt=1, doc="Adam betas")
     weight_decay: float | None = param(None, ge=0)
     prior: Literal["gaussian", "uniform"] | None = None
     loss: Literal["flipped", "minimax"] | None = None
     encoder_norm: Literal["batch", "instance", "none"] | None = None
     d_norm: Literal["spectral", "batch", "none"] | None = None
     d_dropout: float | None = param(None, ge=0, lt=1)
-    probe_frames: int | None = param(None, ge=1)
+    probe_frames: int | None = param(None, ge=1, le=MAX_FRAMES)
     validation_share: float = param(0.15, ge=0, lt=0.5)
 
     def __post_init__(self) -> None:

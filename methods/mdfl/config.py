@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from vprbench.errors import ConfigError
-from vprbench.params import check, param
+from vprbench.params import MAX_BATCH, MAX_EPOCHS, MAX_FRAMES, MAX_WIDTH, check, param
 
 #: Schedule per profile. ``quick``: the default run's (12 epochs of 1024 frames: about 8 CPU-seconds
 #: an epoch at one thread, 3× less than the earlier 12 epochs of every frame); ``standard``: the README's tables,
@@ -161,15 +161,15 @@ class MDFLConfig:
 
     profile: Literal["quick", "standard", "paper"] = "quick"
     # schedule (profile)
-    epochs: int | None = param(None, ge=1)
-    batch_size: int | None = param(None, ge=1)
-    max_train_frames: int | None = param(None, ge=0)
-    diagnostics_every: int | None = param(None, ge=1)
+    epochs: int | None = param(None, ge=1, le=MAX_EPOCHS)
+    batch_size: int | None = param(None, ge=1, le=MAX_BATCH)
+    max_train_frames: int | None = param(None, ge=0, le=MAX_FRAMES)
+    diagnostics_every: int | None = param(None, ge=1, le=MAX_EPOCHS)
     # optimisation
     lr: float = param(2e-4, gt=0)
     beta1: float = param(0.5, ge=0, lt=1)
     beta2: float = param(0.999, ge=0, lt=1)
-    d_steps: int = param(1, ge=1)
+    d_steps: int = param(1, ge=1, le=1000)
     # validation
     validation_share: float = param(0.15, ge=0, lt=0.5)
     # loss weights (Eq. 14)
@@ -184,23 +184,23 @@ class MDFLConfig:
     z_c_layout: Literal["dims", "capsules"] = "dims"
     # beyond the paper: condition adversary on z_G, place term on z_G
     w_adv: float = param(0.0, ge=0)
-    adv_hidden: int = param(256, ge=0)
+    adv_hidden: int = param(256, ge=0, le=MAX_WIDTH)
     w_place: float = param(0.0, ge=0)
-    place_k: int = param(0, ge=0)
+    place_k: int = param(0, ge=0, le=MAX_BATCH)
     place_margin: float = param(0.1, ge=0)
     place_mining: bool = True
     # architecture
-    stem_width: int = param(32, ge=1)
-    primary_types: int = param(2, ge=1)
-    primary_dim: int = param(16, ge=1)
-    n_capsules: int = param(16, ge=1)
-    capsule_dim: int = param(16, ge=1)
-    routing_iters: int = param(3, ge=1)
+    stem_width: int = param(32, ge=1, le=MAX_WIDTH)
+    primary_types: int = param(2, ge=1, le=MAX_WIDTH)
+    primary_dim: int = param(16, ge=1, le=MAX_WIDTH)
+    n_capsules: int = param(16, ge=1, le=MAX_WIDTH)
+    capsule_dim: int = param(16, ge=1, le=MAX_WIDTH)
+    routing_iters: int = param(3, ge=1, le=1000)
     squash: Literal["sabour", "unit", "none"] = "sabour"
     norm: Literal["instance", "batch", "none"] = "instance"
-    decoder_width: int = param(16, ge=1)
-    disc_width: int = param(16, ge=1)
-    n_conditions: int = param(0, ge=0)
+    decoder_width: int = param(16, ge=1, le=MAX_WIDTH)
+    disc_width: int = param(16, ge=1, le=MAX_WIDTH)
+    n_conditions: int = param(0, ge=0, le=MAX_WIDTH)
     cond_scale: float = param(1.0, gt=0)
     # descriptor
     descriptor: Literal["z_G", "z"] = "z_G"

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from vprbench.errors import ConfigError
-from vprbench.params import check, param
+from vprbench.params import MAX_BATCH, MAX_DIM, MAX_EPOCHS, MAX_FRAMES, MAX_WIDTH, check, param
 
 #: Schedule per profile: ``epochs`` passes over the training places, ``places_per_batch`` (P),
 #: ``max_batches`` per epoch (0 = all). ``quick``: the default run's (``vprbench run --methods all``
@@ -84,12 +84,12 @@ class PlaceCNNConfig:
 
     profile: Literal["quick", "standard", "paper"] = "quick"
     # schedule (profile)
-    epochs: int | None = param(None, ge=1)
-    places_per_batch: int | None = param(None, ge=2)
-    max_batches: int | None = param(None, ge=0)
+    epochs: int | None = param(None, ge=1, le=MAX_EPOCHS)
+    places_per_batch: int | None = param(None, ge=2, le=MAX_BATCH)
+    max_batches: int | None = param(None, ge=0, le=MAX_FRAMES)
     # batches
-    frames_per_place: int = param(0, ge=0)
-    exclude_within: int = param(2, ge=0)
+    frames_per_place: int = param(0, ge=0, le=MAX_BATCH)
+    exclude_within: int = param(2, ge=0, le=MAX_FRAMES)
     # loss
     ms_alpha: float = param(1.0, gt=0)
     ms_beta: float = param(50.0, gt=0)
@@ -102,9 +102,9 @@ class PlaceCNNConfig:
     # network
     width: int = param(16, ge=1, le=512)
     head: Literal["gem", "netvlad"] = "gem"
-    descriptor_dim: int = param(256, ge=2)
+    descriptor_dim: int = param(256, ge=2, le=MAX_DIM)
     gem_p: float = param(3.0, ge=1, le=16)
-    vlad_clusters: int = param(8, ge=1)
+    vlad_clusters: int = param(8, ge=1, le=MAX_WIDTH)
     # validation
     validation_share: float = param(0.15, ge=0, lt=0.5)
 

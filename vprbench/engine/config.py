@@ -48,7 +48,7 @@ from vprbench.errors import ConfigError
 from vprbench.scoring.matching import SeqSLAMConfig
 from vprbench.plugins.method import make_config
 from vprbench.params import check_value as params_check_value
-from vprbench.params import param
+from vprbench.params import MAX_FRAMES, param
 from vprbench.store.run_format import DEFAULT_RECALL_AT, recall_ns
 
 DEFAULT_DATASET = "synthetic-seasons"
@@ -77,7 +77,8 @@ class MetricsConfig:
             ground truth give the same numbers under every value.
     """
 
-    recall_at: list[int] = field(default_factory=lambda: list(DEFAULT_RECALL_AT))
+    recall_at: list[int] = param(default_factory=lambda: list(DEFAULT_RECALL_AT), ge=1, le=MAX_FRAMES,
+                                 doc="the N of the recall@N columns")
     recall_over: Literal["layout", "matchable", "all"] = "layout"
     soft_ground_truth: Literal["mask", "hard", "skip"] = "mask"
 
@@ -105,7 +106,7 @@ class RunConfig:
     seed: int = param(0, ge=0, lt=2**32, doc="seed for learned methods and sampling (NumPy's and torch's range)")
     #: Seeds of the learned methods: each learned method is trained and scored once per seed;
     #: methods that learn nothing run once. Empty = ``[seed]``.
-    seeds: list[int] = field(default_factory=list)
+    seeds: list[int] = param(default_factory=list, ge=0, lt=2**32, doc="seeds of the learned methods (checked by _seed_list)")
     #: torch intra-op threads: 1 by default (:mod:`vprbench.engine.threads` says why), ``0`` =
     #: torch's default for this machine (one per core). Recorded either way: float32 reductions
     #: depend on it, so a rerun with the same value reproduces the bytes.

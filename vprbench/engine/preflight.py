@@ -18,6 +18,7 @@ from vprbench.engine.config import RunConfig, split_variant
 from vprbench.plugins.dataset_registry import dataset_config, get_dataset
 from vprbench.errors import ConfigError
 from vprbench.plugins.method import Method
+from vprbench.scoring.matching import SeqSLAMConfig
 from vprbench.scoring.pairs import pair_labels
 from vprbench.store.path_names import check_unique, name_component
 from vprbench.store.run_format import pair_file_names
@@ -145,6 +146,41 @@ def check_matcher_fits(cfg: RunConfig, datasets: list["Dataset"]) -> None:
                 )
 
 
+def widest_window(n_ref: int) -> int:
+    """Widest contrast or second-best window (``matcher.contrast_window``, ``matcher.r_window``) that
+    still differs from a narrower one on ``n_ref`` references: ``±R/2`` rows already cover every
+    reference (and the +inf start row) at ``R = 2·(n_ref + 1)``."""
+    return 2 * (n_ref + 1)
+
+
+def check_matcher_windows(cfg: RunConfig, datasets: list["Dataset"]) -> None:
+    """The matcher's windows and speeds against the references of every pair (lengths beyond the
+    dataset change nothing but the memory they take; the defaults always pass).
+
+    Raises:
+        ConfigError: ``contrast_window`` or ``r_window`` wider than :func:`widest_window`, or
+            ``v_max·ds`` longer than the references plus two sequence lengths.
+    """
+    m = cfg.matcher
+    defaults = SeqSLAMConfig()
+    for ds in datasets:
+        seqslam = "seqslam" not in ds.unavailable_matchers()
+        for ref, _query in ds.condition_pairs(cfg.ordered_pairs):
+            n_ref = len(ds.indices(ref, "test"))
+            widest = widest_window(n_ref)
+            where = f"dataset {ds.name!r}: the test split of {ref!r} has {n_ref} references"
+            for name, value, used in (("contrast_window", m.contrast_window, seqslam and m.enhance),
+                                      ("r_window", m.r_window, seqslam or cfg.single_confidence == "ratio")):
+                if used and value > max(widest, getattr(defaults, name)):
+                    raise ConfigError(f"matcher.{name}={value} is wider than the references: {where}, and ±{name}/2 "
+                                      f"covers all of them at {widest}; lower --set matcher.{name}=… (at most {widest})")
+            longest = n_ref + 2 * m.even_ds
+            if seqslam and m.max_move() > longest:
+                raise ConfigError(f"matcher.v_max={m.v_max:g} makes trajectories of {m.max_move():,} references "
+                                  f"(v_max·ds), but {where} (a trajectory past the last one is never scored); lower "
+                                  f"--set matcher.v_max=… (at most {longest / m.even_ds:g} with ds={m.ds})")
+
+
 def _has_parameter(spec: str, name: str) -> bool:
     """Whether the kind of dataset ``spec`` takes parameter ``name`` (so a hint may suggest it)."""
     try:
@@ -192,6 +228,7 @@ def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
     datasets = load_datasets(cfg)
     check_file_names(cfg, datasets, names)
     check_matcher_fits(cfg, datasets)
+    check_matcher_windows(cfg, datasets)
     check_ground_truth(cfg, datasets)
     return names, datasets
 

@@ -29,7 +29,13 @@ from typing import Literal
 
 import numpy as np
 
-from vprbench.params import param
+from vprbench.params import MAX_FRAMES, param
+
+#: Fastest trajectory speed in references per query that a configuration may give (the dataset
+#: bounds ``v_max·ds`` more tightly in preflight).
+MAX_SPEED = 1e6
+#: Most speeds ``speeds = "stepped"`` may try (each is one pass over the references).
+MAX_SPEEDS = 100_000
 
 
 @dataclass
@@ -53,14 +59,14 @@ class SeqSLAMConfig:
         ConfigError: a value is out of range (names the parameter and the fix).
     """
 
-    contrast_window: int = param(10, ge=1, doc="R: reference rows in the contrast-enhancement window")
-    ds: int = param(10, ge=1, doc="sequence length in queries (odd values are made even)")
-    v_min: float = param(0.8, gt=0, doc="slowest trajectory speed (references per query)")
-    v_max: float = param(1.2, gt=0, doc="fastest trajectory speed")
-    v_step: float = param(0.1, gt=0, doc="speed step, for speeds = stepped")
+    contrast_window: int = param(10, ge=1, le=2 * MAX_FRAMES, doc="R: reference rows in the contrast-enhancement window")
+    ds: int = param(10, ge=1, le=MAX_FRAMES, doc="sequence length in queries (odd values are made even)")
+    v_min: float = param(0.8, gt=0, le=MAX_SPEED, doc="slowest trajectory speed (references per query)")
+    v_max: float = param(1.2, gt=0, le=MAX_SPEED, doc="fastest trajectory speed")
+    v_step: float = param(0.1, gt=0, le=MAX_SPEED, doc="speed step, for speeds = stepped")
     speeds: Literal["integer", "stepped"] = "integer"
-    r_window: int = param(10, ge=0, doc="starts within ±r_window/2 of the best are not second best")
-    block_size: int = param(256, ge=1, doc="queries processed at once (memory bound)")
+    r_window: int = param(10, ge=0, le=2 * MAX_FRAMES, doc="starts within ±r_window/2 of the best are not second best")
+    block_size: int = param(256, ge=1, le=MAX_FRAMES, doc="queries processed at once (memory bound)")
     enhance: bool = True
 
     def __post_init__(self) -> None:
@@ -71,19 +77,37 @@ class SeqSLAMConfig:
         if self.v_max < self.v_min:
             raise ConfigError(f"matcher.v_max={self.v_max} is below matcher.v_min={self.v_min}; "
                               "give v_min <= v_max, e.g. --set matcher.v_min=0.8 --set matcher.v_max=1.2")
-        if len(self.moves()) == 0:
+        if self.speeds == "stepped" and self.n_speeds() > MAX_SPEEDS:
+            raise ConfigError(f"matcher.v_step={self.v_step:g} makes {self.n_speeds():,} speeds from v_min={self.v_min:g} "
+                              f"to v_max={self.v_max:g}; at most {MAX_SPEEDS:,}: raise v_step, or --set "
+                              "matcher.speeds=integer for every trajectory length")
+        lo, hi = self._move_span()
+        if hi < max(lo, 0):  # counted, not listed: v_max·ds may be far beyond any dataset (preflight bounds it)
             raise ConfigError(f"matcher: no integer trajectory length between v_min·ds={self.v_min * self.even_ds:g} "
                               f"and v_max·ds={self.v_max * self.even_ds:g}; widen v_min..v_max or raise ds")
+
+    def _move_span(self) -> tuple[int, int]:
+        eps = 1e-9  # 0.29·100 is 28.999999999999996 in floating point; it means 29
+        ds = self.even_ds
+        if self.speeds == "integer":
+            return math.floor(self.v_min * ds + eps), math.floor(self.v_max * ds + eps)
+        return round(self.v_min * ds), round((self.v_min + self.v_step * (self.n_speeds() - 1)) * ds)
+
+    def n_speeds(self) -> int:
+        """How many speeds ``speeds = "stepped"`` tries: ``v_min, v_min + v_step, … ≤ v_max``."""
+        return int(math.floor((self.v_max - self.v_min) / self.v_step + 1e-9)) + 1
+
+    def max_move(self) -> int:
+        """The longest trajectory in references (``max(moves())``, without listing the moves)."""
+        return self._move_span()[1]
 
     def moves(self) -> np.ndarray:
         """Integer trajectory lengths ``m = v·ds`` for every speed (unique, ascending)."""
         ds = self.even_ds
-        eps = 1e-9  # 0.29·100 is 28.999999999999996 in floating point; it means 29
         if self.speeds == "integer":
-            lo, hi = math.floor(self.v_min * ds + eps), math.floor(self.v_max * ds + eps)
+            lo, hi = self._move_span()
             return np.arange(max(lo, 0), hi + 1, dtype=np.int64)
-        n = int(math.floor((self.v_max - self.v_min) / self.v_step + eps))
-        speeds = self.v_min + self.v_step * np.arange(n + 1)
+        speeds = self.v_min + self.v_step * np.arange(self.n_speeds())
         return np.unique(np.round(speeds * ds).astype(np.int64))
 
     @property
