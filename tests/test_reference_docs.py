@@ -36,6 +36,6 @@ def test_every_option_and_key_is_on_its_page():
 
     for f in dataclasses.fields(SeqSLAMConfig):
         assert f"| `matcher.{f.name}` |" in keys
-    assert "| `matcher.ds` | int | `10` | >= 1 |" in keys
+    assert "| `matcher.ds` | int | `10` | >= 1, <= 1000000000 |" in keys
     for name in BUILTINS:
         assert f"### `{name}`" in keys
