@@ -13,8 +13,8 @@ at 224×224), flattened (``pooling="none"``: 21,952 values, 88 KB) so the spatia
 on a forward-facing route it is most of the signal. ``layer`` also takes ``stage3`` … ``stage7`` or
 ``head`` (``EfficientNet.extract_features``: after the 1×1 head conv, BN and ReLU6, 1280×7×7, what
 the classifier pools), and ``pooling`` ``avg``/``max``/``gem`` (global: ``C`` values). The earlier
-default, ``head`` + ``avg`` (1280-D), scored 0.163 / 0.168 / 0.618 on the three validation slices
-against 0.699 / 0.475 / 0.769 for ``stage5`` + ``none``. Metric: cosine (see :class:`CNNFeatureMethod`).
+default, ``head`` + ``avg`` (1280-D), scored well below it on every validation slice (every candidate:
+experiments/effnet-pooling/README.md). Metric: cosine (see :class:`CNNFeatureMethod`).
 
 Input: RGB at ``width``×``height`` (default 224×224, the model's native size), normalised as
 the TensorFlow Lite models were trained: ``(pixel - 127) / 128`` (``MEAN_RGB = 127``,
@@ -73,36 +73,12 @@ class EffNetLite0Config:
     batch_size: int = 32
 
 
-#: What chose the default ``layer``/``pooling``/size (recorded in ``run.json`` under the method's
-#: ``choices``): SeqSLAM AUC (mean over condition pairs, cosine) on the validation slice of the
-#: training frames — the last 15 % of the training places, the slice the learned methods hold out —
-#: of synthetic-seasons / synthetic-weather / Nordland dev (train_frames=788, tolerance=1); never a
-#: test frame. ``examples/validation/effnet_pooling.py`` reproduces every figure.
-VALIDATION_CHOICE: dict[str, str] = {
-    "chose": "layer=stage5, pooling=none, 224x224: the best mean over the three validation slices",
-    "criterion": "mean SeqSLAM AUC over condition pairs on each dataset's validation slice (last 15 % of the "
-                 "training places; Nordland dev with train_frames=788, tolerance=1); raw pixels on the same "
-                 "frames 0.563 / 0.313 / 0.592",
-    "candidates": "layers stage3..stage7 and head x pooling avg/max/gem/none x input 224x224 and 224x128 "
-                  "(stage3/stage4 at 224x224 only, added when stage5 won the first grid), 36 in all; and "
-                  "EfficientNet-Lite1 (240x240) and Lite2 (260x260) from their PyPI weight packages, "
-                  "stage4/stage5/head x none/avg",
-    "stage5/none 224x224": "0.699 / 0.475 / 0.769 (mean 0.648)",
-    "stage4/none 224x224": "0.712 / 0.412 / 0.777 (mean 0.634)",
-    "stage5/none 224x128": "0.657 / 0.452 / 0.777 (mean 0.629)",
-    "stage3/none 224x224": "0.687 / 0.178 / 0.760 (mean 0.542)",
-    "head/none 224x224": "0.297 / 0.335 / 0.765 (mean 0.466)",
-    "stage5/gem 224x224": "0.323 / 0.291 / 0.662 (mean 0.425)",
-    "head/max 224x224": "0.214 / 0.241 / 0.647 (mean 0.367)",
-    "head/gem 224x224": "0.209 / 0.240 / 0.625 (mean 0.358)",
-    "head/avg 224x224 (the earlier default)": "0.163 / 0.168 / 0.618 (mean 0.316)",
-    "Lite1 stage5/none 240x240": "0.727 / 0.457 / 0.801 (mean 0.662)",
-    "Lite1 stage4/none 240x240": "0.738 / 0.440 / 0.770 (mean 0.649)",
-    "Lite2 stage5/none 260x260": "0.704 / 0.451 / 0.777 (mean 0.644)",
-    "Lite2 stage4/none 260x260": "0.716 / 0.430 / 0.787 (mean 0.644)",
-    "why not Lite1 or Lite2": "Lite1's best is 0.014 above Lite0's on the mean (one fixed draw of ~90 places per "
-                              "slice, within the spread of the neighbouring candidates) and Lite2's is not above it: "
-                              "neither pays for a second 20 MB weights dependency and a slower model",
+#: The defaults chosen on the validation slices (the last 15 % of the training places of
+#: synthetic-seasons, synthetic-weather and Nordland dev; never a test frame), read from the config,
+#: with the experiment that measured every candidate. ``run.json`` records it (the method's ``choices``).
+VALIDATION_CHOICE: dict[str, object] = {
+    "picked": {"model": MODEL_NAME, **{f: getattr(EffNetLite0Config, f) for f in ("layer", "pooling", "width", "height")}},
+    "chosen_by": "experiments/effnet-pooling/README.md#picked",
 }
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from experiment_pages import assert_recorded
 
 from vprbench.plugins import diagnostics as diag
 from vprbench.plugins.method import TrainSet
@@ -59,6 +60,7 @@ def test_linear_probe_and_reconstruction_baselines():
 def test_mdfl_and_bigan_record_their_diagnostics():
     from vprbench.methods.bigan import BiGAN
     from vprbench.methods.mdfl import MDFL
+    from vprbench.methods.mdfl.config import recorded_choices
 
     train = _train(80, n_cond=2, size=64)
     tiny = dict(stem_width=8, primary_types=1, primary_dim=8, n_capsules=4, capsule_dim=8, decoder_width=8,
@@ -71,8 +73,13 @@ def test_mdfl_and_bigan_record_their_diagnostics():
     d = rep.diagnostics
     assert 0 <= d["probe_condition_from_z_G"] <= 1 and 0 <= d["probe_condition_from_z_C"] <= 1
     assert d["validation"]["places"] == 24 and d["validation"]["fit_frames"] == 2 * 56
+    assert d["validation"]["profile_choice"] == recorded_choices("quick")["profile"]
+    assert d["validation"]["weight_choices"] == recorded_choices("quick")["weights"]
+    assert assert_recorded(d["validation"]) == 2  # both name an experiments/ section that names the values
     assert d["swap_image"].dtype == np.uint8 and d["swap_image"].shape[0] > 6 * 64
     brep = BiGAN({"epochs": 1, "batch_size": 32, "latent_dim": 8, "width": 8, "d_hidden": 32,
                   "validation_share": 0.3}, seed=0).fit(train)
     assert "val_auc" in brep.log[-1] and 0 <= brep.diagnostics["probe_condition_from_z"] <= 1
     assert brep.diagnostics["reconstruction_image"].dtype == np.uint8
+    assert brep.diagnostics["validation"]["profile_choice"]["chosen_by"] == (
+        "experiments/learned-schedules/README.md#bigan-quick")

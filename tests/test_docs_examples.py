@@ -12,6 +12,7 @@ import sys
 
 import pytest
 from doc_blocks import ROOT, doc_pages, python_blocks
+from experiment_pages import experiment_pages
 
 
 def test_every_page_is_linked_from_the_readme():
@@ -30,7 +31,7 @@ def test_every_relative_link_resolves():
     import re
 
     broken = []
-    for page in doc_pages():
+    for page in [*doc_pages(), *experiment_pages()]:
         for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
             if "://" in target or target.startswith("mailto:"):
                 continue

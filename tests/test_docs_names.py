@@ -1,4 +1,4 @@
-"""README.md and docs/ name only code that exists: every repository path and every dotted
+"""README.md, docs/ and experiments/ name only code that exists: every repository path and every dotted
 ``vprbench.…`` name they mention resolves, so a page cannot go on pointing at a module that moved.
 
 Skipped on purpose: paths under ``results/`` (run outputs a user's run creates), templates (``<…>``,
@@ -13,6 +13,7 @@ import re
 
 import pytest
 from doc_blocks import ROOT, doc_pages
+from experiment_pages import experiment_pages
 
 ROOMS = ("vprbench", "methods", "datasets", "tests", "examples", "experiments", "docs", ".ci")
 PATH = re.compile(r"(?<![\w./:-])((?:%s)/[\w./-]*[\w/])" % "|".join(re.escape(r) for r in ROOMS))
@@ -64,13 +65,16 @@ def test_the_rules_catch_a_moved_module():
     assert resolves("vprbench.plugins.diagnostics.retrieval_auc")
 
 
-@pytest.mark.parametrize("page", doc_pages(), ids=lambda p: p.name)
+PAGES = [*doc_pages(), *experiment_pages()]
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_named_path_exists(page):
     missing = sorted({p for p in mentioned_paths(page.read_text()) if not (ROOT / p).exists()})
     assert missing == [], f"{page.relative_to(ROOT)} names paths that do not exist: {missing}"
 
 
-@pytest.mark.parametrize("page", doc_pages(), ids=lambda p: p.name)
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_dotted_name_resolves(page):
     names = sorted({m.group(1).rstrip(".") for m in DOTTED.finditer(page.read_text())})
     missing = [n for n in names if not resolves(n)]

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from experiment_pages import assert_recorded
 
 from vprbench import TrainSet, create_method
 from vprbench.errors import ConfigError, MethodError
 from vprbench.methods.place_cnn import PROFILES, PlaceCNNConfig, PlaceCNNMethod
+from vprbench.methods.place_cnn.config import CHOICES, profile_choice
 from vprbench.methods.place_cnn.model import GeM, NetVLAD, PlaceCNN
 from vprbench.methods.place_loss import PlaceBatchSampler
 
@@ -162,7 +164,9 @@ def test_diagnostics_record_validation_probe_and_choice():
     val = report.diagnostics["validation"]
     assert val["places"] == 30 and val["fit_frames"] == 2 * 170
     assert 0 <= val["auc_seqslam"] <= 1 and 0 <= val["pixels_auc_seqslam"] <= 1
-    assert val["profile"] == "quick" and val["profile_choice"] and "choices" in val
+    assert val["profile"] == "quick" and val["profile_choice"] == profile_choice("quick") and val["choices"] == CHOICES
+    assert val["profile_choice"]["schedule"] == PROFILES["quick"]
+    assert assert_recorded(val) == 2  # the profile's and the defaults' experiments/ sections name these values
     assert 0 <= report.diagnostics["probe_condition_from_z"] <= 1 and report.diagnostics["probe_chance"] == 0.5
     assert "val_auc" in m.training_log[0]
 

@@ -127,7 +127,7 @@ def test_failed_and_unavailable_methods_do_not_hide_the_others(route, tmp_path, 
 
 def test_run_json_records_what_chose_a_methods_defaults(route, tmp_path, temp_methods):
     class Chosen(Method):
-        choices = {"chose": "pooling=none", "pooling=avg": "0.1 / 0.2"}
+        choices = {"picked": {"pooling": "none"}, "chosen_by": "experiments/effnet-pooling/README.md#picked"}
 
         def describe(self, frames):
             return frames.reshape(len(frames), -1)[:, :8].astype(np.float32)

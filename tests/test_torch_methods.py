@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from experiment_pages import assert_recorded
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.methods import cnn_features
@@ -248,7 +249,10 @@ def test_effnet_default_is_the_validated_choice_and_is_recorded():
 
     cfg = EffNetLite0().config
     assert (cfg.layer, cfg.pooling, cfg.width, cfg.height) == ("stage5", "none", 224, 224)
-    assert EffNetLite0.choices is VALIDATION_CHOICE and "stage5/none 224x224" in VALIDATION_CHOICE
+    assert EffNetLite0.choices is VALIDATION_CHOICE
+    assert VALIDATION_CHOICE["picked"] == {"model": "efficientnet-lite0", "layer": "stage5", "pooling": "none",
+                                           "width": 224, "height": 224}
+    assert assert_recorded(VALIDATION_CHOICE) == 1  # experiments/effnet-pooling/README.md#picked names them
 
 
 def test_effnet_weights_are_the_packaged_imagenet_file():

@@ -12,20 +12,15 @@ from typing import Any, Literal
 
 from vprbench.params import check, param
 
-#: Profile name → every hyper-parameter. ``quick``: 12 epochs of 1024 frames (about 5 CPU-seconds an
-#: epoch at one thread on ``synthetic-seasons``, half the earlier 12 epochs of all 2040 frames); on the
-#: validation slice of synthetic-seasons (seeds 0, 1, 2) SeqSLAM AUC 0.024 / 0.017 / 0.010 against the
-#: earlier schedule's 0.023 / 0.017 / 0.020 — BiGAN is near zero there either way; with half the steps
-#: one seed (2) ends with D still winning (training d_acc 0.88 at epoch 12, 0.66 before). ``paper`` is
-#: the DCGAN-sized model for a GPU.
+#: Profile name → every hyper-parameter. ``quick``: the default run's (12 epochs of 1024 frames);
+#: ``standard``: quick's model trained longer, for the docs' tables on 2 CPU cores; ``paper``: the
+#: DCGAN-sized model for a GPU. What chose each schedule and the prior: :data:`CHOSEN_BY`.
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": dict(
         latent_dim=64, width=16, d_hidden=256, epochs=12, batch_size=64, max_train_frames=1024, diagnostics_every=3,
         lr=2e-4, betas=(0.5, 0.999), weight_decay=2.5e-5, prior="gaussian", loss="flipped",
         encoder_norm="batch", d_norm="spectral", d_dropout=0.5, probe_frames=256,
     ),
-    # quick's model, trained longer: on the Nordland dev validation slice (seeds 0, 1) the AUC of the
-    # 12-epoch runs was still swinging between epochs (0.30 / 0.53 at epoch 12), so 16 epochs.
     "standard": dict(
         latent_dim=64, width=16, d_hidden=256, epochs=16, batch_size=64, max_train_frames=0, diagnostics_every=1,
         lr=2e-4, betas=(0.5, 0.999), weight_decay=2.5e-5, prior="gaussian", loss="flipped",
@@ -38,12 +33,31 @@ PROFILES: dict[str, dict[str, Any]] = {
     ),
 }
 
+#: Where each choice was measured on the validation slice of the training frames (the experiment's
+#: README: command, machine, date, candidates), as a repository path with the section's anchor.
+CHOSEN_BY: dict[str, str] = {
+    "quick": "experiments/learned-schedules/README.md#bigan-quick",
+    "standard": "experiments/learned-schedules/README.md#bigan-standard",
+    "paper": "experiments/learned-schedules/README.md#bigan-paper",
+    "prior": "experiments/learned-schedules/README.md#bigan-prior",
+}
+SCHEDULE = ("epochs", "batch_size", "max_train_frames", "diagnostics_every")
+
+
+def recorded_choices(profile: str) -> dict[str, Any]:
+    """What ``run.json`` and the checkpoint record about the defaults: the profile's schedule and
+    prior, each with the experiment it came from."""
+    return {"profile": {"name": profile, "schedule": {k: PROFILES[profile][k] for k in SCHEDULE},
+                        "chosen_by": CHOSEN_BY[profile]},
+            "prior": {"picked": PROFILES[profile]["prior"], "chosen_by": CHOSEN_BY["prior"]}}
+
+
 @dataclass
 class BiGANConfig:
     """Parameters of the ``bigan`` method (``None`` = the profile's value).
 
     Attributes:
-        profile: ``"quick"`` (CPU, default), ``"standard"`` (CPU, the README's tables) or ``"paper"`` (GPU).
+        profile: ``"quick"`` (CPU, default), ``"standard"`` (CPU, the measured tables of docs/measured.md) or ``"paper"`` (GPU).
         latent_dim: size ``d`` of ``z`` = the descriptor length (``4·d`` bytes as float32).
         width: channels of the first conv layer of E, G and D's image path (DCGAN's ``ndf``/``ngf``).
         d_hidden: width of D's latent path and joint MLP.

@@ -55,7 +55,7 @@ from vprbench.plugins.method_registry import register_method
 from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolve_device
 from vprbench.plugins.epoch_loop import MeanMeter, fused_if_supported, minibatches
 
-from .config import BiGANConfig, resolve
+from .config import BiGANConfig, recorded_choices, resolve
 from .model import build_networks, sample_prior
 from .objective import alternating_step
 
@@ -77,6 +77,12 @@ class BiGAN(LearnedTorchMethod):
     def cfg(self) -> dict[str, Any]:
         """The resolved parameters (the profile is applied when the config is built)."""
         return resolve(self.config)
+
+    @property
+    def choices(self) -> dict[str, Any]:
+        """What chose the defaults this config runs with (recorded in ``run.json``): the profile's
+        schedule and prior with the ``experiments/`` section that measured each."""
+        return recorded_choices(self.config.profile)
 
     @property
     def descriptor_bytes(self) -> int:
@@ -152,7 +158,8 @@ class BiGAN(LearnedTorchMethod):
             "probe_condition_from_z": diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed),
             "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
             "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
-                                     profile=self.cfg["profile"]),
+                                     profile=self.cfg["profile"],
+                                     profile_choice=recorded_choices(self.cfg["profile"])["profile"]),
         }
         shown = val.frames if len(val) else frames
         nets = self._require_nets()

@@ -18,60 +18,28 @@ from typing import Any, Literal
 from vprbench.errors import ConfigError
 from vprbench.params import check, param
 
-#: Schedule per profile. ``quick``: the default run's (12 epochs of 1024 frames: about 8 CPU-seconds
-#: an epoch at one thread, 3× less than the earlier 12 epochs of every frame); ``standard``: the README's tables,
-#: ≤ 10 min per dataset on 2 CPU cores; ``paper``: the paper's protocol (4 seasons × 16,885
-#: frames at 64×64×3) on a GPU (the paper gives no schedule). How each value was chosen — on the
-#: validation slice of the training frames, never on test frames — is in :data:`PROFILE_CHOICES`
-#: (recorded in every checkpoint and ``run.json``).
+#: Schedule per profile. ``quick``: the default run's; ``standard``: the docs' tables on 2 CPU cores;
+#: ``paper``: the paper's protocol (4 seasons × 16,885 frames at 64×64×3) on a GPU (the paper gives
+#: no schedule). Each was chosen on the validation slice of the training frames, never a test frame:
+#: the measurements are in :data:`CHOSEN_BY` (recorded in every checkpoint and ``run.json``).
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"epochs": 12, "batch_size": 64, "max_train_frames": 1024, "diagnostics_every": 3},
     "standard": {"epochs": 16, "batch_size": 64, "max_train_frames": 0, "diagnostics_every": 1},
     "paper": {"epochs": 30, "batch_size": 256, "max_train_frames": 0, "diagnostics_every": 1},
 }
 
-#: What chose each profile's schedule and the loss defaults (validation slice = the last
-#: ``validation_share`` of the training places; see :mod:`vprbench.plugins.diagnostics`).
-PROFILE_CHOICES: dict[str, str] = {
-    "quick": "12 epochs of 1024 frames (a fresh draw each epoch), diagnostics every 3rd epoch: the default run's "
-             "time budget. On the validation slice of synthetic-seasons (seeds 0, 1, 2) SeqSLAM AUC 0.178 / 0.128 / "
-             "0.157 (mean 0.154), equal within the seed spread to the earlier quick schedule's (12 epochs of all "
-             "2040 frames, diagnostics every epoch) 0.159 / 0.139 / 0.150 (mean 0.149)",
-    "standard": "16 epochs of all training frames: on the validation slice of the Nordland dev training split "
-                "(lr 2e-4, seeds 0 and 1) the SeqSLAM AUC rose until epochs 9-12 and was flat after epoch 6 at "
-                "lr 1e-3; 16 epochs leave a margin and fit 10 min per dataset on 2 CPU cores",
-    "paper": "30 epochs of all 4 × 16,885 frames at batch 256: sized for tests/gpu/paper_profile.py to train MDFL "
-             "and BiGAN in under 8 minutes on one datacenter GPU (an estimate: no GPU was lent to validate it)",
-}
+#: The optional terms' weights chosen on validation: what the ``mdfl[w_adv=10]`` /
+#: ``mdfl[w_place=30]`` variants of the measured tables run. The defaults stay 0 (the paper's MDFL).
+PICKED_WEIGHTS: dict[str, float] = {"w_adv": 10.0, "w_place": 30.0}
 
-
-#: What chose the optional terms' weights (``w_adv``, ``w_place``; 0 = the paper's MDFL stays the
-#: default): every candidate trained with ``fit`` alone on the training frames of each dataset, scored
-#: on its validation slice (never a test frame) by examples/validation/choose_mdfl_weights.py.
-#: ``val_auc``: final SeqSLAM AUC on the slice per seed; ``probe_z_G``: linear-probe accuracy of
-#: the condition from z_G (chance ≈ 0.25 for four seasons, 0.5 for two). Recorded in ``run.json``.
-WEIGHT_CHOICES: dict[str, Any] = {
-    "protocol": "synthetic-seasons (600 training places per season, validation = the last 15 %, never a test frame), "
-                "profile quick (12 epochs of 1024 frames), diagnostics_every 3, seeds 0, 1, 2, one torch thread; "
-                "examples/validation/choose_mdfl_weights.py --datasets synthetic-seasons --seeds 0,1,2",
-    "pixels_val_auc": 0.569,
-    "candidates": {
-        "paper": {"val_auc": [0.178, 0.128, 0.157], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_adv=0.3": {"val_auc": [0.187, 0.133, 0.165], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_adv=1": {"val_auc": [0.228, 0.192, 0.164], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_adv=3": {"val_auc": [0.262, 0.173, 0.145], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_adv=10": {"val_auc": [0.242, 0.212, 0.197], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_place=0.3": {"val_auc": [0.167, 0.182, 0.141], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_place=1": {"val_auc": [0.233, 0.325, 0.327], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_place=3": {"val_auc": [0.546, 0.488, 0.521], "probe_z_G": [1.000, 1.000, 1.000]},
-        "w_place=10": {"val_auc": [0.595, 0.539, 0.617], "probe_z_G": [1.000, 0.999, 1.000]},
-        "w_place=30": {"val_auc": [0.610, 0.572, 0.628], "probe_z_G": [0.998, 0.995, 0.996]},
-    },
-    "picked": {"w_adv": 10.0, "w_place": 30.0},
-    "why": "the best mean validation AUC of each grid (w_adv 0.217 at 10, w_place 0.604 at 30); both are the "
-           "grid's top value, the w_place gain from 10 to 30 (+0.020) is within its seed spread. The default "
-           "stays 0 (the paper's MDFL); these are the weights of the mdfl[w_adv=...] / mdfl[w_place=...] variants "
-           "the measured tables run. No candidate moved the z_G probe off 1.0",
+#: Where each choice was measured (the experiment's README: command, machine, date, every candidate),
+#: as a repository path with the section's anchor.
+CHOSEN_BY: dict[str, str] = {
+    "quick": "experiments/learned-schedules/README.md#mdfl-quick",
+    "standard": "experiments/learned-schedules/README.md#mdfl-standard",
+    "paper": "experiments/learned-schedules/README.md#mdfl-paper",
+    "lr": "experiments/learned-schedules/README.md#mdfl-lr",
+    "weights": "experiments/mdfl-weights/README.md#picked",
 }
 
 
@@ -92,10 +60,8 @@ class MDFLConfig:
     Optimisation:
         lr, beta1, beta2: Adam for the encoder/decoder/classifier and the discriminator alike,
             at DCGAN's values (Radford et al. 2016: ``lr=2e-4``, ``β₁=0.5`` against the
-            oscillation of alternating GAN updates). Chosen on the validation slice of the Nordland
-            dev training split (12 epochs, seeds 0 and 1): SeqSLAM AUC 0.727 / 0.747 at 2e-4
-            against 0.749 / 0.707 at 1e-3 (the earlier default) — equal within the seed spread, so
-            the literature's value, whose curve was still rising at epoch 12.
+            oscillation of alternating GAN updates); ``lr`` equals the earlier 1e-3 on validation
+            (``CHOSEN_BY["lr"]``).
         d_steps: discriminator steps per generator step (the alternation of Eq. 11).
 
     Validation (:mod:`vprbench.plugins.diagnostics`):
@@ -232,3 +198,15 @@ class MDFLConfig:
         """All values, profile applied (what the fingerprint hashes and ``run.json`` records)."""
         return dataclasses.asdict(self)
 
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(MDFLConfig)}
+
+
+def recorded_choices(profile: str) -> dict[str, Any]:
+    """What ``run.json`` and the checkpoint record about the defaults: the profile's schedule, the
+    learning rate and the optional terms' picked weights, each with the experiment it came from."""
+    return {
+        "profile": {"name": profile, "schedule": dict(PROFILES[profile]), "chosen_by": CHOSEN_BY[profile]},
+        "lr": {"picked": _DEFAULTS["lr"], "chosen_by": CHOSEN_BY["lr"]},
+        "weights": {"picked": dict(PICKED_WEIGHTS), "chosen_by": CHOSEN_BY["weights"]},
+    }

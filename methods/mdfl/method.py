@@ -46,7 +46,7 @@ from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolv
 from vprbench.plugins import diagnostics as diag
 from vprbench.methods.place_loss import PlaceBatchSampler, require_places
 
-from .config import PROFILE_CHOICES, WEIGHT_CHOICES, MDFLConfig
+from .config import MDFLConfig, recorded_choices
 from .model import MDFLNet
 from .objective import as_training_tensors, term_gradients
 from .trainer import Trainer
@@ -82,10 +82,10 @@ class MDFL(LearnedTorchMethod):
 
     @property
     def choices(self) -> dict[str, Any]:
-        """What chose the defaults this config runs with (validation scores; recorded in ``run.json``):
-        the profile's schedule (:data:`PROFILE_CHOICES`) and the optional terms' weights
-        (:data:`WEIGHT_CHOICES`)."""
-        return {"profile": PROFILE_CHOICES.get(self.config.profile, ""), "weights": WEIGHT_CHOICES}
+        """What chose the defaults this config runs with (recorded in ``run.json``): the profile's
+        schedule, ``lr`` and the optional terms' picked weights, each with the ``experiments/``
+        section that measured it (:func:`~vprbench.methods.mdfl.config.recorded_choices`)."""
+        return recorded_choices(self.config.profile)
 
     @property
     def label(self) -> str:
@@ -221,13 +221,14 @@ class MDFL(LearnedTorchMethod):
         pick = val.fit_idx[rng.choice(len(val.fit_idx), min(2000, len(val.fit_idx)), replace=False)]
         z = self.encode(train.frames[pick])
         n_g = cfg.z_dim - cfg.z_c_dims(self.d_c)
+        chosen = recorded_choices(cfg.profile)
         out: dict[str, Any] = {
             "probe_condition_from_z_G": diag.linear_probe(z[:, :n_g], labels[pick], seed=self.seed),
             "probe_condition_from_z_C": diag.linear_probe(z[:, n_g:], labels[pick], seed=self.seed),
             "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
             "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
-                                     profile=cfg.profile, profile_choice=PROFILE_CHOICES.get(cfg.profile, ""),
-                                     weight_choices=WEIGHT_CHOICES),
+                                     profile=cfg.profile, profile_choice=chosen["profile"],
+                                     weight_choices=chosen["weights"]),
         }
         if len(val):
             out["swap_image"] = self._swap_grid(val.frames, val.labels, val.places)

@@ -15,35 +15,26 @@ from vprbench.params import check, param
 
 #: Schedule per profile: ``epochs`` passes over the training places, ``places_per_batch`` (P),
 #: ``max_batches`` per epoch (0 = all). ``quick``: the default run's (``vprbench run --methods all``
-#: has 300 s for everything), ``standard``: the README's tables on 2 CPU cores, ``paper``: one GPU.
+#: has 300 s for everything), ``standard``: the docs' tables on 2 CPU cores, ``paper``: one GPU.
+#: What chose each: :data:`CHOSEN_BY` (recorded in every checkpoint's diagnostics and ``run.json``).
 PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"epochs": 8, "places_per_batch": 16, "max_batches": 16},
     "standard": {"epochs": 16, "places_per_batch": 16, "max_batches": 0},
     "paper": {"epochs": 30, "places_per_batch": 64, "max_batches": 0},
 }
 
-#: What chose each profile (validation slice = the last ``validation_share`` of the training places;
-#: never a test frame). Recorded in every checkpoint's diagnostics and ``run.json``.
-PROFILE_CHOICES: dict[str, str] = {
-    "quick": "8 epochs of at most 16 batches: the default run's time budget (not a validation choice)",
-    "standard": "16 epochs of every place: the validation-slice AUC was flat from epoch 4 on Nordland dev (24 epochs, "
-                "seeds 0/1) and from epochs 7-10 on the synthetic routes (12 epochs); 16 leaves a margin",
-    "paper": "30 epochs of all places at P = 64: sized for one GPU (not validated on one)",
+#: Where each choice was measured (the experiment's README: command, machine, date, every candidate),
+#: as a repository path with the section's anchor.
+CHOSEN_BY: dict[str, str] = {
+    "quick": "experiments/cnn-gem-sweep/README.md#quick",
+    "standard": "experiments/cnn-gem-sweep/README.md#standard",
+    "paper": "experiments/cnn-gem-sweep/README.md#paper",
+    "defaults": "experiments/cnn-gem-sweep/README.md#picked",
 }
 
-#: The validation scores behind the defaults: SeqSLAM AUC on the validation slice (the last 15 % of
-#: the training places, held out), seeds 0 / 1, mean of the last 4 epochs; Nordland dev 24 epochs,
-#: synthetic routes 12; raw pixels on the slices 0.569 / 0.569 / 0.290 (Nordland dev / seasons / weather).
-#: Recorded in every fit's diagnostics and in ``run.json`` (the method's ``choices``).
-CHOICES: dict[str, str] = {
-    "head": "gem: Nordland dev 0.765 (netvlad 0.757), synthetic-seasons 0.564 (netvlad 0.580), synthetic-weather "
-            "0.582 (netvlad 0.368); equal on two, far ahead on weather",
-    "lr": "1e-3: Nordland dev 0.765 (3e-4: 0.719)",
-    "mining": "on, epsilon 0.1 (GSV-Cities): Nordland dev 0.765; no mining 0.758 (equal), epsilon 0.2 0.731",
-    "loss": "multi-similarity alpha 1, beta 50, base 0 (GSV-Cities' values; not tuned here)",
-    "epochs": "standard 16: flat from epoch 4 on Nordland dev, from 7-10 on the synthetic routes",
-    "width": "16 (stem 16 channels, 64 at 8x8): chosen for CPU time, not on validation",
-}
+def profile_choice(profile: str) -> dict[str, Any]:
+    """The profile's schedule and the experiment that chose it (recorded in the fit's diagnostics)."""
+    return {"name": profile, "schedule": dict(PROFILES[profile]), "chosen_by": CHOSEN_BY[profile]}
 
 
 @dataclass
@@ -120,3 +111,13 @@ class PlaceCNNConfig:
     def resolved(self) -> dict[str, Any]:
         """All values, profile applied (what the fingerprint hashes and ``run.json`` records)."""
         return dataclasses.asdict(self)
+
+
+#: The defaults chosen on the validation slices (the last 15 % of the training places, never a test
+#: frame), read from the dataclass; the loss's ``ms_*``, ``width`` and ``P`` were not tuned (the
+#: experiment's README says why). ``run.json`` records this beside the config (the method's ``choices``).
+CHOICES: dict[str, Any] = {
+    "picked": {name: {f.name: f.default for f in dataclasses.fields(PlaceCNNConfig)}[name]
+               for name in ("head", "lr", "mining", "miner_epsilon")},
+    "chosen_by": CHOSEN_BY["defaults"],
+}

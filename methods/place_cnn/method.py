@@ -35,7 +35,7 @@ from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolv
 from vprbench.plugins.epoch_loop import MeanMeter
 
 from ..place_loss import PlaceBatchSampler, PlaceLoss, require_places
-from .config import CHOICES, PROFILE_CHOICES, PlaceCNNConfig
+from .config import CHOICES, PlaceCNNConfig, profile_choice
 from .model import PlaceCNN
 
 NAME = "cnn-gem"
@@ -50,7 +50,7 @@ class PlaceCNNMethod(LearnedTorchMethod):
     color = "rgb"
     batch_size = 64  # inference batch
     version = 1
-    #: What chose the defaults (validation scores; ``run.json`` records it beside the config).
+    #: The defaults chosen on validation and where (``run.json`` records it beside the config).
     choices = CHOICES
 
     def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
@@ -146,7 +146,7 @@ class PlaceCNNMethod(LearnedTorchMethod):
             "probe_condition_from_z": diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed),
             "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
             "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
-                                     profile=cfg.profile, profile_choice=PROFILE_CHOICES.get(cfg.profile, ""),
+                                     profile=cfg.profile, profile_choice=profile_choice(cfg.profile),
                                      choices=dict(CHOICES)),
         }
 

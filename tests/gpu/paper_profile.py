@@ -35,7 +35,9 @@ from vprbench.plugins.method_registry import create_method
 
 SEASONS = ("spring", "summer", "fall", "winter")
 #: What the full form trains: the paper's two methods and MDFL with the terms beyond the paper, at
-#: the weights chosen on the validation slices (methods/mdfl/config.py WEIGHT_CHOICES).
+#: the weights of the first grid (0.3, 1). The weights chosen on validation since are larger
+#: (``vprbench.methods.mdfl.config.PICKED_WEIGHTS``, experiments/mdfl-weights/README.md#picked);
+#: this GPU form was not re-sized for them.
 METHODS = ("mdfl", "bigan", "mdfl[w_adv=0.3]", "mdfl[w_place=1]", "mdfl[w_adv=0.3,w_place=1]")
 PAPER_TRAIN, PAPER_TEST = 16_885, 1_000
 

@@ -7,9 +7,9 @@ pairs, cosine distance) and after the last (``diagnostics.validation.auc_seqslam
 probes of the condition from ``z_G`` and ``z_C``). This script records those scores and nothing
 else: it never opens a test split.
 
-    python examples/validation/choose_mdfl_weights.py --out weights.jsonl             # the default grid
-    python examples/validation/choose_mdfl_weights.py --out weights.jsonl --candidates "w_adv=0.3,w_place=1"
-    python examples/validation/choose_mdfl_weights.py --summary weights.jsonl          # the table
+    python experiments/mdfl-weights/choose_mdfl_weights.py --out weights.jsonl             # the default grid
+    python experiments/mdfl-weights/choose_mdfl_weights.py --out weights.jsonl --candidates "w_adv=0.3,w_place=1"
+    python experiments/mdfl-weights/choose_mdfl_weights.py --summary weights.jsonl          # the table
 
 Each finished fit is one JSON line in ``--out``; a rerun skips the (dataset, candidate, seed) it
 finds there, so an interrupted sweep resumes. ``--summary`` prints mean ± spread per candidate and

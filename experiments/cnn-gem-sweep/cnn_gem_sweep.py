@@ -6,8 +6,8 @@ held out of training) is written with the fit's log and diagnostics to ``OUT/<ca
 Finished candidates are skipped, so an interrupted sweep resumes. Run one sweep at a time, at low
 priority, with one thread (about 45 CPU-minutes in all)::
 
-    nice -n 10 python examples/validation/cnn_gem_sweep.py --out cnn_gem_sweep
-    nice -n 10 python examples/validation/cnn_gem_sweep.py --out cnn_gem_sweep seasons_head   # a subset
+    nice -n 10 python experiments/cnn-gem-sweep/cnn_gem_sweep.py --out cnn_gem_sweep
+    nice -n 10 python experiments/cnn-gem-sweep/cnn_gem_sweep.py --out cnn_gem_sweep seasons_head   # a subset
 
 No test frame is read: ``train_set`` holds the training split only.
 """

@@ -7,10 +7,10 @@ scored as :mod:`vprbench.plugins.diagnostics` scores validation: mean SeqSLAM AU
 (``retrieval_auc``, cosine distance), beside raw pixels (SeqSLAM's SAD descriptor) on the same frames.
 One forward pass per frame and input size gives every layer; every pooling comes from those maps.
 
-    python examples/validation/effnet_pooling.py --out round1.json      # ~8 CPU-minutes
-    python examples/validation/effnet_pooling.py --out round2.json --layers stage3,stage4,stage5 \
+    python experiments/effnet-pooling/effnet_pooling.py --out round1.json      # ~8 CPU-minutes
+    python experiments/effnet-pooling/effnet_pooling.py --out round2.json --layers stage3,stage4,stage5 \
         --sizes 224x224 --poolings none,gem
-    python examples/validation/effnet_pooling.py --out lite1.json --model efficientnet-lite1 --sizes 240x240 \
+    python experiments/effnet-pooling/effnet_pooling.py --out lite1.json --model efficientnet-lite1 --sizes 240x240 \
         --layers stage4,stage5,head --poolings none,avg
 
 Prints one row per candidate and dataset and writes them as JSON.
