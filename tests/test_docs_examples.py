@@ -22,9 +22,9 @@ def test_every_page_is_linked_from_the_readme():
 
 
 def test_readme_is_a_front_door():
-    """The README stays short: the two commands, what they print, the commands a user types,
-    adding a method and links; the reference lives in docs/."""
-    assert len((ROOT / "README.md").read_text().splitlines()) <= 350
+    """The README stays short: what it is, the two commands, what they print, a real dataset, the
+    methods, datasets and matchers, links; the reference lives in docs/, measurements in experiments/."""
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 150
 
 
 def test_every_relative_link_resolves():

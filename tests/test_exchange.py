@@ -180,12 +180,12 @@ def test_precomputed_without_a_file_is_skipped_and_left_out_of_all():
 
 # ---------------------------------------------------------------------------- Python API
 def score_examples() -> list[tuple[str, str]]:
-    """The ``vprbench.score`` examples of README.md and docs/python-api.md."""
+    """The ``vprbench.score`` examples of docs/usage.md (once the README's) and docs/python-api.md."""
     return [(page, code) for page, code in python_blocks() if "vprbench.score(" in code]
 
 
-def test_the_score_example_is_in_the_readme_and_the_api_page():
-    assert {page for page, _ in score_examples()} >= {"README.md", "docs/python-api.md"}
+def test_the_score_example_is_in_the_usage_and_the_api_page():
+    assert {page for page, _ in score_examples()} >= {"docs/usage.md", "docs/python-api.md"}
 
 
 @pytest.mark.parametrize("page,code", score_examples(), ids=lambda v: v if v.endswith(".md") else "")
