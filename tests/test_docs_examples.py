@@ -12,6 +12,7 @@ import sys
 
 import pytest
 from doc_blocks import ROOT, doc_pages, python_blocks
+from experiment_pages import experiment_pages
 
 
 def test_every_page_is_linked_from_the_readme():
@@ -21,16 +22,16 @@ def test_every_page_is_linked_from_the_readme():
 
 
 def test_readme_is_a_front_door():
-    """The README stays short: the two commands, what they print, the commands a user types,
-    adding a method and links; the reference lives in docs/."""
-    assert len((ROOT / "README.md").read_text().splitlines()) <= 350
+    """The README stays short: what it is, the two commands, what they print, a real dataset, the
+    methods, datasets and matchers, links; the reference lives in docs/, measurements in experiments/."""
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 150
 
 
 def test_every_relative_link_resolves():
     import re
 
     broken = []
-    for page in doc_pages():
+    for page in [*doc_pages(), *experiment_pages()]:
         for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
             if "://" in target or target.startswith("mailto:"):
                 continue
