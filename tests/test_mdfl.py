@@ -14,7 +14,8 @@ from vprbench.errors import ConfigError, MethodError
 from vprbench.methods.mdfl import MDFL, MDFLConfig, PROFILES
 from vprbench.methods.mdfl.capsules import VladCapsuleLayer, squash
 from vprbench.methods.mdfl.model import MDFLNet
-from vprbench.methods.mdfl.objective import TERMS, generator_terms, joint_loss
+from vprbench.methods.mdfl.objective import TERMS, joint_loss
+from mdfl_terms import generator_terms
 from vprbench.methods.mdfl.trainer import Trainer
 
 #: A small network with every part of the real one (fast enough for unit tests).

@@ -12,7 +12,8 @@ from vprbench.errors import ConfigError
 from vprbench.methods.mdfl import MDFL, MDFLConfig
 from vprbench.methods.mdfl.adversary import ConditionAdversary, dann_scale, reverse_gradient
 from vprbench.methods.mdfl.model import MDFLNet
-from vprbench.methods.mdfl.objective import BatchExtras, backward_terms, generator_terms
+from vprbench.methods.mdfl.objective import BatchExtras, backward_terms
+from mdfl_terms import generator_terms
 
 from test_mdfl import TINY, random_train_set
 

@@ -8,7 +8,8 @@ import torch
 
 from vprbench.methods.mdfl.config import MDFLConfig
 from vprbench.methods.mdfl.model import MDFLNet
-from vprbench.methods.mdfl.objective import backward_terms, generator_terms, image_reconstruction, term_gradients
+from vprbench.methods.mdfl.objective import backward_terms, image_reconstruction, term_gradients
+from mdfl_terms import generator_terms
 
 TINY = dict(stem_width=8, primary_types=1, primary_dim=8, n_capsules=4, capsule_dim=8, decoder_width=8,
             disc_width=8, routing_iters=1)

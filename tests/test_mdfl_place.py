@@ -10,7 +10,8 @@ from vprbench import TrainSet, create_method
 from vprbench.errors import ConfigError, MethodError
 from vprbench.methods.mdfl import MDFL, MDFLConfig
 from vprbench.methods.mdfl.model import MDFLNet
-from vprbench.methods.mdfl.objective import BatchExtras, backward_terms, generator_terms
+from vprbench.methods.mdfl.objective import BatchExtras, backward_terms
+from mdfl_terms import generator_terms
 from vprbench.methods.mdfl.trainer import Trainer, place_loss_for
 
 from test_mdfl import TINY

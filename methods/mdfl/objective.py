@@ -79,28 +79,6 @@ def weights(cfg: MDFLConfig) -> dict[str, float]:
             "adv": cfg.w_adv, "place": cfg.w_place}
 
 
-def generator_terms(net: MDFLNet, x: torch.Tensor, y: torch.Tensor, cfg: MDFLConfig,
-                    terms: tuple[str, ...] | None = None, *, batch: "BatchExtras | None" = None,
-                    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """Loss terms of the encoder/decoder/classifier step (forward pass included).
-
-    Args:
-        x: ``(B, 3, 64, 64)`` real images in [-1, 1]; y: ``(B,)`` int64 condition labels.
-        terms: which terms to compute (default: those with a non-zero weight).
-        batch: what the optional terms need (:class:`BatchExtras`).
-
-    Returns:
-        ``(losses, extras)``: term name → scalar tensor; ``extras`` holds ``logits`` (classifier
-        output) and ``x_hat`` (decoded images, absent if no term needs them). Backpropagate the
-        losses with :func:`backward_terms`, which routes each term to the parameters the paper
-        minimises it over (``L_GAN`` shares ``x̂`` with the other terms).
-    """
-    terms = active_terms(cfg) if terms is None else terms
-    enc = net.encoder(x)
-    x_hat = net.decoder(enc.z) if needs_decoder(terms) else None
-    return terms_from(net, x, y, enc, x_hat, cfg, terms, batch)
-
-
 @dataclass
 class BatchExtras:
     """What the optional terms need besides images and condition labels.
