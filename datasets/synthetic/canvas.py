@@ -1,22 +1,24 @@
 """Projection and painting: a pinhole camera on the curved road and a colour + depth canvas.
 
 The renderer paints polygons far-to-near (painter's algorithm) onto a float32 RGB image and
-records each polygon's depth in a depth buffer, which :meth:`Canvas.finish` uses for distance
+records each polygon's depth in a depth buffer, which :meth:`Canvas.fog` uses for distance
 fog / haze. Points are drawn with 4 bits of sub-pixel precision so slow motion stays smooth.
+Geometry is recorded in batches (:class:`DrawList`) and projected with one array operation per
+frame; only the ``cv2`` drawing calls themselves go one primitive at a time, in painter's order.
+The whole-image passes live in :mod:`.pixels`.
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import cv2
 import numpy as np
 
+from . import pixels
 from .looks import Look
+from .pixels import SCALE, SHIFT
 from .world import Route
 
-SHIFT = 4  # sub-pixel bits for cv2 drawing
-SCALE = 1 << SHIFT
 NEAR_M = 1.0
 FAR_M = 110.0
 
@@ -74,19 +76,20 @@ class DrawList:
     """
 
     def __init__(self) -> None:
-        self._buf = np.empty((4096, 3), np.float64)  # (s, x, y) of every vertex, grown as needed
+        self._buf = np.empty((3, 4096), np.float64)  # rows s, x, y of every vertex, grown as needed
         self._n = 0
         self.items: list[tuple] = []
 
     def _add(self, s, x, y) -> tuple[int, tuple[int, ...]]:
-        shape = np.broadcast_shapes(np.shape(s), np.shape(x), np.shape(y))
-        n = math.prod(shape)
-        if self._n + n > len(self._buf):
-            self._buf = np.concatenate([self._buf, np.empty((max(n, len(self._buf)), 3))])
+        b = np.broadcast(s, x, y)
+        n, shape = b.size, b.shape
+        if self._n + n > self._buf.shape[1]:
+            self._buf = np.concatenate([self._buf, np.empty((3, max(n, self._buf.shape[1])))], 1)
         start = self._n
-        block = self._buf[start:start + n]
-        for col, val in enumerate((s, x, y)):
-            block[:, col].reshape(shape)[...] = val
+        buf = self._buf
+        buf[0, start:start + n].reshape(shape)[...] = s
+        buf[1, start:start + n].reshape(shape)[...] = x
+        buf[2, start:start + n].reshape(shape)[...] = y
         self._n += n
         return start, shape
 
@@ -108,15 +111,26 @@ class DrawList:
 
     def clip_near(self, s_min: float) -> None:
         """Move vertices behind ``s_min`` forward onto it (flat ground shapes starting behind the camera)."""
-        np.maximum(self._buf[:self._n, 0], s_min, out=self._buf[:self._n, 0])
+        np.maximum(self._buf[0, :self._n], s_min, out=self._buf[0, :self._n])
+
+    def polys_each(self, s, x, y, colours, depth=None) -> None:
+        """``n`` polygons (vertices broadcast to ``(n, k)``), each filled on its own (overlaps paint
+        over, never cancel) in its own colour: ``colours`` ``(n, 3)`` or one colour; ``depth``: None
+        or ``(n,)`` values."""
+        start, shape = self._add(s, x, y)
+        cols = np.broadcast_to(np.asarray(colours, np.float64), (shape[0], 3)).tolist()
+        self.items.append(("each", start, shape, [tuple(c) for c in cols],
+                           None if depth is None else np.broadcast_to(depth, shape[:1]).astype(np.float64).tolist()))
 
     def paint(self, cam: Camera, cv: "Canvas") -> None:
         if not self.items:
             return
-        s, x, y = self._buf[:self._n].T
+        s, x, y = self._buf[:, :self._n]
         u, v = cam.project(s, x, y)
         z = np.maximum(s - cam.s, NEAR_M)
         fixed = np.stack([np.round(u * SCALE), np.round(v * SCALE)], -1).astype(np.int32)
+        centre = None
+        img, dep = cv.img, cv.depth
         for kind, start, shape, colour, extra in self.items:
             n = math.prod(shape)
             if kind == "poly":
@@ -124,16 +138,38 @@ class DrawList:
                 if pts.ndim == 2:
                     pts = pts[None]
                 if extra is None or np.ndim(extra) == 0:
-                    cv.polys(list(pts), colour, extra)
+                    polys = list(pts)
+                    cv2.fillPoly(img, polys, _colour(colour), cv2.LINE_8, SHIFT)
+                    if extra is not None:
+                        cv2.fillPoly(dep, polys, float(extra), cv2.LINE_8, SHIFT)
                 else:
-                    for q, d in zip(pts, extra):
-                        cv.polys([q], colour, float(d))
+                    col = _colour(colour)
+                    for q, d in zip(pts, np.asarray(extra, np.float64).tolist()):
+                        cv2.fillPoly(img, [q], col, cv2.LINE_8, SHIFT)
+                        cv2.fillPoly(dep, [q], d, cv2.LINE_8, SHIFT)
+            elif kind == "each":
+                pts = fixed[start:start + n].reshape(shape + (2,))
+                if extra is None:
+                    for q, col in zip(pts, colour):
+                        cv2.fillPoly(img, [q], col, cv2.LINE_8, SHIFT)
+                else:
+                    for q, col, d in zip(pts, colour, extra):
+                        cv2.fillPoly(img, [q], col, cv2.LINE_8, SHIFT)
+                        cv2.fillPoly(dep, [q], d, cv2.LINE_8, SHIFT)
             elif kind == "ellipse":
+                if centre is None:  # fixed-point centres of every vertex, as Canvas.ellipse rounds them
+                    centre = np.stack([np.round(u * SCALE), np.round(v * SCALE)], -1).astype(np.int64).tolist()
                 px = cam.f / z[start:start + n]
+                rx = np.resize(np.asarray(extra[0], np.float64), n) * px
+                ry = np.resize(np.asarray(extra[1], np.float64), n) * px
+                ax = np.maximum(1, np.round(np.stack([rx, ry], 1) * SCALE)).astype(np.int64).tolist()
+                cols = (np.asarray(colour, np.float64).tolist() if np.ndim(colour) == 2
+                        else [_colour(colour)] * n)
+                zs = z[start:start + n].tolist()
                 for k in range(n):
-                    cv.ellipse((u[start + k], v[start + k]),
-                               (extra[0][k % len(extra[0])] * px[k], extra[1][k % len(extra[1])] * px[k]),
-                               colour[k] if np.ndim(colour) == 2 else colour, float(z[start + k]))
+                    c, a, col = tuple(centre[start + k]), tuple(ax[k]), tuple(cols[k])
+                    cv2.ellipse(img, c, a, 0, 0, 360, col, -1, cv2.LINE_8, SHIFT)
+                    cv2.ellipse(dep, c, a, 0, 0, 360, zs[k], -1, cv2.LINE_8, SHIFT)
             else:
                 uu, vv, zz = u[start:start + n].reshape(-1, 2), v[start:start + n].reshape(-1, 2), z[start:start + n]
                 width = max(1, int(round(extra * cam.f / zz.min())))
@@ -141,20 +177,29 @@ class DrawList:
                     cv.line((uu[k, 0], vv[k, 0]), (uu[k, 1], vv[k, 1]), colour, width, float(zz[2 * k]))
 
 
+def _colour(colour) -> tuple[float, ...]:
+    """A colour as the tuple of Python floats ``cv2`` takes (the float32 values exactly)."""
+    return tuple(colour.tolist()) if isinstance(colour, np.ndarray) else tuple(float(c) for c in colour)
+
+
 class Canvas:
     """Float32 RGB image (0..1) plus a depth buffer (m; 0 = sky, never fogged)."""
 
-    def __init__(self, size: tuple[int, int]) -> None:
+    def __init__(self, size: tuple[int, int], name: str = "canvas") -> None:
+        """A cleared canvas of ``size = (W, H)`` on this thread's scratch buffers ``name``: valid
+        until the next canvas of that name (one frame at a time; :func:`.pixels.scratch`)."""
         w, h = size
-        self.img = np.zeros((h, w, 3), np.float32)
-        self.depth = np.zeros((h, w), np.float32)
+        self.img = pixels.scratch(name + ".img", (h, w, 3))
+        self.depth = pixels.scratch(name + ".depth", (h, w))
+        self.img.fill(0)
+        self.depth.fill(0)
 
     def polys(self, pts: list[np.ndarray] | np.ndarray, colour, depth: float | None) -> None:
         """Fill polygons (fixed-point vertices) with ``colour``; record ``depth`` unless None."""
         if len(pts) == 0:
             return
-        pts = [np.asarray(p, np.int32).reshape(-1, 1, 2) for p in pts]
-        cv2.fillPoly(self.img, pts, tuple(float(c) for c in colour), cv2.LINE_8, SHIFT)
+        pts = [p.reshape(-1, 1, 2) if p.dtype == np.int32 else np.asarray(p, np.int32).reshape(-1, 1, 2) for p in pts]
+        cv2.fillPoly(self.img, pts, _colour(colour), cv2.LINE_8, SHIFT)
         if depth is not None:
             cv2.fillPoly(self.depth, pts, float(depth), cv2.LINE_8, SHIFT)
 
@@ -175,81 +220,12 @@ class Canvas:
     # ------------------------------------------------------------------------- finishing passes
     def fog(self, look: Look) -> None:
         """Blend every pixel towards the fog colour by ``1 - exp(-depth / fog_m)`` (sky excluded)."""
-        a = 1.0 - np.exp(self.depth * np.float32(-1.0 / look.fog_m))  # sky has depth 0 → a = 0
-        self.img += (np.asarray(look.fog, np.float32) - self.img) * a[..., None]
+        pixels.fog(self.img, self.depth, look)
 
     def precipitation(self, look: Look, rng: np.random.Generator) -> None:
         """Rain streaks (slanted light lines) or snowflakes (dots), different in every frame."""
-        if look.rain <= 0 and look.snowfall <= 0:
-            return
-        layer = precipitation_layer(look, self.depth.shape, rng)[..., None]
-        colour = np.float32(0.85) if look.rain > 0 else np.float32(0.97)
-        self.img += (colour - self.img) * layer
+        pixels.precipitation(self.img, look, rng)
 
     def grade(self, look: Look, rng: np.random.Generator) -> np.ndarray:
         """Colour grading, blur and sensor noise; returns the ``(H, W, 3)`` uint8 frame."""
-        img = cv2.transform(self.img, grading_matrix(look))
-        if look.gamma != 1.0:
-            np.clip(img, 0, 1, out=img)
-            img **= np.float32(look.gamma)
-        if look.blur > 0:
-            img = cv2.GaussianBlur(img, (0, 0), look.blur)
-        img *= 255.0
-        if look.noise > 0:
-            img += noise_patch(img.shape, rng) * np.float32(look.noise)
-        return np.clip(img + 0.5, 0, 255).astype(np.uint8)
-
-
-@functools.lru_cache(maxsize=64)
-def grading_matrix(look: Look) -> np.ndarray:
-    """``(3, 4)`` affine colour transform: tint × brightness, then saturation, then contrast about 0.5."""
-    luma = np.array([0.299, 0.587, 0.114])
-    sat = look.saturation * np.eye(3) + (1 - look.saturation) * np.outer(np.ones(3), luma)
-    m = look.contrast * sat @ np.diag(np.asarray(look.tint) * look.brightness)
-    return np.concatenate([m, np.full((3, 1), 0.5 * (1 - look.contrast))], 1).astype(np.float32)
-
-
-_NOISE_BANK: dict[tuple[int, ...], np.ndarray] = {}
-
-
-def noise_patch(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
-    """Unit Gaussian sensor noise of ``shape``: a random crop of a fixed, twice-as-large noise field
-    (drawing fresh normals for every frame costs more than the rest of the frame)."""
-    h, w = shape[:2]
-    bank = _NOISE_BANK.get(shape)
-    if bank is None:
-        bank = np.random.default_rng(0x401E).standard_normal((2 * h, 2 * w) + tuple(shape[2:]), dtype=np.float32)
-        _NOISE_BANK[shape] = bank
-    y, x = rng.integers(0, h), rng.integers(0, w)
-    return bank[y:y + h, x:x + w]
-
-
-_PRECIPITATION_BANK: dict[tuple, np.ndarray] = {}
-BANK_SIZE = 24
-
-
-def precipitation_layer(look: Look, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
-    """``(H, W)`` opacity 0..1 of rain streaks / snowflakes: one of :data:`BANK_SIZE` pre-drawn layers,
-    shifted by a random offset (drawing hundreds of anti-aliased strokes per frame is slow)."""
-    key = (look.rain, look.snowfall, shape)
-    bank = _PRECIPITATION_BANK.get(key)
-    if bank is None:
-        bank = np.stack([_draw_precipitation(look, shape, np.random.default_rng([0xA1A, k])) for k in range(BANK_SIZE)])
-        _PRECIPITATION_BANK[key] = bank
-    k, dx, dy = rng.integers(BANK_SIZE), rng.integers(shape[1]), rng.integers(shape[0])
-    return np.roll(bank[k], (dy, dx), axis=(0, 1))
-
-
-def _draw_precipitation(look: Look, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
-    h, w = shape
-    layer = np.zeros((h, w), np.float32)
-    scale = w / 320.0
-    for _ in range(look.rain):
-        a, b, ln = rng.uniform(0, w), rng.uniform(-20, h), rng.uniform(6, 22) * scale
-        sl = 0.18 + 0.05 * rng.standard_normal()
-        cv2.line(layer, (int(a * SCALE), int(b * SCALE)), (int((a + sl * ln) * SCALE), int((b + ln) * SCALE)),
-                 0.35, 1, cv2.LINE_AA, SHIFT)
-    for _ in range(look.snowfall):
-        a, b, r = rng.uniform(0, w), rng.uniform(0, h), rng.uniform(0.6, 2.0) * scale
-        cv2.circle(layer, (int(a * SCALE), int(b * SCALE)), max(1, int(r * SCALE)), 0.9, -1, cv2.LINE_AA, SHIFT)
-    return np.clip(layer, 0, 1)
+        return pixels.grade(self.img, look, rng)

@@ -7,9 +7,11 @@ colours, foliage, snow, fog and precipitation — never geometry.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .canvas import FAR_M, NEAR_M, Camera, Canvas, DrawList
+from .pixels import flat_colour, per_channel, scratch
 from .looks import Look
 from .trajectory import Traversal
 from .world import Route
@@ -50,7 +52,9 @@ def render_frame(route: Route, trav: Traversal, i: int, look: Look, size: tuple[
 def _sky(cv: Canvas, cam: Camera, look: Look, clouds: np.ndarray, horizon: float) -> None:
     h = cv.img.shape[0]
     t = np.clip(np.arange(h) / max(horizon, 1.0), 0, 1)[:, None] ** 0.7
-    cv.img[:] = (np.asarray(look.sky_top, np.float32) * (1 - t) + np.asarray(look.sky_horizon, np.float32) * t)[:, None, :]
+    rows = np.asarray(look.sky_top, np.float32) * (1 - t) + np.asarray(look.sky_horizon, np.float32) * t  # (H, 3)
+    # every row in its colour: a nearest-neighbour stretch copies the values exactly (and fast)
+    cv2.resize(rows.astype(np.float32)[:, None, :], (cv.img.shape[1], h), dst=cv.img, interpolation=cv2.INTER_NEAREST)
     drift = cam.s * 4e-4  # clouds drift slowly across the sky as the camera moves
     for az, el, wid, hei, shade in clouds[: look.clouds]:
         a = az - cam.heading - drift
@@ -85,7 +89,7 @@ def _ground(cv: Canvas, cam: Camera, route: Route, look: Look, horizon: float) -
     h, w = cv.depth.shape
     top = int(np.clip(np.ceil(horizon), 0, h))
     rows = np.arange(top, h, dtype=np.float32)
-    cv.img[top:] = np.asarray(look.grass, np.float32)
+    cv.img[top:] = flat_colour(look.grass, cv.img.shape)[top:]
     cv.depth[top:] = np.minimum(cam.f * cam.height / np.maximum(rows - horizon, 0.5), 1e4)[:, None]
     half = route.road_half_width
     z = NEAR_M * (FAR_M / NEAR_M) ** np.linspace(0, 1, 18)
@@ -96,7 +100,8 @@ def _ground(cv: Canvas, cam: Camera, route: Route, look: Look, horizon: float) -
         return list(cam.points(quads, np.array([x0, x0, x1, x1]), 0.0))
 
     road = mix(look.road, SNOW, look.snow_road)
-    mask = np.zeros((h, w), np.float32)
+    mask = scratch("road_mask", (h, w))
+    mask.fill(0)
     sav = cv.img
     for side in (-1, 1):
         cv.polys(strip(side * half, side * (half + 1.5)), look.verge, None)
@@ -122,15 +127,17 @@ def _ground_texture(cam: Camera, route: Route, look: Look, road: np.ndarray, cv:
     """World-anchored grass patches and asphalt repairs; snow hides most of them."""
     g = route.ground
     vis = np.flatnonzero((g.s1 > cam.s + NEAR_M) & (g.s0 < cam.s + FAR_M * 0.7))
+    if len(vis) == 0:
+        return
+    a = np.maximum(g.s0[vis].astype(np.float64), cam.s + NEAR_M)
+    s1, x0, x1 = g.s1[vis], g.x0[vis], g.x1[vis]
+    grass = g.kind[vis] == 0
+    cover = np.where(grass, look.snow, look.snow_road)
+    shade = 1.0 + (g.shade[vis].astype(np.float64) - 1.0) * (1.0 - 0.8 * cover)  # float64, as per patch before
+    base = np.where(grass[:, None], np.asarray(look.grass, np.float32), np.asarray(road, np.float32))
     dl = DrawList()
-    for j in vis:
-        a = max(float(g.s0[j]), cam.s + NEAR_M)
-        grass = g.kind[j] == 0
-        cover = look.snow if grass else look.snow_road
-        shade = 1.0 + (float(g.shade[j]) - 1.0) * (1.0 - 0.8 * cover)
-        base = np.asarray(look.grass if grass else road, np.float32)
-        dl.polys(np.array([a, g.s1[j], g.s1[j], a]), np.array([g.x0[j], g.x0[j], g.x1[j], g.x1[j]]), 0.0,
-                 np.clip(base * shade, 0, 1), None)
+    dl.polys_each(np.stack([a, s1, s1, a], 1), np.stack([x0, x0, x1, x1], 1), 0.0,
+                  np.clip(base * shade.astype(np.float32)[:, None], 0, 1))
     dl.paint(cam, cv)
 
 
@@ -138,41 +145,55 @@ def _shadows(cv: Canvas, cam: Camera, route: Route, look: Look) -> None:
     """Cast shadows of buildings, trees and poles on the ground: darken the ground under them."""
     dark, dx, ds = look.shadow
     lo, hi = cam.s + NEAR_M - 20.0, cam.s + FAR_M * 0.7
-    layer = Canvas((cv.img.shape[1], cv.img.shape[0]))
+    layer = Canvas((cv.img.shape[1], cv.img.shape[0]), "shadow_layer")
     dl = DrawList()
+    # Vertex arithmetic in the dtypes of the per-object code this replaced (float32 where a float32
+    # route value meets a Python float), so every vertex lands on the same fixed-point pixel.
+    f32 = np.float32
     b = route.buildings
-    for j in np.flatnonzero((b.s1 > lo) & (b.s0 < hi)):
-        xf, h = float(b.side[j] * b.setback[j]), float(b.height[j])
-        dl.polys(np.array([b.s0[j], b.s1[j], b.s1[j] + h * ds, b.s0[j] + h * ds]),
-                 np.array([xf, xf, xf + h * dx, xf + h * dx]), 0.0, (1.0, 1.0, 1.0), None)
+    j = np.flatnonzero((b.s1 > lo) & (b.s0 < hi))
+    if len(j):
+        xf, h = (b.side[j] * b.setback[j]).astype(np.float64), b.height[j].astype(np.float64)
+        s0, s1, hs = b.s0[j], b.s1[j], (h * ds).astype(f32)
+        dl.polys_each(np.stack([s0, s1, s1 + hs, s0 + hs], 1),
+                      np.stack([xf, xf, xf + h * dx, xf + h * dx], 1), 0.0, (1.0, 1.0, 1.0))
     t = route.trees
     ring = np.linspace(0, 2 * np.pi, 9)[:-1]
-    for j in np.flatnonzero((t.s > lo) & (t.s < hi)):
-        yc = float(t.trunk[j] + (t.crown[j] * (1.6 if t.kind[j] > 0 else 0.9)))
-        r = float(t.crown[j]) * (0.8 if t.kind[j] > 0 else 1.0)
-        dl.polys(t.s[j] + yc * ds + r * (1 + abs(ds)) * np.sin(ring), t.x[j] + yc * dx + r * (1 + abs(dx)) * np.cos(ring),
-                 0.0, (1.0, 1.0, 1.0), None)
+    j = np.flatnonzero((t.s > lo) & (t.s < hi))
+    if len(j):
+        conifer = t.kind[j] > 0
+        yc = (t.trunk[j] + t.crown[j] * np.where(conifer, f32(1.6), f32(0.9))).astype(np.float64)
+        r = t.crown[j].astype(np.float64) * np.where(conifer, 0.8, 1.0)
+        sc = (t.s[j] + (yc * ds).astype(f32)).astype(np.float64)
+        xc = (t.x[j] + (yc * dx).astype(f32)).astype(np.float64)
+        dl.polys_each(sc[:, None] + (r * (1 + abs(ds)))[:, None] * np.sin(ring),
+                      xc[:, None] + (r * (1 + abs(dx)))[:, None] * np.cos(ring), 0.0, (1.0, 1.0, 1.0))
     p = route.poles
-    for j in np.flatnonzero((p.s > lo) & (p.s < hi)):
-        h = float(p.height[j])
-        dl.polys(np.array([p.s[j], p.s[j], p.s[j] + h * ds, p.s[j] + h * ds]),
-                 np.array([p.x[j] - 0.1, p.x[j] + 0.1, p.x[j] + h * dx + 0.1, p.x[j] + h * dx - 0.1]), 0.0,
-                 (1.0, 1.0, 1.0), None)
+    j = np.flatnonzero((p.s > lo) & (p.s < hi))
+    if len(j):
+        s, x, h = p.s[j], p.x[j], p.height[j].astype(np.float64)
+        hs, hx = (h * ds).astype(f32), x + (h * dx).astype(f32)
+        dl.polys_each(np.stack([s, s, s + hs, s + hs], 1),
+                      np.stack([x - f32(0.1), x + f32(0.1), hx + f32(0.1), hx - f32(0.1)], 1), 0.0, (1.0, 1.0, 1.0))
     dl.clip_near(cam.s + NEAR_M)  # only points in front of the camera project sensibly
     dl.paint(cam, layer)
-    cv.img *= (1.0 - np.float32(dark) * layer.img[..., :1])
+    keep = np.multiply(np.float32(dark), layer.img[..., 0], out=scratch("shadow_keep", layer.depth.shape))
+    cv.img *= per_channel(np.subtract(1.0, keep, out=keep))
 
 
 def _reflect(cv: Canvas, horizon: float, ground: tuple[int, np.ndarray], wet: float) -> None:
     """Wet road: blend in the scene mirrored about the horizon, blurred (puddle-like sheen)."""
-    import cv2
-
     top, mask = ground
-    h = cv.img.shape[0]
+    img = cv.img
+    h = img.shape[0]
     src = np.clip(np.round(2 * horizon - np.arange(h)).astype(np.int64), 0, h - 1)
-    refl = cv2.GaussianBlur(cv.img[src], (0, 0), sigmaX=1.5, sigmaY=4.0)
-    a = (0.45 * wet * mask)[..., None]
-    cv.img = cv.img * (1 - a) + refl * a
+    mirrored = np.take(img, src, axis=0, out=scratch("reflect.mirrored", img.shape))
+    refl = cv2.GaussianBlur(mirrored, (0, 0), sigmaX=1.5, sigmaY=4.0, dst=scratch("reflect.blurred", img.shape))
+    a = per_channel(np.multiply(0.45 * wet, mask, out=scratch("reflect.a", mask.shape)))
+    kept = np.subtract(1, a, out=scratch("reflect.kept", img.shape))
+    kept *= img
+    refl *= a
+    np.add(kept, refl, out=img)  # img·(1 − a) + refl·a
 
 
 # --------------------------------------------------------------------------------- objects
