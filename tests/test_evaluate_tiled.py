@@ -44,3 +44,49 @@ def test_the_run_log_says_how_a_tiled_cell_used_its_memory(tmp_path, monkeypatch
     log = (run.path / "run.log").read_text()
     assert "tiled SeqSLAM over 40×40 (l1): 1 of 1 chunks of 1024 queries kept" in log
     assert "GiB available" in log and "none recomputed" in log
+
+
+def test_the_matcher_budget_is_settable_and_changes_no_byte(tmp_path, monkeypatch):
+    """``--set matcher.memory_mb=1`` forces 13 chunks of 32 queries over 400 frames (every chunk but the
+    first recomputed); the metrics are those of the default budget (one chunk of 1024), byte for byte;
+    run.json records the budget apart from the configuration (whose fingerprint it leaves alone)."""
+    import json
+
+    route = make_route(tmp_path / "route", conditions=("a", "b"), n=400)
+    monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)
+    runs = {}
+    for name, sets in (("default", []), ("tiny", ["matcher.memory_mb=1"])):
+        cfg = build_config(None, ["dataset.tolerance=1", *sets], methods=["seqslam-sad"], datasets=[str(route)])
+        runs[name] = runner_mod.run(cfg, tmp_path / name)
+    log = {k: (r.path / "run.log").read_text() for k, r in runs.items()}
+    assert "1 of 1 chunks of 1024 queries kept" in log["default"]
+    assert "1 of 13 chunks of 32 queries kept" in log["tiny"] and "12 recomputed" in log["tiny"]
+    assert (runs["default"].path / "metrics.csv").read_bytes() == (runs["tiny"].path / "metrics.csv").read_bytes()
+    rec = {k: json.loads((r.path / "run.json").read_text()) for k, r in runs.items()}
+    assert rec["tiny"]["matcher_memory_mb"] == 1 and rec["default"]["matcher_memory_mb"] is None
+    assert "memory_mb" not in rec["tiny"]["config"]["matcher"]
+    assert rec["tiny"]["config_fingerprint"] == rec["default"]["config_fingerprint"]
+
+
+def test_a_matcher_budget_too_small_for_the_route_names_the_key_and_the_fix():
+    from vprbench.errors import ConfigError
+    from vprbench.scoring.tiled_plan import plan
+
+    with pytest.raises(ConfigError, match=r"matcher\.memory_mb=4 is too small for SeqSLAM over 20000 references: "
+                                          r"the tiled search needs about 12 MiB .*--set matcher\.memory_mb=13"):
+        plan(20000, SeqSLAMConfig(memory_mb=4), memory_mb=4, metric="l1")
+    with pytest.raises(ConfigError, match="memory_mb"):
+        build_config(None, ["matcher.memory_mb=0"], methods=["seqslam-sad"])
+
+
+def test_a_budget_too_small_for_a_tiled_cell_is_refused_before_any_work():
+    """The preflight (before any frame or training) refuses a budget a 6000 × 6000 cell cannot fit."""
+    from vprbench.engine.preflight import prepare_run
+    from vprbench.errors import ConfigError
+
+    sets = ["dataset.test_frames=6000", "dataset.train_frames=10"]
+    prepare_run(build_config(None, [*sets, "matcher.memory_mb=5"], methods=["seqslam-sad"]))  # fits: no error
+    cfg = build_config(None, [*sets, "matcher.memory_mb=1"], methods=["seqslam-sad"])
+    with pytest.raises(ConfigError, match=r"dataset 'synthetic-seasons': matcher\.memory_mb=1 is too small for SeqSLAM "
+                                          r"over 6000 references.*--set matcher\.memory_mb=5\)"):
+        prepare_run(cfg)

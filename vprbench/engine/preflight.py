@@ -130,6 +130,7 @@ def check_matcher_fits(cfg: RunConfig, datasets: list["Dataset"]) -> None:
             continue
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
             n = len(ds.indices(query, "test"))
+            _check_budget(cfg, ds, len(ds.indices(ref, "test")), n)
             if n < need:
                 single = (" or score single-image matching alone with --set dataset.ordered=false"
                           if _has_parameter(spec, "ordered") else "")
@@ -143,6 +144,20 @@ def check_matcher_fits(cfg: RunConfig, datasets: list["Dataset"]) -> None:
                     f"needs at least {need} to score any query; lower --set matcher.ds=… (at most {largest_ds(n)})"
                     f"{', ' if single else ' or '}use more test frames{single}"
                 )
+
+
+def _check_budget(cfg: RunConfig, ds: "Dataset", n_ref: int, n_query: int) -> None:
+    """A cell scored in tiles must fit ``matcher.memory_mb`` (if set) at its smallest chunk, with
+    the distance buffers of the hungriest metric: refuse now, not after training."""
+    from vprbench.scoring.cell import TILED_CELLS
+    from vprbench.scoring.tiled_plan import DIST_BUFFERS, plan
+
+    if cfg.matcher.memory_mb is None or n_ref * n_query <= TILED_CELLS:
+        return
+    try:
+        plan(n_ref, cfg.matcher, memory_mb=cfg.matcher.memory_mb, metric=max(DIST_BUFFERS, key=DIST_BUFFERS.get))
+    except ConfigError as exc:
+        raise ConfigError(f"dataset {ds.name!r}: {exc}") from None
 
 
 def _has_parameter(spec: str, name: str) -> bool:

@@ -77,6 +77,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         config_dict = cfg.to_dict()
         for key in EXECUTION_KEYS:  # where tasks run changes no number: a run resumes under either executor
             config_dict.pop(key)
+        config_dict["matcher"].pop("memory_mb")  # nor does the tiled matcher's budget: recorded apart
         config_dict["methods"] = names
         config_fp = fingerprint(config_dict)
         plan = seed_plan(names, cfg)
@@ -97,6 +98,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         "threads": torch.get_num_threads(),
         "cpu_policy": cpu_policy(cfg.threads),
         "executor": {key: getattr(cfg, key) for key in EXECUTION_KEYS},
+        "matcher_memory_mb": cfg.matcher.memory_mb,  # None: half the memory available as each tiled cell starts
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
                               "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg)} for d in datasets},
         "inputs": inputs,

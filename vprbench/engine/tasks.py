@@ -280,7 +280,8 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
         if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
             info: dict[str, Any] = {}
             rows, curves = evaluate_cell_from_descriptors(r, q, metric, gt, cfg.matcher, cfg.single_confidence,
-                                                          cfg.metrics.recall_at, skip=skip, predictions=predictions,
+                                                          cfg.metrics.recall_at, memory_mb=cfg.matcher.memory_mb,
+                                                          skip=skip, predictions=predictions,
                                                           recall_over=unit.dataset.recall_over,
                                                           soft_ground_truth=cfg.metrics.soft_ground_truth, info=info)
             if info:

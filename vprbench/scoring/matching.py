@@ -48,6 +48,10 @@ class SeqSLAMConfig:
             for the second-best score.
         block_size: queries processed at once (memory bound).
         enhance: apply local contrast enhancement (``False`` searches ``D`` directly).
+        memory_mb: memory budget (MiB) of the tiled SeqSLAM that scores cells too large for a dense
+            ``D`` (:mod:`~vprbench.scoring.tiled_plan`); ``None``: half the memory available when the
+            cell starts. It picks chunk sizes only: the numbers are the same at any budget, so it is
+            left out of the run's configuration fingerprint (``run.json`` records it apart).
 
     Raises:
         ConfigError: a value is out of range (names the parameter and the fix).
@@ -62,6 +66,7 @@ class SeqSLAMConfig:
     r_window: int = param(10, ge=0, doc="starts within ±r_window/2 of the best are not second best")
     block_size: int = param(256, ge=1, doc="queries processed at once (memory bound)")
     enhance: bool = True
+    memory_mb: int | None = param(None, ge=1, doc="tiled matcher's memory budget in MiB (unset: half the available)")
 
     def __post_init__(self) -> None:
         from vprbench.errors import ConfigError

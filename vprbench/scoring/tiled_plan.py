@@ -19,6 +19,7 @@ from __future__ import annotations
 
 
 
+import math
 import os
 
 from vprbench.errors import ConfigError
@@ -109,5 +110,6 @@ def plan(n_ref: int, config: SeqSLAMConfig | None = None, *, memory_mb: float = 
                 keep = min(keep, max(1, -(-n_query // chunk)))
             return {"chunk": chunk, "search_block": block, "keep": keep, "bytes": need + (keep - 1) * one}
     need = estimate_bytes(n_ref, config, 8, 8, metric) / 2**20
-    raise ConfigError(f"memory_mb={memory_mb:g} is too small for SeqSLAM over {n_ref} references: the tiled "
-                      f"search needs about {need:.0f} MiB even 8 queries at a time; raise memory_mb")
+    raise ConfigError(f"matcher.memory_mb={memory_mb:g} is too small for SeqSLAM over {n_ref} references: the tiled "
+                      f"search needs about {need:.0f} MiB even 8 queries at a time; raise it "
+                      f"(--set matcher.memory_mb={math.ceil(need) + 1}) or leave it unset (half the available memory)")
