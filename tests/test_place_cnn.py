@@ -182,3 +182,20 @@ def test_refusals_are_one_line():
     with pytest.raises(MethodError, match="fit"):
         PlaceCNNMethod(TINY).describe(np.zeros((1, 64, 64, 3), np.uint8))
     assert "\n" not in str(e.value)
+
+
+def test_quick_scores_the_validation_slice_after_the_last_epoch_only_and_trains_the_same_weights():
+    """The quick profile (the default run's) spends no retrieval on the slice before the last epoch;
+    standard keeps the per-epoch curve. The same explicit schedule under either profile trains the
+    same weights: validation draws no random number that training uses."""
+    train = route_train_set(n_places=200)
+    runs = {}
+    for profile in ("quick", "standard"):
+        m = PlaceCNNMethod({**TINY, "profile": profile, "validation_share": 0.15, "epochs": 3, "max_batches": 2,
+                            "places_per_batch": 4}, seed=0)
+        m.fit(train)
+        runs[profile] = m
+    assert ["val_auc" in row for row in runs["quick"].training_log] == [False, False, True]
+    assert ["val_auc" in row for row in runs["standard"].training_log] == [True, True, True]
+    assert runs["quick"].training_log[-1]["val_auc"] == runs["standard"].training_log[-1]["val_auc"]
+    np.testing.assert_array_equal(runs["quick"].describe(train.frames), runs["standard"].describe(train.frames))

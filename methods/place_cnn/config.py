@@ -22,6 +22,13 @@ PROFILES: dict[str, dict[str, Any]] = {
     "paper": {"epochs": 30, "places_per_batch": 64, "max_batches": 0},
 }
 
+#: Whether a profile scores the validation slice after every epoch (``val_auc`` in the training
+#: log) or after the last only. ``quick`` is the default run's, whose budget per-epoch retrieval
+#: would spend on a record nobody reads; ``standard``/``paper`` keep the curve. The slice is scored
+#: on descriptors in eval mode and every epoch re-seeds its generators (:mod:`vprbench.plugins.epoch_loop`),
+#: so the schedule changes no weight: it is not a parameter and not in the fingerprint.
+VALIDATE_EVERY_EPOCH: dict[str, bool] = {"quick": False, "standard": True, "paper": True}
+
 #: What chose each profile (validation slice = the last ``validation_share`` of the training places;
 #: never a test frame). Recorded in every checkpoint's diagnostics and ``run.json``.
 PROFILE_CHOICES: dict[str, str] = {
@@ -79,7 +86,8 @@ class PlaceCNNConfig:
 
     Validation:
         validation_share: share of the training places (the last part of the train range) held
-            out of training and scored every epoch (``val_auc``); ``0`` trains on everything.
+            out of training and scored (``val_auc``) every epoch under ``standard``/``paper``, after
+            the last epoch under ``quick`` (:data:`VALIDATE_EVERY_EPOCH`); ``0`` trains on everything.
     """
 
     profile: Literal["quick", "standard", "paper"] = "quick"

@@ -13,7 +13,8 @@ Metric: cosine (descriptors are L2-normalised; the loss compares cosines).
 Diagnostics, as for the other learned methods (training frames only): every epoch the loss, the
 mined positive/negative pairs per batch, the share of frames still active (``active``; GSV-Cities'
 "b_acc" is ``1 − active``), the gradient norm, GeM's ``p`` and ``val_auc`` (SeqSLAM AUC on the
-validation slice, the last ``validation_share`` of the training places); at the end a linear probe
+validation slice, the last ``validation_share`` of the training places; every epoch under the
+``standard`` and ``paper`` profiles, the last one under ``quick``); at the end a linear probe
 of the condition from the descriptor and the validation record beside raw pixels.
 
 Checkpoints carry tensors and plain types only (``torch.load(weights_only=True)`` reads them).
@@ -35,7 +36,7 @@ from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolv
 from vprbench.plugins.epoch_loop import MeanMeter
 
 from ..place_loss import PlaceBatchSampler, PlaceLoss, require_places
-from .config import CHOICES, PROFILE_CHOICES, PlaceCNNConfig
+from .config import CHOICES, PROFILE_CHOICES, VALIDATE_EVERY_EPOCH, PlaceCNNConfig
 from .model import PlaceCNN
 
 NAME = "cnn-gem"
@@ -126,7 +127,7 @@ class PlaceCNNMethod(LearnedTorchMethod):
                                   f"{name}.places_per_batch or {name}.exclude_within")
             if cfg.head == "gem":
                 row["gem_p"] = float(net.head.p.detach())
-            if len(val):
+            if len(val) and (VALIDATE_EVERY_EPOCH[cfg.profile] or epoch == cfg.epochs - 1):
                 row["val_auc"] = val.score(self.describe(val.frames), self.metric)["seqslam"]
             net.train()
             return row
