@@ -141,6 +141,7 @@ def check_matcher_fits(cfg: RunConfig, datasets: list["Dataset"]) -> None:
             continue
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
             n = len(ds.indices(query, "test"))
+            _check_budget(cfg, ds, len(ds.indices(ref, "test")), n)
             if n < need:
                 single = (" or score single-image matching alone with --set dataset.ordered=false"
                           if _has_parameter(spec, "ordered") else "")
@@ -189,6 +190,20 @@ def check_matcher_windows(cfg: RunConfig, datasets: list["Dataset"]) -> None:
                 raise ConfigError(f"matcher.v_max={m.v_max:g} makes trajectories of {m.max_move():,} references "
                                   f"(v_max·ds), but {where} (a trajectory past the last one is never scored); lower "
                                   f"--set matcher.v_max=… (at most {longest / m.even_ds:g} with ds={m.ds})")
+
+
+def _check_budget(cfg: RunConfig, ds: "Dataset", n_ref: int, n_query: int) -> None:
+    """A cell scored in tiles must fit ``matcher.memory_mb`` (if set) at its smallest chunk, with
+    the distance buffers of the hungriest metric: refuse now, not after training."""
+    from vprbench.scoring.cell import TILED_CELLS
+    from vprbench.scoring.tiled_plan import DIST_BUFFERS, plan
+
+    if cfg.matcher.memory_mb is None or n_ref * n_query <= TILED_CELLS:
+        return
+    try:
+        plan(n_ref, cfg.matcher, memory_mb=cfg.matcher.memory_mb, metric=max(DIST_BUFFERS, key=DIST_BUFFERS.get))
+    except ConfigError as exc:
+        raise ConfigError(f"dataset {ds.name!r}: {exc}") from None
 
 
 def _has_parameter(spec: str, name: str) -> bool:
