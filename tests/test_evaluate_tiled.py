@@ -20,8 +20,8 @@ def test_tiled_cell_equals_the_dense_cell(metric):
     ref = places + 0.3 * rng.normal(size=places.shape).astype(np.float32)
     query = places[::-1].copy() + 0.3 * rng.normal(size=places.shape).astype(np.float32)
     gt = GroundTruth.aligned(300, 300, 1)
-    dense, dense_curves = evaluate_cell(pairwise_distances(ref, query, metric), gt, SeqSLAMConfig())
-    tiled, tiled_curves = evaluate_cell_from_descriptors(ref, query, metric, gt, SeqSLAMConfig())
+    dense, dense_curves = evaluate_cell(pairwise_distances(ref, query, metric), gt)
+    tiled, tiled_curves = evaluate_cell_from_descriptors(ref, query, metric, gt)
     assert pd.DataFrame(dense).equals(pd.DataFrame(tiled))
     for m in dense_curves:
         np.testing.assert_array_equal(dense_curves[m].precision, tiled_curves[m].precision)

@@ -16,6 +16,7 @@ from vprbench.store import run_format as fmt
 from vprbench.cli import main
 from vprbench.engine.config import build_config
 from vprbench.errors import ConfigError, MethodError
+from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.cell import evaluate_cell
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig
@@ -35,7 +36,7 @@ def test_recall_at_n_matches_a_hand_computed_example():
     gt = GroundTruth.explicit([[0], [1, 2], [5], []], n_ref=6)
     # Rankings (nearest first): q0: 0,2,1,… → hit at 1; q1: 3,2,… → hit at 2; q2: 3,4,5,… → hit at 3.
     # Q+ = 3 (q3 has no true match): R@1 = 1/3, R@2 = 2/3, R@3 = R@5 = 1.
-    rows, _ = evaluate_cell(D, gt, SeqSLAMConfig(ds=2), "distance", recall_at=(2, 3))
+    rows, _ = evaluate_cell(D, gt, CellSettings(SeqSLAMConfig(ds=2), "distance", recall_at=(2, 3)))
     single = rows["single"]
     assert single["r_at_1"] == pytest.approx(1 / 3)
     assert single["r_at_2"] == pytest.approx(2 / 3)
@@ -50,7 +51,7 @@ def test_default_columns_are_unchanged_and_extra_recalls_follow_r_at_5():
     cols = fmt.metric_columns((20, 1, 10, 5))
     assert cols[cols.index("r_at_5") + 1: cols.index("r_at_5") + 3] == ["r_at_10", "r_at_20"]
     assert fmt.recall_n("r_at_100p") is None and fmt.metric_label("r_at_20") == "R@20"
-    rows, _ = evaluate_cell(np.eye(8, dtype=np.float32)[::-1] + 1, GroundTruth.aligned(8, 8, 0), SeqSLAMConfig(ds=2))
+    rows, _ = evaluate_cell(np.eye(8, dtype=np.float32)[::-1] + 1, GroundTruth.aligned(8, 8, 0), CellSettings(SeqSLAMConfig(ds=2)))
     assert {k for k in rows["single"] if k.startswith("r_at_")} == {"r_at_1", "r_at_5", "r_at_100p"}
 
 
@@ -203,7 +204,7 @@ def test_score_equals_the_runner_cell_and_checks_its_inputs():
     result = vprbench.score(ref, query, gt, metric="l2", matcher={"ds": 6}, recall_at=[10])
     from vprbench.scoring.distances import pairwise_distances
 
-    rows, curves = evaluate_cell(pairwise_distances(ref, query, "l2"), gt, SeqSLAMConfig(ds=6), "ratio", (10,))
+    rows, curves = evaluate_cell(pairwise_distances(ref, query, "l2"), gt, CellSettings(SeqSLAMConfig(ds=6), "ratio", (10,)))
     assert result.metrics == rows or all(
         (a == b) or (isinstance(a, float) and np.isnan(a) and np.isnan(b))
         for m in rows for a, b in zip(rows[m].values(), result.metrics[m].values()))

@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 
+from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.cell import evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig, seqslam, single_image, top_k
@@ -82,7 +83,7 @@ def vprbench_single(S, GThard, GTsoft, mode, recall_at=(1, 5)):
     """vprbench's single-image row on D = max(S) + 1 − S (lower = more similar), confidence = −distance."""
     D = (S.max() + 1 - S).astype(np.float32)
     gt = GroundTruth.from_matrices(GThard, GTsoft)
-    rows, curves = evaluate_cell(D, gt, SeqSLAMConfig(), "distance", recall_at, soft_ground_truth=mode)
+    rows, curves = evaluate_cell(D, gt, CellSettings(SeqSLAMConfig(), "distance", recall_at, soft_ground_truth=mode))
     return rows["single"], curves["single"]
 
 
@@ -128,7 +129,7 @@ def test_without_soft_references_every_mode_gives_the_same_bytes():
     S, GThard, _ = soft_case()
     D = (S.max() + 1 - S).astype(np.float32)
     gt = GroundTruth.from_matrices(GThard, None)
-    out = [evaluate_cell(D, gt, SeqSLAMConfig(ds=6), "ratio", soft_ground_truth=m) for m in ("mask", "hard", "skip")]
+    out = [evaluate_cell(D, gt, CellSettings(SeqSLAMConfig(ds=6), "ratio", soft_ground_truth=m)) for m in ("mask", "hard", "skip")]
     for rows, curves in out[1:]:
         assert str(rows) == str(out[0][0])  # NaN included
         for m in curves:
@@ -170,7 +171,7 @@ def test_seqslam_under_mask_searches_again_only_the_queries_whose_match_is_soft_
     cfg = SeqSLAMConfig(ds=6)
     plain = seqslam(D, cfg)
     predictions = {}
-    evaluate_cell(D, gt, cfg, "ratio", predictions=predictions, soft_ground_truth="mask")
+    evaluate_cell(D, gt, CellSettings(cfg, "ratio", soft_ground_truth="mask"), predictions=predictions)
     masked = predictions["seqslam"]
     changed = plain.best_ref != masked.best_ref
     was_soft = gt.is_soft(plain.best_ref)
@@ -196,10 +197,10 @@ def test_soft_modes_give_the_same_numbers_in_the_dense_and_the_large_cell_paths(
 
     cfg = SeqSLAMConfig(ds=6)
     dense_p, tiled_p = {}, {}
-    dense, _ = evaluate_cell(pairwise_distances(ref, qry, "l2"), gt, cfg, "ratio", predictions=dense_p,
-                             soft_ground_truth=mode)
-    tiled, _ = evaluate_cell_from_descriptors(ref, qry, "l2", gt, cfg, "ratio", predictions=tiled_p,
-                                              soft_ground_truth=mode)
+    dense, _ = evaluate_cell(pairwise_distances(ref, qry, "l2"), gt, CellSettings(cfg, "ratio", soft_ground_truth=mode),
+                             predictions=dense_p)
+    tiled, _ = evaluate_cell_from_descriptors(ref, qry, "l2", gt, CellSettings(cfg, "ratio", soft_ground_truth=mode),
+                                              predictions=tiled_p)
     for m in dense_p:
         assert dense_p[m].best_ref.tolist() == tiled_p[m].best_ref.tolist()
         assert dense_p[m].confidence.tobytes() == tiled_p[m].confidence.tobytes()
@@ -242,8 +243,8 @@ def test_ties_go_to_the_lowest_reference_index_in_every_path(metric):
     # the dense and the large-cell cell: the same best references, confidences and numbers
     gt = GroundTruth.aligned(len(ref), len(query), 1)
     dense_p, tiled_p = {}, {}
-    dense, _ = evaluate_cell(D, gt, SeqSLAMConfig(ds=4), "ratio", predictions=dense_p)
-    tiled, _ = evaluate_cell_from_descriptors(ref, query, metric, gt, SeqSLAMConfig(ds=4), "ratio", predictions=tiled_p)
+    dense, _ = evaluate_cell(D, gt, CellSettings(SeqSLAMConfig(ds=4), "ratio"), predictions=dense_p)
+    tiled, _ = evaluate_cell_from_descriptors(ref, query, metric, gt, CellSettings(SeqSLAMConfig(ds=4), "ratio"), predictions=tiled_p)
     assert dense_p["single"].best_ref.tolist() == tiled_p["single"].best_ref.tolist() == expect[:, 0].tolist()
     assert dense_p["single"].confidence.tobytes() == tiled_p["single"].confidence.tobytes()
     assert str(dense) == str(tiled)

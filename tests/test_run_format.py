@@ -42,10 +42,9 @@ def test_files_and_curve_columns_are_documented():
 
 
 def test_every_metric_and_matcher_has_its_function():
-    from vprbench.scoring.cell import MATCHER_FUNCTIONS, METRIC_FUNCTIONS
-
-    assert set(METRIC_FUNCTIONS) == {m.column for m in fmt.METRICS}
-    assert set(MATCHER_FUNCTIONS) == {m.name for m in fmt.MATCHERS}
+    assert [m.column for m in fmt.METRICS] == ["auc", "r_at_1", "r_at_5", "r_at_100p", "extended_precision"]
+    assert [m.name for m in fmt.MATCHERS] == ["seqslam", "single"]
+    assert all(callable(m.fn) and m.builtin for m in (*fmt.METRICS, *fmt.MATCHERS))
 
 
 def test_stage_timings_are_the_documented_ones():

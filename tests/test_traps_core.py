@@ -125,12 +125,13 @@ def test_a_cell_without_true_matches_is_na_not_zero(tmp_path, temp_methods):
 
 def test_evaluate_cell_marks_a_matcher_that_scored_nothing():
     from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.settings import CellSettings
 
     D = np.random.default_rng(0).random((12, 12)).astype(np.float32)
     gt = GroundTruth.aligned(12, 12, 1)
-    rows, _ = evaluate_cell(D, gt, SeqSLAMConfig(ds=10), "ratio")
+    rows, _ = evaluate_cell(D, gt, CellSettings(SeqSLAMConfig(ds=10), "ratio"))
     assert rows["seqslam"]["status"] == "ok"  # queries 5 and 6 are scored (12 > ds)
-    rows, _ = evaluate_cell(D[:, :10], GroundTruth.aligned(12, 10, 1), SeqSLAMConfig(ds=10), "ratio")
+    rows, _ = evaluate_cell(D[:, :10], GroundTruth.aligned(12, 10, 1), CellSettings(SeqSLAMConfig(ds=10), "ratio"))
     assert rows["seqslam"]["status"] == "n/a" and np.isnan(rows["seqslam"]["auc"])
     assert "matcher.ds" in rows["seqslam"]["reason"] and rows["single"]["status"] == "ok"
 

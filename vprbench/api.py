@@ -71,6 +71,7 @@ def score(ref: np.ndarray | None = None, query: np.ndarray | None = None,
         ConfigError: inputs missing, of the wrong shape, or not matching the ground truth.
     """
     from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.settings import CellSettings
 
     if (D is None) == (ref is None or query is None):
         raise ConfigError("score: give either ref and query descriptors or a difference matrix D=…, not both or neither")
@@ -95,6 +96,9 @@ def score(ref: np.ndarray | None = None, query: np.ndarray | None = None,
         raise ConfigError(f"score: recall_over={recall_over!r}; use 'matchable' or 'all'")
     if soft_ground_truth not in SOFT_MODES:
         raise ConfigError(f"score: soft_ground_truth={soft_ground_truth!r}; use one of {', '.join(SOFT_MODES)}")
-    rows, curves = evaluate_cell(D, gt, config, single_confidence, tuple(recall_at), recall_over=recall_over,
-                                 soft_ground_truth=soft_ground_truth)
+    try:
+        settings = CellSettings(config, single_confidence, tuple(recall_at), recall_over, soft_ground_truth)
+    except ConfigError as exc:
+        raise ConfigError(f"score: {exc}") from None
+    rows, curves = evaluate_cell(D, gt, settings)
     return Evaluation(rows, curves)

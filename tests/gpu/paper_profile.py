@@ -28,6 +28,7 @@ from vprbench.engine.config import _split as method_list  # the --methods list o
 from vprbench.engine.config import split_variant
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.scoring.cell import evaluate_cell
+from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig
 from vprbench.plugins.method import TrainSet
@@ -97,7 +98,7 @@ def score(method, frames: np.ndarray, names: tuple[str, ...], test: slice, match
     aucs = {}
     for a, b in combinations(range(len(names)), 2):
         D = pairwise_distances(desc[a], desc[b], method.metric)
-        rows, _ = evaluate_cell(D, GroundTruth.aligned(len(desc[a]), len(desc[b]), 1), matcher)
+        rows, _ = evaluate_cell(D, GroundTruth.aligned(len(desc[a]), len(desc[b]), 1), CellSettings(matcher))
         aucs[f"{names[a]}-{names[b]}"] = rows["seqslam"]["auc"]
     return {"mean_auc": float(np.mean(list(aucs.values()))), "auc": aucs, "describe_ms_per_image": ms}
 

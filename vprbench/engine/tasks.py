@@ -28,6 +28,7 @@ from vprbench.plugins.containment import contained_reason, kept_process_state, s
 from vprbench.scoring.cell import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult
+from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.metrics import PRCurve
 from vprbench.stages import recording, stage
 from vprbench.store.atomic import OutputError
@@ -281,13 +282,13 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     predictions: dict[str, MatchResult] = {}
     notes: list[str] = []
     t0 = time.perf_counter()
+    settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.dataset.recall_over,
+                            cfg.metrics.soft_ground_truth)
     with recording("metrics") as clock:
         if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
             info: dict[str, Any] = {}
-            rows, curves = evaluate_cell_from_descriptors(r, q, metric, gt, cfg.matcher, cfg.single_confidence,
-                                                          cfg.metrics.recall_at, skip=skip, predictions=predictions,
-                                                          recall_over=unit.dataset.recall_over,
-                                                          soft_ground_truth=cfg.metrics.soft_ground_truth, info=info)
+            rows, curves = evaluate_cell_from_descriptors(r, q, metric, gt, settings, skip=skip, predictions=predictions,
+                                                          info=info, timer=stage)
             if info:
                 notes.append(tiled_note(info, len(r), len(q), metric, time.perf_counter() - t0))
         else:
@@ -297,9 +298,7 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
             if not finite:
                 raise MethodError(f"method {unit.method!r}: the {metric} distances between {ref!r} and {query!r} "
                                   f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-            rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, cfg.metrics.recall_at,
-                                         skip=skip, predictions=predictions, recall_over=unit.dataset.recall_over,
-                                         soft_ground_truth=cfg.metrics.soft_ground_truth)
+            rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=stage)
     return CellResult(ref, query, rows, curves, predictions, time.perf_counter() - t0, len(q), notes, clock.table())
 
 

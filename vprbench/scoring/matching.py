@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 
 from vprbench.params import param
+from vprbench.scoring.registry import register_matcher
 
 
 @dataclass
@@ -291,6 +292,21 @@ def single_image(D: np.ndarray, confidence: str = "distance", r_window: int = 10
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(d2 > 0, d1 / d2, 1.0)
     return MatchResult(best, 1.0 - np.clip(ratio, 0.0, 1.0))
+
+
+# The built-in matchers, in row order (vprbench.scoring.registry); ``config``: the cell's
+# CellSettings (vprbench.scoring.settings).
+
+@register_matcher("seqslam", title="sequence matching (SeqSLAM)")
+def seqslam_matcher(D: np.ndarray, config) -> MatchResult:
+    """:func:`seqslam` with the run's ``matcher.*`` parameters."""
+    return seqslam(D, config.matcher)
+
+
+@register_matcher("single", title="single-image matching")
+def single_matcher(D: np.ndarray, config) -> MatchResult:
+    """:func:`single_image` with the run's ``single_confidence`` and ``matcher.r_window``."""
+    return single_image(D, config.single_confidence, config.matcher.r_window)
 
 
 def top_k(D: np.ndarray, k: int, *, block: int = 256) -> np.ndarray:

@@ -1,46 +1,21 @@
-"""The matchers and the metrics a cell is scored with, each listed once.
+"""The built-in matchers and metrics, and the recall@N columns.
 
-Adding a metric is one entry in :data:`METRICS` plus its function in :mod:`vprbench.scoring.metrics`
-(wired in :mod:`vprbench.scoring.cell`); adding a matcher is one entry in :data:`MATCHERS` plus its
-function. The run-folder format (:mod:`vprbench.store.run_format`) builds ``metrics.csv``'s columns
-from these lists, and the report takes its labels from them.
+Each matcher and metric declares itself where it is defined (:mod:`vprbench.scoring.registry`:
+``@register_matcher`` in :mod:`vprbench.scoring.matching`, ``@register_metric`` in
+:mod:`vprbench.scoring.metrics`). :data:`METRICS` and :data:`MATCHERS` are the built-in ones: what a
+run folder written before ``run.json`` recorded its own (``scoring``) was scored with. A run's own
+columns and rows come from the registries at run time (:func:`~vprbench.scoring.registry.metric_specs`).
 """
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 
+from vprbench.scoring.registry import MatcherSpec, MetricSpec, matcher_specs, metric_specs  # noqa: F401 (re-exported)
 
-@dataclass(frozen=True)
-class MetricSpec:
-    """One value column of ``metrics.csv``: its label in tables and which matchers define it."""
-
-    column: str
-    label: str
-    matchers: tuple[str, ...] | None = None  # None: every matcher
-
-
-@dataclass(frozen=True)
-class MatcherSpec:
-    """One matcher: its ``matcher`` value in ``metrics.csv`` and its title in tables and figures."""
-
-    name: str
-    title: str
-
-
-#: Metrics, in table order (the functions are in :mod:`vprbench.scoring.metrics`, wired in :mod:`vprbench.scoring.cell`).
-METRICS = (
-    MetricSpec("auc", "AUC"),
-    MetricSpec("r_at_1", "R@1"),
-    MetricSpec("r_at_5", "R@5", matchers=("single",)),  # one match per query: no R@5 for SeqSLAM
-    MetricSpec("r_at_100p", "R@100P"),
-    MetricSpec("extended_precision", "EP"),
-)
-#: Matchers, in table order (the functions are in :mod:`vprbench.scoring.matching`, wired in :mod:`vprbench.scoring.cell`).
-MATCHERS = (
-    MatcherSpec("seqslam", "sequence matching (SeqSLAM)"),
-    MatcherSpec("single", "single-image matching"),
-)
+#: The built-in metrics, in table order.
+METRICS = tuple(s for s in metric_specs() if s.builtin)
+#: The built-in matchers, in table order.
+MATCHERS = tuple(s for s in matcher_specs() if s.builtin)
 METRIC_LABELS = {m.column: m.label for m in METRICS}
 MATCHER_TITLES = {m.name: m.title for m in MATCHERS}
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vprbench.scoring.ground_truth import GroundTruth
+from vprbench.scoring.registry import Cell, register_metric
 
 
 @dataclass
@@ -154,6 +155,41 @@ def recall_at_k(ranked_refs: np.ndarray, gt: GroundTruth, over: str = "matchable
 def recall_at_1(best_ref: np.ndarray, gt: GroundTruth, over: str = "matchable") -> float:
     """Share of Q⁺ (or of all queries) whose best reference is correct (unscored queries count as misses)."""
     return _recall_of(gt.is_correct(best_ref), gt, over)
+
+
+# The built-in metric columns of metrics.csv, in column order (vprbench.scoring.registry): each a
+# function of one matcher's Cell.
+
+@register_metric("auc", label="AUC")
+def auc_metric(cell: Cell) -> float:
+    """:func:`auc` of the matcher's PR curve."""
+    return auc(cell.curve)
+
+
+@register_metric("r_at_1", label="R@1")
+def r_at_1_metric(cell: Cell) -> float:
+    """Recall@1: the single-image top-1 of the ranking; for any other matcher its own best match."""
+    if cell.matcher == "single":
+        return recall_at_k(cell.ranked[:, :1], cell.gt, cell.settings.recall_over)
+    return recall_at_1(cell.result.best_ref, cell.gt, cell.settings.recall_over)
+
+
+@register_metric("r_at_5", label="R@5", matchers=("single",))  # one match per query: no R@5 for the others
+def r_at_5_metric(cell: Cell) -> float:
+    """Recall@5 of the single-image ranking."""
+    return recall_at_k(cell.ranked[:, :5], cell.gt, cell.settings.recall_over)
+
+
+@register_metric("r_at_100p", label="R@100P")
+def r_at_100p_metric(cell: Cell) -> float:
+    """:func:`recall_at_100_precision` of the matcher's PR curve."""
+    return recall_at_100_precision(cell.curve)
+
+
+@register_metric("extended_precision", label="EP")
+def extended_precision_metric(cell: Cell) -> float:
+    """:func:`extended_precision` of the matcher's PR curve."""
+    return extended_precision(cell.curve)
 
 
 def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
