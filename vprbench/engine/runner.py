@@ -29,7 +29,7 @@ from vprbench.plugins.containment import kept_process_state, watching_interrupts
 from vprbench.plugins.method_registry import method_source
 from vprbench.store.run_writer import RunFolder
 from vprbench.engine.resume import cell_inputs, inputs_fingerprint, open_run_folder
-from vprbench.store.run_format import ERRORS_LOG, MATCHERS, RUN_LOG, method_key
+from vprbench.store.run_format import ERRORS_LOG, RUN_LOG, matcher_specs, method_key, scoring_record
 from vprbench.store.atomic import OutputError
 from vprbench.engine.tasks import CellResult, DatasetRef, DescribeResult, FitResult, TaskContext, TaskFailure, Unit
 from vprbench.engine.threads import cpu_policy
@@ -109,6 +109,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         "executor": {key: getattr(cfg, key) for key in EXECUTION_KEYS},
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
                               "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg)} for d in datasets},
+        "scoring": scoring_record(),
         "inputs": inputs,
         "methods": record.get("methods") or {},
         "versions": versions(),
@@ -370,7 +371,7 @@ class _Driver:
         unit_rank = {k: i for i, k in enumerate(self.order)}
         pair_rank = {name: {p: i for i, p in enumerate(ds.condition_pairs(self.cfg.ordered_pairs))}
                      for name, ds in self.datasets.items()}
-        matcher_rank = {spec.name: i for i, spec in enumerate(MATCHERS)}
+        matcher_rank = {spec.name: i for i, spec in enumerate(matcher_specs())}
 
         def cell_rank(r: dict[str, Any]) -> tuple:
             return (unit_rank.get((r["dataset"], r["method"], str(r.get("seed", ""))), len(unit_rank)),

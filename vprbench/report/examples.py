@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from vprbench.store.run_format import MATCHER_TITLES, PREDICTION_COLUMNS, predictions_path, safe_name
+from vprbench.store.run_format import PREDICTION_COLUMNS, predictions_path, safe_name
 from vprbench.report.figures.common import DPI, Figure
 from vprbench.store.run_reader import Run, RunSet
 
@@ -121,7 +121,7 @@ def dataset_example_figure(thumbs: Thumbnails, run: Run, dataset: str, cells: li
         for matcher, picked in _cell_blocks(run, dataset, cell["method"], cell["ref"], cell["query"],
                                             cell["matchers"], n, cell["seed"]):
             heading = (f"{cell['label']} | {cell['pair']} ({cell['ref']} -> {cell['query']}) | "
-                       f"{MATCHER_TITLES.get(matcher, matcher)}")
+                       f"{run.matcher_title(matcher)}")
             blocks.append((heading, picked, cell["ref"], cell["query"]))
     if not blocks:
         return None

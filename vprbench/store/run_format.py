@@ -1,13 +1,20 @@
 """The run-folder format, defined once (``docs/results-format.md`` is checked against it).
 
 The writer (:mod:`vprbench.store.run_writer`) and the reader (:mod:`vprbench.store.run_reader`) both take the
-file names, paths and columns from here. The matchers and metrics themselves are listed once, in
-:mod:`vprbench.scoring.measures` (re-exported here for the writer and the reader).
+file names, paths and columns from here. The matchers and metrics are those registered
+(:mod:`vprbench.scoring.registry`): a run's ``metrics.csv`` gets a column per registered metric and a
+row per registered matcher, and ``run.json`` records which (``scoring``, :func:`scoring_record`), so
+a report reads them from the run folder (:func:`run_scoring`), whatever is registered where it runs;
+a folder without that record was scored with the built-ins (:data:`METRICS`, :data:`MATCHERS`).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
+from typing import Any
+
+from vprbench.errors import RunFolderError
+from vprbench.scoring.registry import matcher_specs, metric_specs, plugin_metric_columns
 from vprbench.stages import STAGES
 from vprbench.store.path_names import safe_name  # noqa: F401 (re-exported: the file-name form of a name)
 from vprbench.scoring.measures import (DEFAULT_RECALL_AT, MATCHER_TITLES, MATCHERS, METRIC_LABELS,  # noqa: F401 (re-exported)
@@ -59,16 +66,22 @@ STAGE_TIMING_KEYS = ("stages", "stages_cpu", "stage_totals", "stage_totals_cpu")
 STAGE_NAMES = tuple(STAGES)
 
 
-def metric_columns(recall_at=DEFAULT_RECALL_AT) -> list[str]:
+def metric_columns(recall_at=DEFAULT_RECALL_AT, plugin_columns: tuple[str, ...] = ()) -> list[str]:
     """``metrics.csv`` columns of a run with these recall@N values: :data:`METRIC_COLUMNS` with
     every extra ``r_at_<N>`` after ``r_at_5``, ascending (the default list gives exactly
     :data:`METRIC_COLUMNS`). ``recall_at`` may also be column names (those of rows read back);
-    an :data:`OPTIONAL_METRIC_COLUMNS` name among them is placed after the query counts."""
+    an :data:`OPTIONAL_METRIC_COLUMNS` name among them is placed after the query counts, and a
+    plugin metric's column (registered here, or named in ``plugin_columns``: those a run folder
+    records) after the built-in metrics."""
     items = list(recall_at)
     ns = {n for n in (recall_n(c) if isinstance(c, str) else int(c) for c in items) if n is not None}
     extra = [recall_column(n) for n in sorted(ns - set(DEFAULT_RECALL_AT))]
     at = METRIC_COLUMNS.index(recall_column(DEFAULT_RECALL_AT[-1])) + 1
     columns = [*METRIC_COLUMNS[:at], *extra, *METRIC_COLUMNS[at:]]
+    plugin = [c for c in (*plugin_metric_columns(), *plugin_columns) if c in items or c in plugin_columns]
+    if plugin:  # a plugin's metrics: after the built-in ones, before the query counts
+        first = columns.index(COUNT_COLUMNS[0])
+        columns[first:first] = list(dict.fromkeys(plugin))
     optional = [c for c in OPTIONAL_METRIC_COLUMNS if c in items]
     after = columns.index(COUNT_COLUMNS[-1]) + 1
     return [*columns[:after], *optional, *columns[after:]]
@@ -84,7 +97,50 @@ def written_metric_columns(rows: list[dict]) -> list[str]:
 
 
 def is_numeric_column(column: str) -> bool:
-    return column in NUMERIC_COLUMNS or recall_n(column) is not None
+    return column in NUMERIC_COLUMNS or recall_n(column) is not None or column in plugin_metric_columns()
+
+
+def scoring_record() -> dict[str, Any]:
+    """``run.json`` ``scoring``: the matchers (``name``, ``title``) and metric columns (``column``,
+    ``label``, ``matchers``) registered now, i.e. those a run scores its cells with."""
+    return {"matchers": [m.record() for m in matcher_specs()], "metrics": [m.record() for m in metric_specs()]}
+
+
+def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[tuple[MatcherSpec, ...],
+                                                                                tuple[MetricSpec, ...]]:
+    """The matchers and metrics a run was scored with: its ``run.json`` ``scoring`` record
+    (:func:`scoring_record`), or the built-ins for a run written before that record existed.
+    A read-back spec has no function (``fn`` None); a metric is ``builtin`` if it is one of
+    :data:`METRICS` (its values are fractions in [0, 1]).
+
+    Raises:
+        RunFolderError: the record names a matcher that is not a file-name word, a metric column
+            that is not an identifier, or lacks a title or label (``where`` names the file).
+    """
+    import re
+
+    scoring = record.get("scoring")
+    if not isinstance(scoring, dict):
+        return MATCHERS, METRICS
+    fix = "the file was edited or damaged — rerun the run into a new folder"
+    name_ok, column_ok = re.compile(r"^[a-z0-9][a-z0-9_-]{0,39}$"), re.compile(r"^[a-z][a-z0-9_]{0,39}$")
+    matchers, metrics = [], []
+    for item in scoring.get("matchers") or []:
+        if not (isinstance(item, dict) and isinstance(item.get("name"), str) and name_ok.match(item["name"])
+                and isinstance(item.get("title"), str)):
+            raise RunFolderError(f"{where}: scoring.matchers holds {item!r}, not a matcher (name: a lower-case word, "
+                                 f"title: text); {fix}")
+        matchers.append(MatcherSpec(item["name"], item["title"], builtin=item["name"] in MATCHER_TITLES))
+    builtin = {m.column for m in METRICS}
+    for item in scoring.get("metrics") or []:
+        names = item.get("matchers") if isinstance(item, dict) else None
+        if not (isinstance(item, dict) and isinstance(item.get("column"), str) and column_ok.match(item["column"])
+                and isinstance(item.get("label"), str) and (names is None or all(isinstance(n, str) for n in names))):
+            raise RunFolderError(f"{where}: scoring.metrics holds {item!r}, not a metric (column: an identifier, "
+                                 f"label: text, matchers: names or null); {fix}")
+        metrics.append(MetricSpec(item["column"], item["label"], None if names is None else tuple(names),
+                                  builtin=item["column"] in builtin))
+    return tuple(matchers) or MATCHERS, tuple(metrics) or METRICS
 
 
 def method_folder(method: str, seed: str | int | None = "") -> str:
@@ -117,7 +173,7 @@ def pair_file_names(ref: str, query: str) -> list[str]:
     matcher under ``pr/`` and its predictions under ``predictions/`` (the two folders' names are
     distinct, so one list serves the uniqueness check of :mod:`vprbench.store.path_names`)."""
     stem = f"{safe_name(ref)}__{safe_name(query)}"
-    return [*(f"pr/{stem}__{m.name}.csv" for m in MATCHERS), f"predictions/{stem}.csv"]
+    return [*(f"pr/{stem}__{m.name}.csv" for m in matcher_specs()), f"predictions/{stem}.csv"]
 
 
 def training_path(run: Path, dataset: str, method: str, seed: str | int | None = "") -> Path:

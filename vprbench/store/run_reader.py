@@ -43,6 +43,8 @@ class Run:
         metrics: ``metrics.csv`` rows (one per dataset × method × pair × matcher).
         methods: ``methods.csv`` rows (one per dataset × method).
         notes: what the report must say about the folder (e.g. rows it could not check).
+        matchers, metric_specs: what the run scored with (``run.json`` ``scoring``; the built-ins
+            for older folders), whatever is registered in the reading process.
     """
 
     run_id: str
@@ -51,6 +53,12 @@ class Run:
     metrics: pd.DataFrame
     methods: pd.DataFrame
     notes: list[str] = field(default_factory=list)
+    matchers: tuple[fmt.MatcherSpec, ...] = fmt.MATCHERS
+    metric_specs: tuple[fmt.MetricSpec, ...] = fmt.METRICS
+
+    def matcher_title(self, name: str) -> str:
+        """A matcher's title, as the run recorded it (else its name)."""
+        return next((m.title for m in self.matchers if m.name == name), fmt.MATCHER_TITLES.get(name, name))
 
     def pr_path(self, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str = "") -> Path:
         """Path of one PR curve CSV (``threshold, precision, recall``)."""
@@ -106,6 +114,24 @@ class RunSet:
     def run_ids(self) -> list[str]:
         return [r.run_id for r in self.runs]
 
+    @property
+    def matchers(self) -> list[fmt.MatcherSpec]:
+        """The matchers the runs scored with (``run.json`` ``scoring``), first appearance first."""
+        return list({m.name: m for r in reversed(self.runs) for m in reversed(r.matchers)}.values())[::-1]
+
+    @property
+    def metric_specs(self) -> list[fmt.MetricSpec]:
+        """The metric columns the runs scored (``run.json`` ``scoring``), first appearance first."""
+        return list({m.column: m for r in reversed(self.runs) for m in reversed(r.metric_specs)}.values())[::-1]
+
+    def matcher_title(self, name: str) -> str:
+        """A matcher's title in tables and figures, from the run folders (else its name)."""
+        return next((m.title for m in self.matchers if m.name == name), fmt.MATCHER_TITLES.get(name, name))
+
+    def metric_label(self, column: str) -> str:
+        """A metric column's label in tables, from the run folders (``R@<N>`` for recall@N columns)."""
+        return next((m.label for m in self.metric_specs if m.column == column), None) or fmt.metric_label(column)
+
 
 def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     """Read and validate one run folder.
@@ -129,9 +155,11 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
         raise RunFolderError(f"run {path} has status {record.get('status')!r}, not 'complete': "
                              "resume it with `vprbench run --run-id <id>`, or pass "
                              "--allow-partial to report what it has")
+    matchers, metric_specs = fmt.run_scoring(record, path / fmt.RUN_JSON)
+    plugin_metrics = tuple(m.column for m in metric_specs if not m.builtin)
     methods = read_table(path / fmt.METHODS_CSV, METHODS_COLUMNS, LATER_COLUMNS["methods"])
     if (path / fmt.METRICS_CSV).is_file():
-        metrics = read_table(path / fmt.METRICS_CSV, METRICS_COLUMNS, LATER_COLUMNS["metrics"])
+        metrics = read_table(path / fmt.METRICS_CSV, METRICS_COLUMNS, LATER_COLUMNS["metrics"], plugin_metrics)
     else:
         metrics = pd.DataFrame(columns=list(METRICS_COLUMNS))
     bad = sorted(set(methods["status"].dropna()) - set(STATUSES))
@@ -147,21 +175,19 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
     metrics["reason"] = metrics["reason"].fillna("").astype(str)
     methods["warnings"] = methods["warnings"].fillna("").astype(str)
     methods["reason"] = methods["reason"].astype(object).where(methods["reason"].notna(), None)
-    _check_rows(path, record, metrics, methods)
+    _check_rows(path, record, metrics, methods, len(matchers))
     run_id = str(record.get("run_id") or path.name)
     unchecked = check_auc_against_predictions(path, metrics)  # an edited metrics.csv is refused, not believed
     notes = [f"run {run_id}: {len(unchecked)} scored row(s) have no per-query file under predictions/ (first: "
              f"{unchecked[0]}), so their AUC was not checked against one and they have no bootstrap interval; the run "
              "was written before those files existed or they were removed — rerun it into a new folder to check them"
              ] if unchecked else []
-    return Run(run_id, path, record, metrics, methods, notes)
+    return Run(run_id, path, record, metrics, methods, notes, matchers, metric_specs)
 
 
-MATCHERS_PER_CELL = 2  # seqslam and single rows
-
-
-def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.DataFrame) -> None:
-    """Every finished (dataset, method) has one row per pair and matcher, each with its values.
+def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.DataFrame, n_matchers: int) -> None:
+    """Every finished (dataset, method) has one row per pair and matcher (``n_matchers``: those the
+    run recorded), each with its values.
 
     A ``metrics.csv`` cut short (a copy interrupted, a disk that filled outside vprbench) would
     otherwise give a mean over the pairs that happen to remain.
@@ -179,10 +205,10 @@ def _check_rows(path: Path, record: dict, metrics: pd.DataFrame, methods: pd.Dat
             continue
         have = int(((metrics["dataset"] == r.dataset) & (metrics["method"] == r.method)
                     & (metrics["seed"] == r.seed)).sum())
-        want = len(pairs) * MATCHERS_PER_CELL
+        want = len(pairs) * n_matchers
         if have != want:
             raise RunFolderError(f"{path / fmt.METRICS_CSV} has {have} rows for {fmt.method_key(r.dataset, r.method, r.seed)}, run.json "
-                                 f"expects {want} ({len(pairs)} pairs × {MATCHERS_PER_CELL} matchers): the file is "
+                                 f"expects {want} ({len(pairs)} pairs × {n_matchers} matchers): the file is "
                                  "cut short or edited; rerun the run into a new folder")
 
 

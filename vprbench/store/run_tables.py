@@ -7,6 +7,8 @@ what the column can hold (:func:`check_values`):
 
 * metrics (AUC, recall@N, R@100P, extended precision): in [0, 1] where the row's ``status`` is
   ``ok``, empty (NaN) where it is ``n/a`` — a number in an ``n/a`` row would be scored silently;
+  a plugin metric's column (``run.json`` ``scoring.metrics``): a number (any range) where ``ok``,
+  empty where ``n/a``;
 * query counts (``n_queries``, ``n_queries_with_match``, ``n_unscored``): whole numbers ≥ 0, the
   latter two at most ``n_queries``;
 * ``methods.csv`` times (``ms_per_image``, ``fit_seconds``, ``match_ms_per_query``): finite, ≥ 0;
@@ -37,8 +39,10 @@ def is_metric_column(column: str) -> bool:
     return column in UNIT_COLUMNS or recall_n(column) is not None
 
 
-def read_table(path: Path, columns: tuple[str, ...], later: dict[str, object]) -> pd.DataFrame:
-    """Read one run CSV; ``later`` columns may be absent (older runs) and get their defaults.
+def read_table(path: Path, columns: tuple[str, ...], later: dict[str, object],
+               plugin_metrics: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Read one run CSV; ``later`` columns may be absent (older runs) and get their defaults;
+    ``plugin_metrics``: the columns of the run's plugin metrics (numbers, any range).
 
     Raises:
         RunFolderError: the file is empty, unreadable, lacks a column, or holds a value that is
@@ -64,7 +68,7 @@ def read_table(path: Path, columns: tuple[str, ...], later: dict[str, object]) -
             frame[col] = default
     raw = frame.copy()
     for col in frame.columns:
-        if col in NUMERIC_COLUMNS or recall_n(col) is not None:  # r_at_<N> of metrics.recall_at
+        if col in NUMERIC_COLUMNS or recall_n(col) is not None or col in plugin_metrics:  # r_at_<N>: metrics.recall_at
             text = frame[col].fillna("").astype(str).str.strip()
             numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
             bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
@@ -74,11 +78,12 @@ def read_table(path: Path, columns: tuple[str, ...], later: dict[str, object]) -
             frame[col] = numbers
         elif col == "learned":
             frame[col] = frame[col].map({"True": True, "False": False, "true": True, "false": False})
-    check_values(path, frame, raw)
+    check_values(path, frame, raw, plugin_metrics)
     return frame
 
 
-def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = None) -> None:
+def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = None,
+                 plugin_metrics: tuple[str, ...] = ()) -> None:
     """Refuse the first value of ``frame`` (rows of ``path``) outside its column's range (see the
     module docstring); columns the frame lacks are not checked.
 
@@ -108,6 +113,8 @@ def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = Non
             refuse(col, given & ~values.between(0.0, 1.0), "outside [0, 1]")
             if rows_ok is not None:
                 refuse(col, given & ~rows_ok, "but the row's status is n/a (its values must be empty)")
+        elif col in plugin_metrics and rows_ok is not None:
+            refuse(col, given & ~rows_ok, "but the row's status is n/a (its values must be empty)")
         elif col in WHOLE_COLUMNS:
             refuse(col, given & ~(np.isfinite(values) & (values >= 0) & (values == np.round(values))),
                    "not a whole number of 0 or more")

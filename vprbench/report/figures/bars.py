@@ -11,7 +11,6 @@ from matplotlib.ticker import FuncFormatter
 
 from vprbench.store.run_format import safe_name
 from vprbench.store.run_reader import RunSet
-from vprbench.store.run_format import MATCHER_TITLES
 from vprbench.report.figures.common import Figure, label_width, missing_note, panels, save_figure
 
 
@@ -27,7 +26,7 @@ def auc_bars_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: d
     width = min(0.8 / len(methods), 0.3)  # a lone method's bar stays bar-shaped
     labels = [rs.labels.get(m, m) for m in methods]
     # ≥ 0.8 in per pair keeps the pair labels apart
-    title = f"AUC per condition pair — {dataset}, {MATCHER_TITLES.get(matcher, matcher)}"
+    title = f"AUC per condition pair — {dataset}, {rs.matcher_title(matcher)}"
     fig, (ax,) = panels(1, 1, panel=(max(4.6, len(pairs) * max(0.8, 0.3 + 0.14 * len(methods))),
                                       2.6), right=label_width(labels), top=0.35, bottom=0.6,
                          title=title)

@@ -12,7 +12,6 @@ import pandas as pd
 from vprbench.store.run_format import recall_n, safe_name
 from vprbench.store.run_reader import RunSet
 from vprbench.store.run_tables import read_curve
-from vprbench.store.run_format import MATCHER_TITLES
 from vprbench.report import denominators
 from vprbench.report.figures.common import LINESTYLES, Figure, grid_shape, label_width, missing_note, panels, save_figure
 
@@ -30,7 +29,7 @@ def pr_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: dict[st
     n_entries = len(methods) + (len(rs.runs) if len(rs.runs) > 1 else 0)
     legend_cols = max(1, min(n_entries, 3 * ncols // 2))
     legend_rows = math.ceil(n_entries / legend_cols)
-    title = f"Precision–recall curves — {dataset}, {MATCHER_TITLES.get(matcher, matcher)}"
+    title = f"Precision–recall curves — {dataset}, {rs.matcher_title(matcher)}"
     fig, axes = panels(nrows, ncols, panel=(2.6, 2.3), bottom=0.55 + 0.2 * legend_rows,
                         title=title, sharex=True, sharey=True)
     missing = []
@@ -88,7 +87,7 @@ def recall_figure(rs: RunSet, dataset: str, out: Path, colors: dict[str, str],
     means = per_run.groupby(level="method", sort=False).mean()
     methods = [m for m in rs.method_order if m in means.index]
     labels = [rs.labels.get(m, m) for m in methods]
-    title = f"Recall@N — {dataset}, {MATCHER_TITLES.get('single', 'single')}"
+    title = f"Recall@N — {dataset}, {rs.matcher_title('single')}"
     fig, (ax,) = panels(1, 1, panel=(4.2, 2.8), right=label_width(labels), top=0.35, bottom=0.55, title=title)
     for m in methods:
         vals = means.loc[m, columns]

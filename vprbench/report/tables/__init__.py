@@ -17,13 +17,12 @@ from vprbench.report.tables.paired import paired_table, paired_tables
 from vprbench.report.tables.retrieval import retrieval_table
 from vprbench.report.tables.stages import stage_table, stage_tables
 from vprbench.report.tables.training import DIAGNOSTIC_COLUMNS, diagnostics_table
-from vprbench.store.run_format import MATCHERS
 from vprbench.store.run_reader import RunSet
 
 
 def all_tables(rs: RunSet, paper: PaperTable | None = None, against: tuple[str, ...] = ("seqslam-sad",)) -> list[Table]:
     """Every table of the report, in page order (``against``: the methods every other one is paired with)."""
-    matchers = [m.name for m in MATCHERS if m.name in set(rs.metrics["matcher"])]
+    matchers = [m.name for m in rs.matchers if m.name in set(rs.metrics["matcher"])]
     matchers += sorted(set(rs.metrics["matcher"]) - set(matchers))
     tables = [mean_auc_table(rs, m, paper) for m in matchers or ["seqslam"]]
     tables += [t for m in matchers for t in paired_tables(rs, m, against)]

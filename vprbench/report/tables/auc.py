@@ -10,7 +10,7 @@ from vprbench.report.intervals import LEVEL, bootstrap_for
 from vprbench.report.paper import PaperTable
 from vprbench.report.tables.common import (Table, aggregate, best_mask, fill_missing, fmt_cell, mean_or_nan,
                                            methods_in, status_notes, undefined_notes, warning_notes)
-from vprbench.store.run_format import MATCHER_TITLES, safe_name
+from vprbench.store.run_format import safe_name
 from vprbench.store.run_reader import RunSet
 
 
@@ -95,12 +95,12 @@ def mean_auc_table(rs: RunSet, matcher: str = "seqslam", paper: PaperTable | Non
         table_notes += paper.notes(datasets)
     elif paper is not None:
         table_notes.append("The paper publishes sequence-matched (SeqSLAM) AUC only; no paper "
-                           f"values exist for {MATCHER_TITLES.get(matcher, matcher)}.")
+                           f"values exist for {rs.matcher_title(matcher)}.")
     fill_missing(display, rs, datasets_of, matcher, cells)
     best = best_mask(display, values, datasets)
     display.index = [rs.labels.get(m, m) for m in methods]
     best.index = display.index
-    title = f"Mean AUC over condition pairs — {MATCHER_TITLES.get(matcher, matcher)}"
+    title = f"Mean AUC over condition pairs — {rs.matcher_title(matcher)}"
     return Table(f"table1_auc_{matcher}", title, display, best, data, table_notes)
 
 
@@ -127,5 +127,5 @@ def pair_auc_table(rs: RunSet, dataset: str, matcher: str = "seqslam") -> Table:
     table_notes = [f"Pairs (reference → query): {legend}."] if legend else []
     table_notes += [notes[k] for k in notes if k[0] == dataset and k[1] in methods]
     table_notes += undefined_notes(rs, matcher, [dataset]) + warning_notes(rs, [dataset])
-    title = f"AUC per condition pair — {dataset}, {MATCHER_TITLES.get(matcher, matcher)}"
+    title = f"AUC per condition pair — {dataset}, {rs.matcher_title(matcher)}"
     return Table(f"auc_pairs_{safe_name(dataset)}_{matcher}", title, display, best, data, table_notes)

@@ -7,7 +7,7 @@ import pandas as pd
 
 from vprbench.report.intervals import LEVEL, bootstrap_for
 from vprbench.report.tables.common import Table, methods_in
-from vprbench.store.run_format import MATCHER_TITLES, safe_name
+from vprbench.store.run_format import safe_name
 from vprbench.store.run_reader import RunSet
 
 
@@ -53,7 +53,7 @@ def paired_tables(rs: RunSet, matcher: str, against: tuple[str, ...] = ("seqslam
         variants = [m for m in methods if m.startswith(base + "[")]
         if base in methods and variants:
             t = paired_table(rs, matcher, base, variants, f"Ablation — {rs.labels.get(base, base)} variants minus "
-                             f"the full model, {MATCHER_TITLES.get(matcher, matcher)}",
+                             f"the full model, {rs.matcher_title(matcher)}",
                              f"ablation_{safe_name(base)}_{matcher}")
             out += [t] if t else []
     for reference in dict.fromkeys(against):
@@ -62,6 +62,6 @@ def paired_tables(rs: RunSet, matcher: str, against: tuple[str, ...] = ("seqslam
         others = [m for m in methods if m != reference]
         label = rs.labels.get(reference, reference)
         t = paired_table(rs, matcher, reference, others, f"Paired differences against {label}, "
-                         f"{MATCHER_TITLES.get(matcher, matcher)}", f"paired_vs_{safe_name(reference)}_{matcher}")
+                         f"{rs.matcher_title(matcher)}", f"paired_vs_{safe_name(reference)}_{matcher}")
         out += [t] if t else []
     return out

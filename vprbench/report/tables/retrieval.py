@@ -8,7 +8,7 @@ import pandas as pd
 from vprbench.report import denominators
 from vprbench.report.tables.common import (Table, aggregate, best_mask, fill_missing, fmt_cell, mean_or_nan,
                                            methods_in, status_notes, undefined_notes)
-from vprbench.store.run_format import MATCHER_TITLES, METRICS, metric_label, recall_n
+from vprbench.store.run_format import recall_n
 from vprbench.store.run_reader import RunSet
 
 
@@ -18,7 +18,8 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     Every column comes from ``matcher``: sequence matching yields one match per query, so its
     table has R@1 (that match is correct) and no R@5.
     """
-    measures = [m.column for m in METRICS if m.column != "auc" and (m.matchers is None or matcher in m.matchers)]
+    measures = [m.column for m in rs.metric_specs if m.column != "auc" and m.column in rs.metrics.columns
+                and (m.matchers is None or matcher in m.matchers)]  # the runs' own (run.json scoring)
     if matcher == "single":  # the run's extra recall@N columns (metrics.recall_at), after R@5
         extra = sorted((c for c in rs.metrics.columns if recall_n(c) is not None and c not in measures), key=recall_n)
         at = measures.index("r_at_5") + 1 if "r_at_5" in measures else len(measures)
@@ -32,7 +33,7 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     groups = [(d, o) for d in rs.dataset_order for o in denominators.values_of(rows[rows["dataset"] == d])]
     several = {d for d, _ in groups if sum(g == d for g, _ in groups) > 1}
     columns = [(d, o, m) for d, o in groups for m in measures]
-    labels = [f"{d} {metric_label(m)} [{o}]" if d in several else f"{d} {denominators.heading(metric_label(m), m, o)}"
+    labels = [f"{d} {rs.metric_label(m)} [{o}]" if d in several else f"{d} {denominators.heading(rs.metric_label(m), m, o)}"
               for d, o, m in columns]
     label_of = dict(zip(columns, labels))
     display = pd.DataFrame("", index=methods, columns=labels, dtype=object)
@@ -60,5 +61,5 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
     table_notes.append(denominators.note(o for _, o in groups))
     table_notes += [notes[k] for k in notes if k[1] in methods]
     table_notes += undefined_notes(rs, matcher, rs.dataset_order)
-    title = f"Retrieval measures — {MATCHER_TITLES.get(matcher, matcher)}"
+    title = f"Retrieval measures — {rs.matcher_title(matcher)}"
     return Table(f"retrieval_{matcher}", title, display, best, data, table_notes)
