@@ -189,8 +189,8 @@ def configuration_page() -> str:
     seen: dict[type, list[str]] = {}
     for name, kind in sorted(dataset_registry.NAMED.items()):
         seen.setdefault(kind.resolve("config"), []).append(name)
-    for _, layout in dataset_registry.LAYOUTS:
-        seen.setdefault(layout.resolve("config"), []).append(f"folder layout `{layout.name}`")
+    for lay in dataset_registry.layouts():
+        seen.setdefault(lay.kind.resolve("config"), []).append(f"folder layout `{lay.kind.name}`")
     for cls, names in seen.items():
         parts += [f"### {', '.join(n if n.startswith('folder') else f'`{n}`' for n in names)} (`{cls.__name__}`)",
                   "", *HEADER, *key_rows(cls, "dataset."), ""]

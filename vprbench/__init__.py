@@ -4,7 +4,9 @@ Public API: :func:`score` (descriptors or a difference matrix and ground truth i
 metrics out, as an :class:`Evaluation`), :class:`GroundTruth`, :class:`SeqSLAMConfig`,
 :func:`get_dataset` and :func:`list_datasets`, the :class:`Method` plugin interface,
 :class:`TrainSet`, the method registry (:func:`create_method`, :func:`list_methods`, ...) and the
-user-facing error types. See README.md ("Using vprbench from Python") and the command line.
+user-facing error types, and the extension decorators :func:`register_metric` (on ``fn(cell) ->
+float``, a :class:`Cell`), :func:`register_matcher` (on ``fn(D, config) -> MatchResult``) and
+:func:`register_layout` (docs/extending.md). See README.md ("Using vprbench from Python") and the command line.
 
 ``import vprbench`` stays cheap (NumPy only): the names below that need more are imported on
 first use (module ``__getattr__``), and nothing imports torch or OpenCV until a method or dataset does.
@@ -35,6 +37,8 @@ from vprbench._version import __version__
 _LAZY = {
     "score": "api", "Evaluation": "api", "GroundTruth": "scoring.ground_truth", "SeqSLAMConfig": "scoring.matching",
     "PRCurve": "scoring.metrics", "get_dataset": "plugins.dataset_registry", "list_datasets": "plugins.dataset_registry",
+    "register_metric": "scoring.registry", "register_matcher": "scoring.registry", "Cell": "scoring.registry",
+    "MatchResult": "scoring.matching", "CellSettings": "scoring.settings", "register_layout": "plugins.dataset_registry",
 }
 
 
@@ -51,10 +55,13 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
+    "Cell",
+    "CellSettings",
     "ConfigError",
     "DatasetError",
     "Evaluation",
     "GroundTruth",
+    "MatchResult",
     "Method",
     "MethodError",
     "MethodUnavailable",
@@ -68,7 +75,10 @@ __all__ = [
     "list_datasets",
     "list_methods",
     "load_plugin",
+    "register_layout",
+    "register_matcher",
     "register_method",
+    "register_metric",
     "score",
     "__version__",
 ]

@@ -66,7 +66,7 @@ def open_preset(spec: str, config: Any) -> Any:
     Raises:
         DatasetError: not downloaded / not in place (says how to get it), or its layout is broken.
     """
-    from vprbench.plugins.dataset_registry import LAYOUTS
+    from vprbench.plugins.dataset_registry import layouts
 
     entry = catalogue_entry(spec)
     folder = dataset_folder(spec, config.root)
@@ -78,7 +78,8 @@ def open_preset(spec: str, config: Any) -> Any:
     if entry.downloadable and read_manifest(folder) is None:
         raise DatasetError(f"dataset {spec!r} at {folder} has no complete download manifest ({MANIFEST}): an "
                            f"interrupted or foreign download; run `vprbench datasets download {spec} --force`")
-    kind = next(k for _, k in LAYOUTS if k.name == entry.kind)
+    lay = next(lay for lay in layouts() if lay.kind.name == entry.kind)
+    kind = lay.kind
     params = {k: v for k, v in vars(config).items() if k != "root"}
     params["name"] = params.get("name") or spec
     for key, value in entry.defaults.items():
@@ -86,11 +87,7 @@ def open_preset(spec: str, config: Any) -> Any:
             params[key] = value
     if "split" in params and params["split"] is None:
         params["split"] = "test"
-    test = next(t for t, k in LAYOUTS if k.name == entry.kind)
-    module, _, fn = test.partition(":")
-    import importlib
-
-    if not getattr(importlib.import_module(module), fn)(folder):
+    if not lay.recognises(folder):
         raise DatasetError(f"dataset {spec!r}: {folder} is not in the {entry.kind} layout ({kind.layout}); {how}")
     layout_config = kind.resolve("config")(**params)
     dataset = kind.resolve("factory")(str(folder), layout_config)

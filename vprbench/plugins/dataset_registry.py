@@ -3,7 +3,8 @@
 Built-in kinds are listed here as strings (module paths), so the core never imports
 ``vprbench.datasets`` until a dataset is opened, and the dataset modules never import the
 registry that lists them (no import circle). A third-party kind registers with
-:func:`register_dataset`. Every kind declares a config dataclass (:mod:`vprbench.datasets.configs`)
+:func:`register_dataset` (chosen by name) or :func:`register_layout` (a folder recognised by its
+layout; ``--plugin FILE.py`` or the ``vprbench.layouts`` entry-point group). Every kind declares a config dataclass (:mod:`vprbench.datasets.configs`)
 whose typed fields are the parameters it takes; :func:`get_dataset` checks the parameters against
 it (unknown key, wrong type, out of range: one line) and then calls the kind's factory as
 ``factory(source, config)`` with ``source`` the registered name or the folder path.
@@ -73,23 +74,100 @@ def named_kinds() -> dict[str, DatasetKind]:
     return {**_provided, **NAMED}
 
 
-#: Kinds chosen by a folder's layout (``--datasets PATH``), tried in order.
-LAYOUTS: list[tuple[str, DatasetKind]] = [
-    (f"{_D}.vpr_bench:looks_like_vpr_bench", DatasetKind(
-        "vpr-bench", f"{_D}.vpr_bench:open_vpr_bench", f"{_D}.configs:VprBenchConfig",
-        "VPR-Bench format (Zaffar et al. 2021)", "query/ ref/ ground_truth_new.npy")),
-    (f"{_D}.utm_layout:looks_like_utm_layout", DatasetKind(
-        "vpr-datasets-downloader", f"{_D}.utm_layout:open_utm_layout", f"{_D}.configs:UtmLayoutConfig",
-        "VPR-datasets-downloader (Pitts30k, MSLS, Tokyo 24/7, SF-XL, SVOX…): UTM within 25 m; SeqSLAM only if ordered",
-        "images/test/database/ images/test/queries*/ @east@north@…@.jpg [images/train/]")),
-    (f"{_D}.gt_matrix:looks_like_gt_matrix", DatasetKind(
-        "vpr-tutorial", f"{_D}.gt_matrix:open_gt_matrix", f"{_D}.configs:GtMatrixConfig",
-        "VPR_Tutorial GThard/GTsoft (Schubert et al. 2023); soft matches are never false positives",
-        "<database>/ <query>/ GT.npz or GThard.npy [GTsoft.npy]")),
-    (f"{_D}.folder:looks_like_folder", DatasetKind(
-        "folder", f"{_D}.folder:open_folder", f"{_D}.configs:FolderConfig",
-        "one sub-folder of images per condition, frames in natural name order", "<condition>/<images>")),
-]
+@dataclass(frozen=True)
+class Layout:
+    """A folder layout (``--datasets PATH``): how it is recognised, and the kind it opens as.
+
+    ``recognise(path) -> bool`` (or ``"module:function"``) says whether a folder is in this layout;
+    layouts are tried in ascending ``priority`` (ties: by name), the first that recognises a
+    folder opens it, and a folder none recognises opens as ``folder``.
+    """
+
+    kind: DatasetKind
+    recognise: str | Callable[[Path], bool]
+    priority: int
+
+    def recognises(self, path: Path) -> bool:
+        test = self.recognise
+        if isinstance(test, str):
+            module, _, fn = test.partition(":")
+            test = getattr(importlib.import_module(module), fn)
+        return bool(test(path))
+
+
+_LAYOUTS: dict[str, Layout] = {}
+#: The layout a folder that no other layout recognises opens as (one sub-folder per condition).
+FALLBACK_LAYOUT = "folder"
+#: ``priority`` a layout gets unless it says: after the built-in specific layouts (100–300),
+#: before the fallback ``folder`` (1000).
+DEFAULT_PRIORITY = 500
+
+
+def register_layout(name: str, *, recognise: str | Callable[[Path], bool], open: str | Callable[..., Any],
+                    config: str | type, doc: str = "", layout: str = "", priority: int = DEFAULT_PRIORITY) -> DatasetKind:
+    """Register a folder layout: folders ``recognise(path)`` accepts open as
+    ``open(path, config) -> Dataset``, ``config`` the layout's parameter dataclass (its typed fields
+    are the ``dataset.*`` keys it takes, checked by :func:`get_dataset`). ``doc``: one line for
+    ``vprbench datasets``/``list``; ``layout``: what the folder holds, e.g. ``"images/ gt.csv"``.
+    Callables may be given as ``"module:function"`` (imported when first used).
+
+    Raises:
+        DatasetError: the name is not a word, or another definition holds it (a built-in's included);
+            ``priority`` is not an integer; ``config`` is not a dataclass.
+    """
+    where = getattr(open, "__module__", None) or str(open).partition(":")[0]
+    if not isinstance(name, str) or not name.strip() or any(c in name for c in "/\\[],: ") or name.startswith("."):
+        raise DatasetError(f"{where}: layout name {name!r} cannot be used; give a word such as 'my-layout'")
+    if not isinstance(priority, int) or isinstance(priority, bool):
+        raise DatasetError(f"layout {name!r}: priority must be an integer (lower is tried first), not {priority!r}")
+    if not isinstance(config, str) and not (isinstance(config, type) and dataclasses.is_dataclass(config)):
+        raise DatasetError(f"layout {name!r}: config must be a dataclass (its fields are the layout's parameters)")
+    for what, fn in (("recognise", recognise), ("open", open)):
+        if not (callable(fn) or (isinstance(fn, str) and ":" in fn)):
+            raise DatasetError(f"layout {name!r}: {what} must be a function or 'module:function', not {fn!r}")
+    kind = DatasetKind(name, open, config, doc or (getattr(open, "__doc__", None) or "").strip().split("\n")[0], layout)
+    held = _LAYOUTS.get(name)
+    if held is not None and _where(held.kind.factory) != _where(open):
+        raise DatasetError(f"layout {name!r} is registered twice: by {_where(held.kind.factory)} and by {_where(open)}; "
+                           "rename one, or leave one plugin out")
+    _LAYOUTS[name] = Layout(kind, recognise, priority)
+    return kind
+
+
+def _where(fn: Any) -> str:
+    return fn if isinstance(fn, str) else f"{getattr(fn, '__module__', '?')}:{getattr(fn, '__qualname__', fn)}"
+
+
+def layouts() -> list[Layout]:
+    """The registered layouts in the order they are tried (``priority``, then name)."""
+    _load_layout_plugins()
+    return sorted(_LAYOUTS.values(), key=lambda l: (l.priority, l.kind.name))
+
+
+# The built-in layouts: specific ones first, the generic one-sub-folder-per-condition last.
+register_layout("vpr-bench", recognise=f"{_D}.vpr_bench:looks_like_vpr_bench", open=f"{_D}.vpr_bench:open_vpr_bench",
+                config=f"{_D}.configs:VprBenchConfig", doc="VPR-Bench format (Zaffar et al. 2021)",
+                layout="query/ ref/ ground_truth_new.npy", priority=100)
+register_layout("vpr-datasets-downloader", recognise=f"{_D}.utm_layout:looks_like_utm_layout",
+                open=f"{_D}.utm_layout:open_utm_layout", config=f"{_D}.configs:UtmLayoutConfig",
+                doc="VPR-datasets-downloader (Pitts30k, MSLS, Tokyo 24/7, SF-XL, SVOX…): UTM within 25 m; SeqSLAM only "
+                    "if ordered", layout="images/test/database/ images/test/queries*/ @east@north@…@.jpg [images/train/]",
+                priority=200)
+register_layout("vpr-tutorial", recognise=f"{_D}.gt_matrix:looks_like_gt_matrix", open=f"{_D}.gt_matrix:open_gt_matrix",
+                config=f"{_D}.configs:GtMatrixConfig",
+                doc="VPR_Tutorial GThard/GTsoft (Schubert et al. 2023); soft matches are never false positives",
+                layout="<database>/ <query>/ GT.npz or GThard.npy [GTsoft.npy]", priority=300)
+register_layout(FALLBACK_LAYOUT, recognise=f"{_D}.folder:looks_like_folder", open=f"{_D}.folder:open_folder",
+                config=f"{_D}.configs:FolderConfig",
+                doc="one sub-folder of images per condition, frames in natural name order", layout="<condition>/<images>",
+                priority=1000)
+
+
+def _load_layout_plugins() -> None:
+    """The ``vprbench.layouts`` entry-point group, once (:mod:`vprbench.plugins.extensions`)."""
+    from vprbench.plugins.extensions import load_group
+
+    load_group("vprbench.layouts")
 
 
 def register_dataset(name: str, factory: Callable[..., Any], config: type, doc: str = "", layout: str = "") -> None:
@@ -100,17 +178,16 @@ def register_dataset(name: str, factory: Callable[..., Any], config: type, doc: 
 def list_datasets() -> dict[str, str]:
     """Registered dataset names and folder layouts → one-line descriptions."""
     out = {name: kind.doc + (f"; layout {kind.layout}" if kind.layout else "") for name, kind in sorted(named_kinds().items())}
-    for _, kind in LAYOUTS:
-        out[f"<folder: {kind.name}>"] = f"{kind.doc}; layout {kind.layout}"
+    for lay in layouts():
+        out[f"<folder: {lay.kind.name}>"] = f"{lay.kind.doc}; layout {lay.kind.layout}"
     return out
 
 
 def _kind_of_folder(path: Path) -> DatasetKind:
-    for test, kind in LAYOUTS:
-        module, _, fn = test.partition(":")
-        if getattr(importlib.import_module(module), fn)(path):
-            return kind
-    return LAYOUTS[-1][1]
+    for lay in layouts():
+        if lay.recognises(path):
+            return lay.kind
+    return _LAYOUTS[FALLBACK_LAYOUT].kind
 
 
 def dataset_kind(spec: str) -> DatasetKind:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
-from vprbench.errors import MethodError
+from vprbench.errors import MethodError, VprbenchError
 from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import Method
 
@@ -237,9 +237,19 @@ def _load_entry_points() -> None:
 
 
 def ensure_loaded() -> None:
-    """Import built-in methods and entry-point plugins (idempotent)."""
+    """Import built-in methods and entry-point plugins of every group (idempotent)."""
+    from vprbench.plugins.extensions import load_all
+
     _load_builtins()
     _load_entry_points()
+    load_all()
+
+
+def _extension_state() -> tuple[set, set, set]:
+    """Metric columns, matcher names and layouts registered now (what a plugin file may add)."""
+    from vprbench.plugins.extensions import registered
+
+    return registered("metric"), registered("matcher"), registered("layout")
 
 
 def load_plugin(spec: str) -> list[str]:
@@ -256,6 +266,7 @@ def load_plugin(spec: str) -> list[str]:
     """
     ensure_loaded()
     before = dict(_REGISTRY)
+    extensions_before = _extension_state()
     target, _, attr = spec.partition(":") if not _looks_like_windows_path(spec) else (spec, "", "")
     try:
         if target.endswith(".py") or Path(target).is_file():
@@ -289,6 +300,8 @@ def load_plugin(spec: str) -> list[str]:
                 register_method(cls.name or cls.__name__.lower(), source=f"plugin {spec}")(cls)
     except MethodError:
         raise
+    except VprbenchError as exc:  # a refused registration (a metric column taken, a bad matcher name): its line
+        raise MethodError(f"plugin {spec!r}: {exc}") from None
     except BaseException as exc:  # noqa: BLE001 - one line naming the plugin and its error
         if stop_exception(exc):  # a real Ctrl-C while importing
             raise
@@ -300,8 +313,11 @@ def load_plugin(spec: str) -> list[str]:
     added = sorted(n for n, cls in _REGISTRY.items() if before.get(n) is not cls)
     for name in added:
         _SOURCES[name] = f"plugin {spec}"
-    if not added and not attr:
-        raise MethodError(f"plugin {spec!r} registered no method; decorate a Method subclass with @register_method(\"name\")")
+    extended = any(after - was for was, after in zip(extensions_before, _extension_state()))
+    if not added and not attr and not extended:
+        raise MethodError(f"plugin {spec!r} registered nothing; decorate a Method subclass with "
+                          "@register_method(\"name\"), a metric with @register_metric, a matcher with "
+                          "@register_matcher, or call register_layout (docs/extending.md)")
     return added
 
 
@@ -343,24 +359,36 @@ def method_source(name: str) -> str:
 
 
 def plugin_errors() -> dict[str, str]:
-    """Plugins (modules, entry points) that failed to load, with their errors."""
+    """Plugins (modules, entry points of every group) that failed to load, with their errors."""
+    from vprbench.plugins.extensions import group_errors
+
     ensure_loaded()
-    return dict(_PLUGIN_ERRORS)
+    return {**_PLUGIN_ERRORS, **group_errors()}
 
 
 def snapshot() -> dict[str, Any]:
     """Copy of the registry's state, for :func:`restore` (tests, notebooks trying plugins)."""
+    from vprbench.plugins import dataset_registry
+    from vprbench.scoring import registry as scoring_registry
+
     ensure_loaded()
     return {"registry": dict(_REGISTRY), "sources": dict(_SOURCES), "errors": dict(_PLUGIN_ERRORS),
-            "entry_points_loaded": _ENTRY_POINTS_LOADED}
+            "entry_points_loaded": _ENTRY_POINTS_LOADED, "scoring": scoring_registry.snapshot(),
+            "layouts": dict(dataset_registry._LAYOUTS)}
 
 
 def restore(state: dict[str, Any]) -> None:
-    """Put back a :func:`snapshot`: methods registered since then are forgotten."""
+    """Put back a :func:`snapshot`: methods, metrics, matchers and layouts registered since then
+    are forgotten."""
     global _ENTRY_POINTS_LOADED
-    for target, key in ((_REGISTRY, "registry"), (_SOURCES, "sources"), (_PLUGIN_ERRORS, "errors")):
+    from vprbench.plugins import dataset_registry
+    from vprbench.scoring import registry as scoring_registry
+
+    for target, key in ((_REGISTRY, "registry"), (_SOURCES, "sources"), (_PLUGIN_ERRORS, "errors"),
+                        (dataset_registry._LAYOUTS, "layouts")):
         target.clear()
         target.update(state[key])
+    scoring_registry.restore(state["scoring"])
     _ENTRY_POINTS_LOADED = state["entry_points_loaded"]
 
 
