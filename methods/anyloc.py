@@ -31,6 +31,12 @@ in float32).
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'anyloc': {"summary": 'AnyLoc-VLAD-DINOv2 (RA-L 2023): DINOv2 ViT-g/14 layer-31 values + VLAD on a domain vocabulary, 49152-D; L2 distance.', "learned": False, "weights": ('checkpoints/dinov2_vitg14_pretrain.pth', 'checkpoints/anyloc_files/dinov2_vitg14_l31_value_c32_urban_c_centers.pt')},
+}
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal

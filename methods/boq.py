@@ -26,6 +26,12 @@ and 384×384 for ResNet-50 (the authors' README; they trained at 320×320); any 
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'boq': {"summary": 'BoQ (CVPR 2024): DINOv2 ViT-B/14 (or ResNet-50) + Bag-of-Queries aggregation, 12288-D, GSV-Cities; L2 distance.', "learned": False, "weights": 'checkpoints/dinov2_12288.pth'},
+}
+
 from dataclasses import dataclass
 from typing import Literal
 

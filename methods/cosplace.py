@@ -24,6 +24,13 @@ training and test resolution; any size ≥ 32 px works (GeM pools the whole map)
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'cosplace': {"summary": 'CosPlace (CVPR 2022): ResNet50 + GeM + FC, 2048-D, trained on SF-XL; L2 distance.', "learned": False, "weights": 'checkpoints/ResNet50_2048_cosplace.pth'},
+    'eigenplaces': {"summary": 'EigenPlaces (ICCV 2023): ResNet50 + GeM + FC, 2048-D, trained on SF-XL; L2 distance.', "learned": False, "weights": 'checkpoints/ResNet50_2048_eigenplaces.pth'},
+}
+
 import dataclasses
 from dataclasses import dataclass
 

@@ -29,6 +29,12 @@ size to reproduce that protocol).
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'megaloc': {"summary": 'MegaLoc (CVPR-W 2025): DINOv2 ViT-B/14 + SALAD aggregation + linear projection, 8448-D; L2 distance.', "learned": False, "weights": 'megaloc/model.safetensors'},
+}
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal

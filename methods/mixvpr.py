@@ -22,6 +22,12 @@ as the authors' ``demo.py`` and evaluation.
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'mixvpr': {"summary": 'MixVPR (WACV 2023): ResNet-50 (to layer3) + feature mixing, 4096-D, GSV-Cities; L2 distance.', "learned": False, "weights": 'checkpoints/resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt'},
+}
+
 from dataclasses import dataclass
 
 import torch

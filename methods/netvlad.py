@@ -36,6 +36,12 @@ and Patch-NetVLAD's resize; any size ≥ 32 px works.
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'netvlad': {"summary": "NetVLAD (CVPR 2016): VGG16 + NetVLAD + whitening, the authors' Pitts30k model, 4096-D; L2 distance.", "learned": False, "weights": 'netvlad/VGG16-NetVLAD-Pitts30K.mat'},
+}
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any

@@ -14,6 +14,12 @@ The descriptor cache is keyed by the file's content hash, so replacing the file 
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'precomputed': {"summary": 'Descriptors read from a file (HDF5 from vprbench export or hloc, or .npy + names), matched by image name.', "learned": False, "weights": None},
+}
+
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path

@@ -28,6 +28,12 @@ computes in float32.
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'salad': {"summary": 'SALAD (CVPR 2024): DINOv2 ViT-B/14 + Sinkhorn-assigned VLAD-like aggregation, 8448-D, GSV-Cities; L2 distance.', "learned": False, "weights": 'checkpoints/dino_salad.ckpt'},
+}
+
 import math
 from dataclasses import dataclass
 

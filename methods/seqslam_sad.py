@@ -8,6 +8,12 @@ number of pixels. Patches with no spread (e.g. black tunnel frames) become all z
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'seqslam-sad': {"summary": 'Grayscale 64×32, 8-px patch normalisation, mean absolute difference.', "learned": False, "weights": None},
+}
+
 from dataclasses import dataclass
 
 import numpy as np

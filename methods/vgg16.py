@@ -39,6 +39,12 @@ ImageNet mean and std, as the weights were trained.
 """
 from __future__ import annotations
 
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'vgg16': {"summary": 'ImageNet VGG16 conv features (default pool5, flattened), cosine distance.', "learned": False, "weights": 'checkpoints/vgg16-397923af.pth'},
+}
+
 import hashlib
 from dataclasses import dataclass
 

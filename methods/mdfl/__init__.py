@@ -11,6 +11,12 @@ Modules, in the paper's order:
 * :mod:`.config` — :class:`MDFLConfig` and the ``quick`` / ``paper`` training profiles;
 * :mod:`.method` — :class:`MDFL`, the :class:`~vprbench.Method` (fit, describe, checkpoints).
 """
+
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'mdfl': {"summary": 'Multi-domain feature learning (capsule VLAD encoder + feature separation); descriptor ``z_G``.', "learned": True, "weights": None},
+}
 from .config import PROFILES, MDFLConfig
 from .method import MDFL
 

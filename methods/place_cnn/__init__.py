@@ -7,6 +7,12 @@
 
 The loss and the P×K batches are :mod:`vprbench.methods.place_loss`, shared with MDFL's place term.
 """
+
+#: What `vprbench list` shows of the method(s) this module registers, read from the source without
+#: importing it (vprbench.plugins.method_registry): summary = the class docstring's first line.
+VPRBENCH_METHODS = {
+    'cnn-gem': {"summary": 'Small CNN + GeM head trained here with the multi-similarity place loss only (no decoder, capsules or GAN).', "learned": True, "weights": None},
+}
 from .config import PROFILES, PlaceCNNConfig
 from .method import PlaceCNNMethod
 

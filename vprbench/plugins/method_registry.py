@@ -31,9 +31,11 @@ _ENTRY_POINTS_LOADED = False
 class Builtin:
     """What ``vprbench list`` shows of a built-in method without importing it (torch stays unloaded).
 
+    Read from the module's ``VPRBENCH_METHODS`` declaration without importing it (:func:`_scan_builtins`).
+
     Attributes:
         module: the module that registers it (imported on first real use).
-        doc: the first line of the class docstring (a test keeps them equal).
+        doc: its ``summary``, the first line of the class docstring (a test keeps them equal).
         learned: whether it trains.
         weights: its default weight file relative to the torch hub folder, if it needs one (a tuple
             where it needs several, e.g. AnyLoc's backbone and vocabulary).
@@ -49,38 +51,46 @@ class Builtin:
         return (self.weights,) if isinstance(self.weights, str) else tuple(self.weights or ())
 
 
-_M = "vprbench.methods"
-BUILTINS: dict[str, Builtin] = {
-    "seqslam-sad": Builtin(f"{_M}.seqslam_sad", "Grayscale 64×32, 8-px patch normalisation, mean absolute difference."),
-    "vgg16": Builtin(f"{_M}.vgg16", "ImageNet VGG16 conv features (default pool5, flattened), cosine distance.",
-                     weights="checkpoints/vgg16-397923af.pth"),
-    "mdfl": Builtin(f"{_M}.mdfl", "Multi-domain feature learning (capsule VLAD encoder + feature separation); "
-                    "descriptor ``z_G``.", learned=True),
-    "bigan": Builtin(f"{_M}.bigan", "BiGAN (Donahue et al., ICLR 2017) encoder descriptors; see the module docstring.",
-                     learned=True),
-    "cnn-gem": Builtin(f"{_M}.place_cnn", "Small CNN + GeM head trained here with the multi-similarity place loss only "
-                       "(no decoder, capsules or GAN).", learned=True),
-    "netvlad": Builtin(f"{_M}.netvlad", "NetVLAD (CVPR 2016): VGG16 + NetVLAD + whitening, the authors' Pitts30k "
-                       "model, 4096-D; L2 distance.", weights="netvlad/VGG16-NetVLAD-Pitts30K.mat"),
-    "cosplace": Builtin(f"{_M}.cosplace", "CosPlace (CVPR 2022): ResNet50 + GeM + FC, 2048-D, trained on SF-XL; "
-                        "L2 distance.", weights="checkpoints/ResNet50_2048_cosplace.pth"),
-    "eigenplaces": Builtin(f"{_M}.cosplace", "EigenPlaces (ICCV 2023): ResNet50 + GeM + FC, 2048-D, trained on "
-                           "SF-XL; L2 distance.", weights="checkpoints/ResNet50_2048_eigenplaces.pth"),
-    "mixvpr": Builtin(f"{_M}.mixvpr", "MixVPR (WACV 2023): ResNet-50 (to layer3) + feature mixing, 4096-D, "
-                      "GSV-Cities; L2 distance.", weights="checkpoints/resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt"),
-    "salad": Builtin(f"{_M}.salad", "SALAD (CVPR 2024): DINOv2 ViT-B/14 + Sinkhorn-assigned VLAD-like aggregation, "
-                     "8448-D, GSV-Cities; L2 distance.", weights="checkpoints/dino_salad.ckpt"),
-    "boq": Builtin(f"{_M}.boq", "BoQ (CVPR 2024): DINOv2 ViT-B/14 (or ResNet-50) + Bag-of-Queries aggregation, "
-                   "12288-D, GSV-Cities; L2 distance.", weights="checkpoints/dinov2_12288.pth"),
-    "megaloc": Builtin(f"{_M}.megaloc", "MegaLoc (CVPR-W 2025): DINOv2 ViT-B/14 + SALAD aggregation + linear "
-                       "projection, 8448-D; L2 distance.", weights="megaloc/model.safetensors"),
-    "anyloc": Builtin(f"{_M}.anyloc", "AnyLoc-VLAD-DINOv2 (RA-L 2023): DINOv2 ViT-g/14 layer-31 values + VLAD on a "
-                      "domain vocabulary, 49152-D; L2 distance.",
-                      weights=("checkpoints/dinov2_vitg14_pretrain.pth",
-                               "checkpoints/anyloc_files/dinov2_vitg14_l31_value_c32_urban_c_centers.pt")),
-    "precomputed": Builtin(f"{_M}.precomputed", "Descriptors read from a file (HDF5 from vprbench export or hloc, "
-                           "or .npy + names), matched by image name."),
-}
+#: The package whose modules are the built-in methods; each declares what it registers in a
+#: module-level ``VPRBENCH_METHODS = {name: {"summary": …, "learned": …, "weights": …}}``.
+BUILTIN_PACKAGE = "vprbench.methods"
+DECLARATION = "VPRBENCH_METHODS"
+
+
+def _declarations(path: Path) -> dict | None:
+    """The module's ``VPRBENCH_METHODS`` literal, read with :mod:`ast` (nothing is imported)."""
+    import ast
+
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    except (OSError, SyntaxError, UnicodeDecodeError):
+        return None
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == DECLARATION for t in node.targets):
+            return ast.literal_eval(node.value)
+    return None
+
+
+def _scan_builtins() -> dict[str, Builtin]:
+    """Every built-in method's :class:`Builtin`, from the declarations of the modules of
+    :data:`BUILTIN_PACKAGE` (one level of sub-packages), in module-name order."""
+    spec = importlib.util.find_spec(BUILTIN_PACKAGE)  # the package itself only (its __init__ is a docstring)
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    out: dict[str, Builtin] = {}
+    candidates = [*folder.glob("*.py"), *folder.glob("*/__init__.py")]
+    for path in sorted(candidates, key=lambda p: p.relative_to(folder).as_posix()):
+        rel = path.relative_to(folder).with_suffix("").parts
+        rel = rel[:-1] if rel[-1] == "__init__" else rel
+        if not rel:
+            continue
+        for name, entry in (_declarations(path) or {}).items():
+            out[name] = Builtin(".".join((BUILTIN_PACKAGE, *rel)), entry["summary"], bool(entry.get("learned", False)),
+                                entry.get("weights"))
+    return out
+
+
+#: name → what ``vprbench list`` shows of it, read from the modules' sources.
+BUILTINS: dict[str, Builtin] = _scan_builtins()
 #: Built-in method modules, imported lazily on first registry access.
 BUILTIN_MODULES = tuple(dict.fromkeys(b.module for b in BUILTINS.values()))
 
