@@ -72,8 +72,10 @@ def test_every_named_path_exists(page):
 
 @pytest.mark.parametrize("page", doc_pages(), ids=lambda p: p.name)
 def test_every_dotted_name_resolves(page):
+    from vprbench.plugins.extensions import GROUPS  # entry-point group names, not code
+
     names = sorted({m.group(1).rstrip(".") for m in DOTTED.finditer(page.read_text())})
-    missing = [n for n in names if not resolves(n)]
+    missing = [n for n in names if not resolves(n) and n not in GROUPS]
     assert missing == [], f"{page.relative_to(ROOT)} names code that does not exist: {missing}"
 
 

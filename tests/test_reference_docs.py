@@ -1,4 +1,5 @@
-"""The reference pages generated from the code (docs/cli.md, docs/configuration-keys.md) are current:
+"""The reference pages generated from the code (docs/cli.md, docs/configuration-keys.md,
+docs/metrics-columns.md) are current:
 each equals what ``python docs/generate_reference.py`` writes now."""
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ def generator():
     return module
 
 
-@pytest.mark.parametrize("page", ["cli.md", "configuration-keys.md"])
+@pytest.mark.parametrize("page", ["cli.md", "configuration-keys.md", "metrics-columns.md"])
 def test_reference_page_is_current(page):
     written = (ROOT / "docs" / page).read_text()
     assert written == generator().PAGES[page](), (

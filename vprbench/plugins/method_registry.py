@@ -11,13 +11,13 @@ import importlib.util
 import inspect
 import sys
 from importlib.metadata import entry_points
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
 from vprbench.errors import MethodError, VprbenchError
 from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import Method
+from vprbench.plugins.method_listing import BUILTIN_PACKAGE, Builtin, scan_builtins  # noqa: F401 (re-exported)
 
 M = TypeVar("M", bound=type[Method])
 
@@ -27,70 +27,8 @@ _PLUGIN_ERRORS: dict[str, str] = {}
 _BUILTINS_LOADED = False
 _ENTRY_POINTS_LOADED = False
 
-@dataclass(frozen=True)
-class Builtin:
-    """What ``vprbench list`` shows of a built-in method without importing it (torch stays unloaded).
-
-    Read from the module's ``VPRBENCH_METHODS`` declaration without importing it (:func:`_scan_builtins`).
-
-    Attributes:
-        module: the module that registers it (imported on first real use).
-        doc: its ``summary``, the first line of the class docstring (a test keeps them equal).
-        learned: whether it trains.
-        weights: its default weight file relative to the torch hub folder, if it needs one (a tuple
-            where it needs several, e.g. AnyLoc's backbone and vocabulary).
-    """
-
-    module: str
-    doc: str
-    learned: bool = False
-    weights: str | tuple[str, ...] | None = None
-
-    @property
-    def weight_files(self) -> tuple[str, ...]:
-        return (self.weights,) if isinstance(self.weights, str) else tuple(self.weights or ())
-
-
-#: The package whose modules are the built-in methods; each declares what it registers in a
-#: module-level ``VPRBENCH_METHODS = {name: {"summary": …, "learned": …, "weights": …}}``.
-BUILTIN_PACKAGE = "vprbench.methods"
-DECLARATION = "VPRBENCH_METHODS"
-
-
-def _declarations(path: Path) -> dict | None:
-    """The module's ``VPRBENCH_METHODS`` literal, read with :mod:`ast` (nothing is imported)."""
-    import ast
-
-    try:
-        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    except (OSError, SyntaxError, UnicodeDecodeError):
-        return None
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == DECLARATION for t in node.targets):
-            return ast.literal_eval(node.value)
-    return None
-
-
-def _scan_builtins() -> dict[str, Builtin]:
-    """Every built-in method's :class:`Builtin`, from the declarations of the modules of
-    :data:`BUILTIN_PACKAGE` (one level of sub-packages), in module-name order."""
-    spec = importlib.util.find_spec(BUILTIN_PACKAGE)  # the package itself only (its __init__ is a docstring)
-    folder = Path(next(iter(spec.submodule_search_locations)))
-    out: dict[str, Builtin] = {}
-    candidates = [*folder.glob("*.py"), *folder.glob("*/__init__.py")]
-    for path in sorted(candidates, key=lambda p: p.relative_to(folder).as_posix()):
-        rel = path.relative_to(folder).with_suffix("").parts
-        rel = rel[:-1] if rel[-1] == "__init__" else rel
-        if not rel:
-            continue
-        for name, entry in (_declarations(path) or {}).items():
-            out[name] = Builtin(".".join((BUILTIN_PACKAGE, *rel)), entry["summary"], bool(entry.get("learned", False)),
-                                entry.get("weights"))
-    return out
-
-
 #: name → what ``vprbench list`` shows of it, read from the modules' sources.
-BUILTINS: dict[str, Builtin] = _scan_builtins()
+BUILTINS: dict[str, Builtin] = scan_builtins()
 #: Built-in method modules, imported lazily on first registry access.
 BUILTIN_MODULES = tuple(dict.fromkeys(b.module for b in BUILTINS.values()))
 

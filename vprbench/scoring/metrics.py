@@ -162,13 +162,13 @@ def recall_at_1(best_ref: np.ndarray, gt: GroundTruth, over: str = "matchable") 
 
 @register_metric("auc", label="AUC")
 def auc_metric(cell: Cell) -> float:
-    """:func:`auc` of the matcher's PR curve."""
+    """Area under the matcher's PR curve (trapezoid rule, from recall 0 at precision 1)."""
     return auc(cell.curve)
 
 
 @register_metric("r_at_1", label="R@1")
 def r_at_1_metric(cell: Cell) -> float:
-    """Recall@1: the single-image top-1 of the ranking; for any other matcher its own best match."""
+    """Share of the queries (``metrics.recall_over``) whose best match is a true one (single: its top-1)."""
     if cell.matcher == "single":
         return recall_at_k(cell.ranked[:, :1], cell.gt, cell.settings.recall_over)
     return recall_at_1(cell.result.best_ref, cell.gt, cell.settings.recall_over)
@@ -176,19 +176,19 @@ def r_at_1_metric(cell: Cell) -> float:
 
 @register_metric("r_at_5", label="R@5", matchers=("single",))  # one match per query: no R@5 for the others
 def r_at_5_metric(cell: Cell) -> float:
-    """Recall@5 of the single-image ranking."""
+    """Share of the queries (``metrics.recall_over``) with a true match among their 5 nearest references."""
     return recall_at_k(cell.ranked[:, :5], cell.gt, cell.settings.recall_over)
 
 
 @register_metric("r_at_100p", label="R@100P")
 def r_at_100p_metric(cell: Cell) -> float:
-    """:func:`recall_at_100_precision` of the matcher's PR curve."""
+    """The largest recall of the matcher's PR curve at precision 1 (0 if none)."""
     return recall_at_100_precision(cell.curve)
 
 
 @register_metric("extended_precision", label="EP")
 def extended_precision_metric(cell: Cell) -> float:
-    """:func:`extended_precision` of the matcher's PR curve."""
+    """VPR-Bench's Extended Precision: the mean of the precision at the lowest recall and R@100P."""
     return extended_precision(cell.curve)
 
 
