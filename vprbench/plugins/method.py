@@ -305,10 +305,12 @@ def code_identity(cls: type) -> dict[str, Any]:
             files.update(root.rglob("*.py"))
         elif source.name == "__init__.py":  # a plugin package: its own modules
             files.update(source.parent.rglob("*.py"))
+    from vprbench.plugins.method_listing import without_declaration
+
     digest = hashlib.sha256()
     for f in sorted(files):
         digest.update(f.name.encode())
-        digest.update(f.read_bytes())
+        digest.update(without_declaration(f.read_bytes()))  # the listing metadata is not code
     return {"vprbench": pkg_version, "source": digest.hexdigest()[:16] if files else None}
 
 

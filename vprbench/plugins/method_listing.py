@@ -7,6 +7,7 @@ reads those with :mod:`ast`, so listing the methods imports none of them (torch 
 from __future__ import annotations
 
 import importlib.util
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,3 +72,13 @@ def scan_builtins() -> dict[str, Builtin]:
             out[name] = Builtin(".".join((BUILTIN_PACKAGE, *rel)), entry["summary"], bool(entry.get("learned", False)),
                                 entry.get("weights"))
     return out
+
+
+_DECLARATION_BLOCK = re.compile(rb"\n(?:#:[^\n]*\n)*" + DECLARATION.encode() + rb" = \{\n(?:[ \t][^\n]*\n|\n)*\}\n")
+
+
+def without_declaration(source: bytes) -> bytes:
+    """A module's source less its ``VPRBENCH_METHODS`` block (and the ``#:`` comment above it):
+    what the method's code identity hashes, so that editing what ``vprbench list`` shows keys no
+    new descriptor cache and changes no ``inputs_fingerprint``."""
+    return _DECLARATION_BLOCK.sub(b"", source, count=1)
