@@ -14,7 +14,7 @@ from vprbench.cli import main
 from vprbench.engine.config import MetricsConfig, RunConfig, build_config
 from vprbench.errors import ConfigError, DatasetError
 from vprbench.params import Range
-from vprbench.plugins.dataset_registry import LAYOUTS, dataset_config, named_kinds
+from vprbench.plugins.dataset_registry import dataset_config, layouts, named_kinds
 from vprbench.plugins.method import make_config
 from vprbench.plugins.method_registry import create_method, list_methods, method_class
 from vprbench.scoring.matching import SeqSLAMConfig
@@ -190,7 +190,7 @@ def _numeric_fields():
         cls = getattr(method_class(name), "config_class", None)
         if cls is not None and dataclasses.is_dataclass(cls):
             classes[name] = cls
-    for kind in [*named_kinds().values(), *(k for _, k in LAYOUTS)]:
+    for kind in [*named_kinds().values(), *(layout.kind for layout in layouts())]:
         classes[f"dataset {kind.name}"] = kind.resolve("config")
     for owner, cls in classes.items():
         hints = typing.get_type_hints(cls)
