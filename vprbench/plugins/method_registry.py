@@ -11,13 +11,13 @@ import importlib.util
 import inspect
 import sys
 from importlib.metadata import entry_points
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, TypeVar
 
-from vprbench.errors import MethodError
+from vprbench.errors import MethodError, VprbenchError
 from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import Method
+from vprbench.plugins.method_listing import BUILTIN_PACKAGE, Builtin, scan_builtins  # noqa: F401 (re-exported)
 
 M = TypeVar("M", bound=type[Method])
 
@@ -27,60 +27,8 @@ _PLUGIN_ERRORS: dict[str, str] = {}
 _BUILTINS_LOADED = False
 _ENTRY_POINTS_LOADED = False
 
-@dataclass(frozen=True)
-class Builtin:
-    """What ``vprbench list`` shows of a built-in method without importing it (torch stays unloaded).
-
-    Attributes:
-        module: the module that registers it (imported on first real use).
-        doc: the first line of the class docstring (a test keeps them equal).
-        learned: whether it trains.
-        weights: its default weight file relative to the torch hub folder, if it needs one (a tuple
-            where it needs several, e.g. AnyLoc's backbone and vocabulary).
-    """
-
-    module: str
-    doc: str
-    learned: bool = False
-    weights: str | tuple[str, ...] | None = None
-
-    @property
-    def weight_files(self) -> tuple[str, ...]:
-        return (self.weights,) if isinstance(self.weights, str) else tuple(self.weights or ())
-
-
-_M = "vprbench.methods"
-BUILTINS: dict[str, Builtin] = {
-    "seqslam-sad": Builtin(f"{_M}.seqslam_sad", "Grayscale 64×32, 8-px patch normalisation, mean absolute difference."),
-    "vgg16": Builtin(f"{_M}.vgg16", "ImageNet VGG16 conv features (default pool5, flattened), cosine distance.",
-                     weights="checkpoints/vgg16-397923af.pth"),
-    "mdfl": Builtin(f"{_M}.mdfl", "Multi-domain feature learning (capsule VLAD encoder + feature separation); "
-                    "descriptor ``z_G``.", learned=True),
-    "bigan": Builtin(f"{_M}.bigan", "BiGAN (Donahue et al., ICLR 2017) encoder descriptors; see the module docstring.",
-                     learned=True),
-    "cnn-gem": Builtin(f"{_M}.place_cnn", "Small CNN + GeM head trained here with the multi-similarity place loss only "
-                       "(no decoder, capsules or GAN).", learned=True),
-    "netvlad": Builtin(f"{_M}.netvlad", "NetVLAD (CVPR 2016): VGG16 + NetVLAD + whitening, the authors' Pitts30k "
-                       "model, 4096-D; L2 distance.", weights="netvlad/VGG16-NetVLAD-Pitts30K.mat"),
-    "cosplace": Builtin(f"{_M}.cosplace", "CosPlace (CVPR 2022): ResNet50 + GeM + FC, 2048-D, trained on SF-XL; "
-                        "L2 distance.", weights="checkpoints/ResNet50_2048_cosplace.pth"),
-    "eigenplaces": Builtin(f"{_M}.cosplace", "EigenPlaces (ICCV 2023): ResNet50 + GeM + FC, 2048-D, trained on "
-                           "SF-XL; L2 distance.", weights="checkpoints/ResNet50_2048_eigenplaces.pth"),
-    "mixvpr": Builtin(f"{_M}.mixvpr", "MixVPR (WACV 2023): ResNet-50 (to layer3) + feature mixing, 4096-D, "
-                      "GSV-Cities; L2 distance.", weights="checkpoints/resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt"),
-    "salad": Builtin(f"{_M}.salad", "SALAD (CVPR 2024): DINOv2 ViT-B/14 + Sinkhorn-assigned VLAD-like aggregation, "
-                     "8448-D, GSV-Cities; L2 distance.", weights="checkpoints/dino_salad.ckpt"),
-    "boq": Builtin(f"{_M}.boq", "BoQ (CVPR 2024): DINOv2 ViT-B/14 (or ResNet-50) + Bag-of-Queries aggregation, "
-                   "12288-D, GSV-Cities; L2 distance.", weights="checkpoints/dinov2_12288.pth"),
-    "megaloc": Builtin(f"{_M}.megaloc", "MegaLoc (CVPR-W 2025): DINOv2 ViT-B/14 + SALAD aggregation + linear "
-                       "projection, 8448-D; L2 distance.", weights="megaloc/model.safetensors"),
-    "anyloc": Builtin(f"{_M}.anyloc", "AnyLoc-VLAD-DINOv2 (RA-L 2023): DINOv2 ViT-g/14 layer-31 values + VLAD on a "
-                      "domain vocabulary, 49152-D; L2 distance.",
-                      weights=("checkpoints/dinov2_vitg14_pretrain.pth",
-                               "checkpoints/anyloc_files/dinov2_vitg14_l31_value_c32_urban_c_centers.pt")),
-    "precomputed": Builtin(f"{_M}.precomputed", "Descriptors read from a file (HDF5 from vprbench export or hloc, "
-                           "or .npy + names), matched by image name."),
-}
+#: name → what ``vprbench list`` shows of it, read from the modules' sources.
+BUILTINS: dict[str, Builtin] = scan_builtins()
 #: Built-in method modules, imported lazily on first registry access.
 BUILTIN_MODULES = tuple(dict.fromkeys(b.module for b in BUILTINS.values()))
 
@@ -237,9 +185,19 @@ def _load_entry_points() -> None:
 
 
 def ensure_loaded() -> None:
-    """Import built-in methods and entry-point plugins (idempotent)."""
+    """Import built-in methods and entry-point plugins of every group (idempotent)."""
+    from vprbench.plugins.extensions import load_all
+
     _load_builtins()
     _load_entry_points()
+    load_all()
+
+
+def _extension_state() -> tuple[set, set, set]:
+    """Metric columns, matcher names and layouts registered now (what a plugin file may add)."""
+    from vprbench.plugins.extensions import registered
+
+    return registered("metric"), registered("matcher"), registered("layout")
 
 
 def load_plugin(spec: str) -> list[str]:
@@ -256,6 +214,7 @@ def load_plugin(spec: str) -> list[str]:
     """
     ensure_loaded()
     before = dict(_REGISTRY)
+    extensions_before = _extension_state()
     target, _, attr = spec.partition(":") if not _looks_like_windows_path(spec) else (spec, "", "")
     try:
         if target.endswith(".py") or Path(target).is_file():
@@ -289,6 +248,8 @@ def load_plugin(spec: str) -> list[str]:
                 register_method(cls.name or cls.__name__.lower(), source=f"plugin {spec}")(cls)
     except MethodError:
         raise
+    except VprbenchError as exc:  # a refused registration (a metric column taken, a bad matcher name): its line
+        raise MethodError(f"plugin {spec!r}: {exc}") from None
     except BaseException as exc:  # noqa: BLE001 - one line naming the plugin and its error
         if stop_exception(exc):  # a real Ctrl-C while importing
             raise
@@ -300,8 +261,11 @@ def load_plugin(spec: str) -> list[str]:
     added = sorted(n for n, cls in _REGISTRY.items() if before.get(n) is not cls)
     for name in added:
         _SOURCES[name] = f"plugin {spec}"
-    if not added and not attr:
-        raise MethodError(f"plugin {spec!r} registered no method; decorate a Method subclass with @register_method(\"name\")")
+    extended = any(after - was for was, after in zip(extensions_before, _extension_state()))
+    if not added and not attr and not extended:
+        raise MethodError(f"plugin {spec!r} registered nothing; decorate a Method subclass with "
+                          "@register_method(\"name\"), a metric with @register_metric, a matcher with "
+                          "@register_matcher, or call register_layout (docs/extending.md)")
     return added
 
 
@@ -343,24 +307,36 @@ def method_source(name: str) -> str:
 
 
 def plugin_errors() -> dict[str, str]:
-    """Plugins (modules, entry points) that failed to load, with their errors."""
+    """Plugins (modules, entry points of every group) that failed to load, with their errors."""
+    from vprbench.plugins.extensions import group_errors
+
     ensure_loaded()
-    return dict(_PLUGIN_ERRORS)
+    return {**_PLUGIN_ERRORS, **group_errors()}
 
 
 def snapshot() -> dict[str, Any]:
     """Copy of the registry's state, for :func:`restore` (tests, notebooks trying plugins)."""
+    from vprbench.plugins import dataset_registry
+    from vprbench.scoring import registry as scoring_registry
+
     ensure_loaded()
     return {"registry": dict(_REGISTRY), "sources": dict(_SOURCES), "errors": dict(_PLUGIN_ERRORS),
-            "entry_points_loaded": _ENTRY_POINTS_LOADED}
+            "entry_points_loaded": _ENTRY_POINTS_LOADED, "scoring": scoring_registry.snapshot(),
+            "layouts": dict(dataset_registry._LAYOUTS)}
 
 
 def restore(state: dict[str, Any]) -> None:
-    """Put back a :func:`snapshot`: methods registered since then are forgotten."""
+    """Put back a :func:`snapshot`: methods, metrics, matchers and layouts registered since then
+    are forgotten."""
     global _ENTRY_POINTS_LOADED
-    for target, key in ((_REGISTRY, "registry"), (_SOURCES, "sources"), (_PLUGIN_ERRORS, "errors")):
+    from vprbench.plugins import dataset_registry
+    from vprbench.scoring import registry as scoring_registry
+
+    for target, key in ((_REGISTRY, "registry"), (_SOURCES, "sources"), (_PLUGIN_ERRORS, "errors"),
+                        (dataset_registry._LAYOUTS, "layouts")):
         target.clear()
         target.update(state[key])
+    scoring_registry.restore(state["scoring"])
     _ENTRY_POINTS_LOADED = state["entry_points_loaded"]
 
 

@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 
 from vprbench.params import MAX_FRAMES, param
+from vprbench.scoring.registry import register_matcher
 
 #: Fastest trajectory speed in references per query that a configuration may give (the dataset
 #: bounds ``v_max·ds`` more tightly in preflight).
@@ -72,7 +73,7 @@ class SeqSLAMConfig:
     r_window: int = param(10, ge=0, le=2 * MAX_FRAMES, doc="starts within ±r_window/2 of the best are not second best")
     block_size: int = param(256, ge=1, le=MAX_FRAMES, doc="queries processed at once (memory bound)")
     enhance: bool = True
-    memory_mb: int | None = param(None, ge=1, doc="tiled matcher's memory budget in MiB (unset: half the available)")
+    memory_mb: int | None = param(None, ge=1, le=2**24, doc="tiled matcher's memory budget in MiB (unset: half the available)")
 
     def __post_init__(self) -> None:
         from vprbench.errors import ConfigError
@@ -320,6 +321,21 @@ def single_image(D: np.ndarray, confidence: str = "distance", r_window: int = 10
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(d2 > 0, d1 / d2, 1.0)
     return MatchResult(best, 1.0 - np.clip(ratio, 0.0, 1.0))
+
+
+# The built-in matchers, in row order (vprbench.scoring.registry); ``config``: the cell's
+# CellSettings (vprbench.scoring.settings).
+
+@register_matcher("seqslam", title="sequence matching (SeqSLAM)")
+def seqslam_matcher(D: np.ndarray, config) -> MatchResult:
+    """:func:`seqslam` with the run's ``matcher.*`` parameters."""
+    return seqslam(D, config.matcher)
+
+
+@register_matcher("single", title="single-image matching")
+def single_matcher(D: np.ndarray, config) -> MatchResult:
+    """:func:`single_image` with the run's ``single_confidence`` and ``matcher.r_window``."""
+    return single_image(D, config.single_confidence, config.matcher.r_window)
 
 
 def top_k(D: np.ndarray, k: int, *, block: int = 256) -> np.ndarray:
