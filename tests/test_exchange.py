@@ -58,7 +58,7 @@ def test_default_columns_are_unchanged_and_extra_recalls_follow_r_at_5():
 def test_recall_at_is_configurable_and_checked():
     assert build_config(overrides=["metrics.recall_at=20,1,10"]).metrics.recall_at == [1, 5, 10, 20]
     assert build_config().metrics.recall_at == [1, 5]
-    with pytest.raises(ConfigError, match=r"metrics.recall_at: 0 .*>= 1"):
+    with pytest.raises(ConfigError, match=r"metrics.recall_at=\[0, 5\] has an item 0 that must be >= 1; e.g. --set metrics.recall_at=1,5"):
         build_config(overrides=["metrics.recall_at=0,5"])
     with pytest.raises(ConfigError, match="unknown parameter"):
         build_config(overrides=["metrics.recall=5"])
