@@ -180,9 +180,10 @@ def configuration_page() -> str:
              "TOML file (`--config run.toml`) or with `--set KEY=VALUE` (later wins); how the two combine: "
              "[configuration.md](configuration.md). Ranges are checked when the configuration is built, "
              "before any work.", "", "## The run (top-level TOML keys)", "", *HEADER,
-             *key_rows(RunConfig, "", skip=("matcher", "metrics", "method_config", "dataset_config")),
+             *key_rows(RunConfig, "", skip=("matcher", "metrics", "method_config", "dataset_config", "matcher_config")),
              "", "## `[matcher]` — SeqSLAM and single-image matching (`--set matcher.KEY=…`)", "", *HEADER,
              *key_rows(SeqSLAMConfig, "matcher."),
+             *_matcher_sections(),
              "", "## `[metrics]` — what `metrics.csv` reports (`--set metrics.KEY=…`)", "", *HEADER,
              *key_rows(MetricsConfig, "metrics."),
              "", "## Dataset kinds (`[dataset]`, `[dataset.\"NAME\"]`; `--set dataset.KEY=…`)", ""]
@@ -235,6 +236,18 @@ def metrics_columns_page() -> str:
         "", "Written only where some row differs from the default: "
         + ", ".join(f"`{c}` (default `{d}`, after the counts)" for c, d in fmt.OPTIONAL_METRIC_COLUMNS.items()) + ".",
         ""])
+
+
+def _matcher_sections() -> list[str]:
+    """``[matcher.NAME]`` of every registered matcher with parameters of its own (``--set NAME.KEY=…``)."""
+    from vprbench.scoring.registry import all_matchers
+
+    out = []
+    for spec in all_matchers():
+        if spec.config is not None:
+            out += ["", f"## `[matcher.{spec.name}]` — {spec.title} (`--matchers …,{spec.name}`; "
+                        f"`--set {spec.name}.KEY=…`)", "", *HEADER, *key_rows(spec.config, f"{spec.name}.")]
+    return out
 
 
 PAGES = {"cli.md": cli_page, "configuration-keys.md": configuration_page, "metrics-columns.md": metrics_columns_page}

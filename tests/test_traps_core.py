@@ -230,12 +230,22 @@ def test_sequence_table_has_no_single_image_column(tmp_path):
 
 
 # ------------------------------------------------- 9. config examples of README.md and docs/
+@pytest.fixture
+def registries():
+    """The examples load plugins (a metric, a matcher, a layout): put every registry back after each."""
+    from vprbench.plugins import method_registry
+
+    saved = method_registry.snapshot()
+    yield
+    method_registry.restore(saved)
+
+
 def test_docs_have_config_examples():
     assert toml_blocks() and len(command_lines()) >= 5
 
 
 @pytest.mark.parametrize("page,text", toml_blocks(), ids=lambda v: v if v.endswith(".md") else "")
-def test_doc_toml_examples_configure_a_valid_run(page, text, tmp_path, monkeypatch, real_data_or_none):
+def test_doc_toml_examples_configure_a_valid_run(page, text, tmp_path, monkeypatch, real_data_or_none, registries):
     if "../shared/data" in text and real_data_or_none is None:
         pytest.skip("the example reads ../shared/data; VPRBENCH_REAL_DATA is unset")
     f = tmp_path / "run.toml"
@@ -246,7 +256,7 @@ def test_doc_toml_examples_configure_a_valid_run(page, text, tmp_path, monkeypat
 
 
 @pytest.mark.parametrize("page,command", command_lines(), ids=lambda v: v if v.endswith(".md") else v[:60])
-def test_doc_command_lines_configure_a_valid_run(page, command, tmp_path, real_data_or_none, monkeypatch):
+def test_doc_command_lines_configure_a_valid_run(page, command, tmp_path, real_data_or_none, monkeypatch, registries):
     import shlex
 
     from vprbench.cli import build_parser

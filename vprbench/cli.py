@@ -45,6 +45,10 @@ def _add_run_options(p: argparse.ArgumentParser, *, methods: bool = True) -> Non
     if methods:
         p.add_argument("--methods", help="'all' or comma-separated method names (see `vprbench list`); default all")
         p.add_argument("--datasets", help=f"comma-separated dataset names or folders; default {DEFAULT_DATASET}")
+        p.add_argument("--matchers", metavar="NAME[,NAME…]",
+                       help="the matchers every cell is scored with (see `vprbench list`): default seqslam,single "
+                            "(and every plugin's); e.g. seqslam,single,delta,smooth; their parameters with "
+                            "--set delta.window=16")
     else:
         p.add_argument("--datasets", default=DEFAULT_DATASET, metavar="DATASET",
                        help=f"the dataset name or folder to train on (one; default {DEFAULT_DATASET})")
@@ -200,7 +204,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = build_config(args.config, args.overrides, methods=args.methods, datasets=args.datasets, plugins=args.plugins,
                        device=args.device, seed=args.seed, seeds=args.seeds, threads=args.threads,
                        data_root=args.data_root, ordered_pairs=args.ordered_pairs, executor=args.executor,
-                       ray_address=args.ray_address, overlap=args.overlap)
+                       ray_address=args.ray_address, overlap=args.overlap, matchers=args.matchers)
     from vprbench.engine.runner import run
 
     command = "vprbench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -241,6 +245,11 @@ def cmd_list(args: argparse.Namespace) -> int:
             print(f"  {'':<16} {status}")
     for where, err in errors.items():
         print(f"  (failed to load {where}: {err})")
+    from vprbench.scoring.registry import all_matchers
+
+    print("\nmatchers (--matchers; * = used by default):")
+    for spec in all_matchers():
+        print(f"  {spec.name:<16} {'*' if spec.default else ' '} {spec.title}")
     print("\ndatasets (or give a folder path):")
     for name, doc in list_datasets().items():
         print(f"  {name:<20} {doc}")

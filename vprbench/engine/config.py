@@ -125,6 +125,11 @@ class RunConfig:
     #: train (:mod:`vprbench.engine.ahead`); the same numbers either way.
     overlap: bool = True
     matcher: SeqSLAMConfig = field(default_factory=SeqSLAMConfig)
+    #: The matchers every cell is scored with (``--matchers``; :mod:`vprbench.scoring.registry`);
+    #: empty: the default ones (``seqslam``, ``single`` and every plugin's).
+    matchers: list[str] = field(default_factory=list)
+    #: Each matcher's own parameters (``--set delta.window=8``, TOML ``[matcher.delta]``).
+    matcher_config: dict[str, dict[str, Any]] = field(default_factory=dict)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     method_config: dict[str, dict[str, Any]] = field(default_factory=dict)
     dataset_config: dict[str, dict[str, Any]] = field(default_factory=dict)  # "*" applies to all
@@ -149,7 +154,7 @@ SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "d
            "overlap")
 #: Fields that say where a run executes, not what it computes (left out of its config fingerprint).
 EXECUTION_KEYS = ("executor", "ray_address", "overlap")
-LISTS = ("methods", "datasets", "plugins")
+LISTS = ("methods", "datasets", "plugins", "matchers")
 DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 
 
@@ -233,8 +238,10 @@ def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
         elif key in SCALARS:
             setattr(cfg, key, _scalar(key, value, source))
         elif key == "matcher":
-            cfg.matcher = make_config(SeqSLAMConfig, {**dataclasses.asdict(cfg.matcher), **_table(key, value, source)},
-                                      "matcher")
+            table = dict(_table(key, value, source))
+            for name in [k for k, v in table.items() if isinstance(v, dict)]:
+                cfg.matcher_config.setdefault(name, {}).update(_table(f"matcher.{name}", table.pop(name), source))
+            cfg.matcher = make_config(SeqSLAMConfig, {**dataclasses.asdict(cfg.matcher), **table}, "matcher")
         elif key == "metrics":
             cfg.metrics = make_config(MetricsConfig, {**dataclasses.asdict(cfg.metrics), **_table(key, value, source)},
                                       "metrics")
@@ -269,6 +276,9 @@ def parse_set(items: list[str]) -> dict[str, Any]:
                 out[parts[0]] = value
         elif parts[0] in ("matcher", "metrics") and len(parts) == 2:
             out.setdefault(parts[0], {})[parts[1]] = value
+        elif (parts[0] == "matcher" and len(parts) == 3) or (len(parts) == 2 and _configurable_matcher(parts[0])):
+            name, param_name = parts[-2], parts[-1]
+            out.setdefault("matcher", {}).setdefault(name, {})[param_name] = value
         elif parts[0] == "dataset":
             ds = out.setdefault("dataset", {})
             if len(parts) == 2:
@@ -282,6 +292,36 @@ def parse_set(items: list[str]) -> dict[str, Any]:
                 raise ConfigError(f"--set {item!r}: use METHOD.PARAM=VALUE, e.g. --set mdfl.epochs=3")
             out.setdefault("method", {}).setdefault(parts[0], {})[parts[1]] = value
     return out
+
+
+def _configurable_matcher(name: str) -> bool:
+    """A registered matcher with parameters of its own (``delta``, ``smooth``): ``--set NAME.KEY=…``
+    reaches it rather than a method of that name."""
+    from vprbench.scoring.registry import matcher_spec
+
+    spec = matcher_spec(name)
+    return spec is not None and spec.config is not None
+
+
+def matcher_configs(cfg: RunConfig) -> tuple[tuple[str, Any], ...]:
+    """``((name, config), …)`` of the run's matchers that take parameters, typed and range-checked
+    (:class:`~vprbench.scoring.settings.CellSettings`'s ``matcher_configs``).
+
+    Raises:
+        ConfigError: an unknown matcher, parameters for a matcher that takes none or is not used,
+            an unknown parameter or a value out of range.
+    """
+    from vprbench.scoring.registry import matcher_specs
+
+    specs = {s.name: s for s in matcher_specs(cfg.matchers or None)}
+    for name in cfg.matcher_config:
+        if name not in specs:
+            raise ConfigError(f"matcher.{name}: {name!r} is not a matcher of this run ({', '.join(specs)}); add it to "
+                              f"--matchers, or drop its parameters")
+        if specs[name].config is None:
+            raise ConfigError(f"matcher.{name}: matcher {name!r} takes no parameters")
+    return tuple((n, make_config(s.config, cfg.matcher_config.get(n, {}), n)) for n, s in specs.items()
+                 if s.config is not None)
 
 
 def build_config(toml_path: str | None = None, overrides: list[str] | None = None, **cli: Any) -> RunConfig:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vprbench.engine.config import RunConfig, split_variant
+from vprbench.engine.config import RunConfig, matcher_configs, split_variant
 from vprbench.plugins.dataset_registry import dataset_config, get_dataset
 from vprbench.errors import ConfigError, MethodError, VprbenchError
 from vprbench.plugins.containment import kept_process_state, stop_exception
@@ -246,6 +246,9 @@ def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
         load_plugin(plugin)
     cfg.device = str(resolve_device(cfg.device))
     names = resolve_method_names(cfg)
+    for name, config in matcher_configs(cfg):  # unknown matchers, bad parameters: one line now (plugins' are in)
+        if name in cfg.matcher_config:  # typed, as run.json records
+            cfg.matcher_config[name] = {k: getattr(config, k) for k in cfg.matcher_config[name]}
     for n in dict.fromkeys([*names, *cfg.method_config]):  # bad values surface now, not mid-run
         method = make_method(n, cfg)
         if n in cfg.method_config and dataclasses.is_dataclass(method.config):  # typed, as run.json records
@@ -254,8 +257,27 @@ def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
     check_file_names(cfg, datasets, names)
     check_matcher_fits(cfg, datasets)
     check_matcher_windows(cfg, datasets)
+    check_sequence_matchers(cfg, datasets)
     check_ground_truth(cfg, datasets)
     return names, datasets
+
+
+def check_sequence_matchers(cfg: RunConfig, datasets: list["Dataset"]) -> None:
+    """A sequence matcher named in ``--matchers`` (``delta``, ``smooth``) on frames in no route order
+    is refused; SeqSLAM, a default, gets an ``n/a`` row there instead (its reason in the run log).
+
+    Raises:
+        ConfigError: naming the dataset and the matcher.
+    """
+    from vprbench.scoring.registry import matcher_specs
+
+    for spec in matcher_specs(cfg.matchers or None):
+        if spec.sequence and spec.name in cfg.matchers:
+            for ds in datasets:
+                if not getattr(ds, "ordered", True):
+                    raise ConfigError(f"matcher {spec.name!r} follows the frames' route order, but dataset {ds.name!r} "
+                                      "is a retrieval layout in no route order; leave it out of --matchers (or, if its "
+                                      "frames are in route order, declare it with --set dataset.ordered=true)")
 
 
 def describe_conditions(ds: "Dataset", cfg: RunConfig) -> list[str]:

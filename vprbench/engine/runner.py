@@ -84,6 +84,9 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         for key in EXECUTION_KEYS:  # where tasks run changes no number: a run resumes under either executor
             config_dict.pop(key)
         config_dict["matcher"].pop("memory_mb")  # nor does the tiled matcher's budget: recorded apart
+        for key in ("matchers", "matcher_config"):  # the default matchers: the record of runs before --matchers
+            if not config_dict[key]:
+                config_dict.pop(key)
         config_dict["methods"] = names
         config_fp = fingerprint(config_dict)
         plan = seed_plan(names, cfg)
@@ -111,7 +114,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         "matcher_memory_mb": cfg.matcher.memory_mb,  # None: half the memory available as each tiled cell starts
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
                               "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg)} for d in datasets},
-        "scoring": scoring_record(),
+        "scoring": scoring_record(cfg.matchers or None),
         "inputs": inputs,
         "methods": record.get("methods") or {},
         "versions": versions(),
@@ -373,7 +376,7 @@ class _Driver:
         unit_rank = {k: i for i, k in enumerate(self.order)}
         pair_rank = {name: {p: i for i, p in enumerate(ds.condition_pairs(self.cfg.ordered_pairs))}
                      for name, ds in self.datasets.items()}
-        matcher_rank = {spec.name: i for i, spec in enumerate(matcher_specs())}
+        matcher_rank = {spec.name: i for i, spec in enumerate(matcher_specs(self.cfg.matchers or None))}
 
         def cell_rank(r: dict[str, Any]) -> tuple:
             return (unit_rank.get((r["dataset"], r["method"], str(r.get("seed", ""))), len(unit_rank)),

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from vprbench.engine.config import RunConfig
+from vprbench.engine.config import RunConfig, matcher_configs
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import MethodError, MethodUnavailable, VprbenchError
 from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
@@ -283,7 +283,8 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     notes: list[str] = []
     t0 = time.perf_counter()
     settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.dataset.recall_over,
-                            cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb)
+                            cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb,
+                            matchers=tuple(cfg.matchers) or None, matcher_configs=matcher_configs(cfg))
     with recording("metrics") as clock:
         if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
             info: dict[str, Any] = {}
@@ -298,7 +299,8 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
             if not finite:
                 raise MethodError(f"method {unit.method!r}: the {metric} distances between {ref!r} and {query!r} "
                                   f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
-            rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=stage)
+            rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=stage,
+                                         descriptors=(r, q, metric))
     return CellResult(ref, query, rows, curves, predictions, time.perf_counter() - t0, len(q), notes, clock.table())
 
 

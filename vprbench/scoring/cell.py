@@ -37,7 +37,8 @@ _DEFAULT = CellSettings()
 
 def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFAULT, *,
                   skip: dict[str, str] | None = None, predictions: dict[str, MatchResult] | None = None,
-                  timer: Timer = no_timer) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
+                  timer: Timer = no_timer, descriptors: tuple[np.ndarray, np.ndarray, str] | None = None
+                  ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """Metrics and PR curves of every registered matcher on ``D[ref, query]`` (``(n_ref, n_query)``,
     lower = more similar).
 
@@ -51,19 +52,28 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFA
     Each row records ``settings.recall_over``. Under ``settings.soft_ground_truth="mask"`` every
     matcher but SeqSLAM (single-image and every plugin matcher) gets ``D`` with each query's
     soft-only references at ``+inf``, SeqSLAM is searched again for those queries; no setting
-    changes a cell without soft references.
+    changes a cell without soft references. ``descriptors``: ``(ref, query, metric)``, the
+    ``(N, D)`` descriptors ``D`` came from, which a sequence-descriptor matcher (``delta``,
+    ``smooth``) transforms and compares itself; without them its row is ``n/a``.
     """
     ns = recall_ns(settings.recall_at)
     skip = skip or {}
     gt = scored_ground_truth(gt, settings.soft_ground_truth)
     masking = settings.soft_ground_truth == "mask" and has_soft(gt)
     Dm = masked_distances(D, gt) if masking else D  # candidates of all but SeqSLAM: no soft-only reference
-    specs = matcher_specs()
+    specs = matcher_specs(settings.matchers)
+    skip = {**_needs_descriptors(specs, descriptors), **skip}
     results = {}
     for spec in specs:
         with timer(_stage_of(spec)):
-            results[spec.name] = (_skipped(D.shape) if spec.name in skip else
-                                  _checked(spec, spec.fn(D if spec.name == "seqslam" else Dm, settings), D.shape))
+            if spec.name in skip:
+                results[spec.name] = _skipped(D.shape)
+            elif spec.transform is not None:
+                Ds = _sequence_distances(spec, descriptors, settings)
+                results[spec.name] = _checked(spec, spec.fn(masked_distances(Ds, gt) if masking else Ds, settings),
+                                              D.shape)
+            else:
+                results[spec.name] = _checked(spec, spec.fn(D if spec.name == "seqslam" else Dm, settings), D.shape)
     if masking:
         for spec in specs:
             if spec.name != "seqslam" and spec.name not in skip:
@@ -99,9 +109,10 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
     gt = scored_ground_truth(gt, settings.soft_ground_truth)
     masking = settings.soft_ground_truth == "mask" and has_soft(gt)
     shape = (len(ref), len(query))
+    specs = matcher_specs(settings.matchers)
     skip = {**{s.name: (f"matcher {s.name!r} needs a dense difference matrix, and this cell has {shape[0]}×{shape[1]} "
                         f"entries (more than {TILED_CELLS:,}); score it on fewer frames or leave the plugin out")
-               for s in matcher_specs() if s.name not in ("seqslam", "single")}, **(skip or {})}
+               for s in specs if s.name not in ("seqslam", "single") and s.transform is None}, **(skip or {})}
     with timer("single"):
         single, ranked = single_image_from_descriptors(ref, query, metric, settings.single_confidence,
                                                        settings.matcher.r_window, ranks=ns[-1], backend="dense",
@@ -117,9 +128,37 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
             columns = streamed_enhanced(lambda a, b: pairwise_distances(ref, query[a:b], metric), len(ref),
                                         len(query), settings.matcher)
             results["seqslam"] = remask_seqslam(results["seqslam"], gt, settings.matcher, columns, len(ref))
-    results.update({s.name: _skipped(shape) for s in matcher_specs() if s.name not in results})
+    for spec in specs:  # sequence descriptors: nearest neighbours in blocks, like single-image matching
+        if spec.transform is not None and spec.name not in skip:
+            with timer(_stage_of(spec)):
+                config = settings.config_of(spec.name)
+                res, _ = single_image_from_descriptors(spec.transform(ref, config), spec.transform(query, config),
+                                                       spec.distance, settings.single_confidence,
+                                                       settings.matcher.r_window, ranks=1, backend="dense",
+                                                       exclude=gt.soft if masking else None)
+                results[spec.name] = unscore_masked(res, gt) if masking else res
+    results.update({s.name: _skipped(shape) for s in specs if s.name not in results})
     with timer("metrics"):
         return _score(results, ranked, gt, settings, ns, skip, predictions)
+
+
+def _needs_descriptors(specs, descriptors) -> dict[str, str]:
+    """Sequence-descriptor matchers that cannot run on ``D`` alone → why."""
+    if descriptors is not None:
+        return {}
+    return {s.name: f"matcher {s.name!r} compares sequence descriptors, and this cell was given a difference "
+                    "matrix only; score it from the descriptors (vprbench run, or vprbench.score)"
+            for s in specs if s.transform is not None}
+
+
+def _sequence_distances(spec: MatcherSpec, descriptors: tuple[np.ndarray, np.ndarray, str],
+                        settings: CellSettings) -> np.ndarray:
+    """``D'[ref, query]`` of the cell's descriptors after ``spec.transform``, under ``spec.distance``."""
+    from vprbench.scoring.distances import pairwise_distances
+
+    ref, query, _metric = descriptors
+    config = settings.config_of(spec.name)
+    return pairwise_distances(spec.transform(ref, config), spec.transform(query, config), spec.distance)
 
 
 def _stage_of(spec: MatcherSpec) -> str:
@@ -160,7 +199,7 @@ def _score(results: dict[str, MatchResult], ranked: np.ndarray, gt: GroundTruth,
     n_pos = int(gt.has_match.sum())
     rows: dict[str, dict[str, Any]] = {}
     curves: dict[str, PRCurve] = {}
-    for spec in matcher_specs():
+    for spec in matcher_specs(settings.matchers):
         name = spec.name
         res = results[name]
         curve = pr_curve(res.best_ref, res.confidence, gt)

@@ -77,6 +77,17 @@ class MatcherSpec:
     title: str
     fn: Callable[..., "MatchResult"] | None = None
     builtin: bool = False
+    #: Used when ``--matchers`` is not given (the built-in ``seqslam`` and ``single``, every plugin's);
+    #: ``False``: only when named (``delta``, ``smooth``).
+    default: bool = True
+    #: A dataclass of the matcher's own parameters (``--set NAME.KEY=…``), or None.
+    config: type | None = None
+    #: Sequence descriptors: ``transform(X, config) -> X'`` per condition's ``(N, D)`` sequence; the
+    #: matcher then gets ``D`` of the transformed descriptors under ``distance`` instead of the method's.
+    transform: Callable[..., Any] | None = None
+    distance: str | None = None
+    #: Follows the frames' route order (SeqSLAM, Delta Descriptors): refused on unordered datasets.
+    sequence: bool = False
 
     def record(self) -> dict[str, Any]:
         """What ``run.json`` keeps of it (``scoring.matchers``)."""
@@ -110,7 +121,7 @@ class Cell:
 _METRICS: dict[str, MetricSpec] = {}
 _MATCHERS: dict[str, MatcherSpec] = {}
 #: Modules whose import registers the built-ins (imported on first read of a registry).
-BUILTIN_MODULES = ("vprbench.scoring.matching", "vprbench.scoring.metrics")
+BUILTIN_MODULES = ("vprbench.scoring.matching", "vprbench.scoring.sequence_descriptors", "vprbench.scoring.metrics")
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,39}$")
 _COLUMN = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 _RECALL = re.compile(r"^r_at_[1-9][0-9]*$")
@@ -161,8 +172,15 @@ def register_metric(column: str, *, label: str, matchers: tuple[str, ...] | list
     return decorate
 
 
-def register_matcher(name: str, *, title: str) -> Callable[[F], F]:
+def register_matcher(name: str, *, title: str, default: bool = True, config: type | None = None,
+                     transform: Callable[..., Any] | None = None, distance: str | None = None,
+                     sequence: bool = False) -> Callable[[F], F]:
     """Decorator: ``fn(D, config) -> MatchResult`` becomes the matcher ``name`` (a row per cell).
+
+    ``default``: whether a run without ``--matchers`` uses it. ``config``: a dataclass of its own
+    parameters (``--set NAME.KEY=…``; the instance is ``settings.config_of(NAME)``). ``transform``
+    and ``distance``: a sequence-descriptor matcher (:class:`MatcherSpec`). ``sequence``: it
+    follows the route order of the frames.
 
     Raises:
         ConfigError: the name is not a file-name word (lower case, digits, ``-``, ``_``), or another
@@ -180,7 +198,10 @@ def register_matcher(name: str, *, title: str) -> Callable[[F], F]:
         if held is not None and not _same(held.fn, fn):
             raise ConfigError(f"matcher {name!r} is registered twice: by {_where(held.fn)} and by {_where(fn)}; "
                               "rename one, or leave one plugin out")
-        _MATCHERS[name] = MatcherSpec(name, title, fn, _where(fn).startswith("vprbench.scoring."))
+        if (transform is None) != (distance is None):
+            raise ConfigError(f"{_where(fn)}: matcher {name!r}: give transform and distance together (or neither)")
+        _MATCHERS[name] = MatcherSpec(name, title, fn, _where(fn).startswith("vprbench.scoring."), bool(default),
+                                      config, transform, distance, bool(sequence) or transform is not None)
         return fn
 
     return decorate
@@ -197,10 +218,34 @@ def metric_specs() -> tuple[MetricSpec, ...]:
     return tuple(sorted(_METRICS.values(), key=lambda s: not s.builtin))
 
 
-def matcher_specs() -> tuple[MatcherSpec, ...]:
-    """Every registered matcher, built-ins first (row order of a cell)."""
+def matcher_specs(names: tuple[str, ...] | list[str] | None = None) -> tuple[MatcherSpec, ...]:
+    """The matchers of a run, built-ins first (row order of a cell): those named in ``names``
+    (``--matchers``), or with ``None`` every registered one that is a ``default``.
+
+    Raises:
+        ConfigError: a name that no registered matcher has (the message lists them).
+    """
+    _builtins()
+    specs = sorted(_MATCHERS.values(), key=lambda s: not s.builtin)
+    if names is None:
+        return tuple(s for s in specs if s.default)
+    unknown = [n for n in names if n not in _MATCHERS]
+    if unknown:
+        raise ConfigError(f"unknown matcher {unknown[0]!r}; known matchers: {', '.join(s.name for s in specs)} "
+                          "(see `vprbench list`, or register your own with --plugin FILE.py)")
+    return tuple(s for s in specs if s.name in names)
+
+
+def all_matchers() -> tuple[MatcherSpec, ...]:
+    """Every registered matcher, default or not, built-ins first (``vprbench list``)."""
     _builtins()
     return tuple(sorted(_MATCHERS.values(), key=lambda s: not s.builtin))
+
+
+def matcher_spec(name: str) -> MatcherSpec | None:
+    """The registered matcher ``name``, or None."""
+    _builtins()
+    return _MATCHERS.get(name)
 
 
 def plugin_metric_columns() -> tuple[str, ...]:

@@ -12,12 +12,19 @@ frame ``i`` at the kernel's centre, ``(L-1)//2`` frames of look-back for the fli
   ``np.convolve`` flips; a row whose delta sums to exactly zero is replaced by the raw descriptor
   (the authors' "forced fix for zero-sum delta descs").
 
-The matcher that uses them compares sequence descriptors by cosine distance (the authors'
-``cdist(..., "cosine")``) and takes each query's nearest reference.
+The matchers ``delta`` and ``smooth`` (``--matchers seqslam,single,delta,smooth``) compare the
+sequence descriptors of every frame by cosine distance (the authors' ``cdist(..., "cosine")``) and
+take each query's nearest reference; ``--set delta.window=L`` sets the span.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from vprbench.params import MAX_FRAMES, param
+from vprbench.scoring.matching import MatchResult, single_image
+from vprbench.scoring.registry import register_matcher
 
 #: The authors' default sequential span (``--seqLength``), in frames.
 DEFAULT_WINDOW = 16
@@ -71,3 +78,32 @@ def delta_descriptors(X: np.ndarray, window: int = DEFAULT_WINDOW) -> np.ndarray
     zero = out.sum(axis=1) == 0
     out[zero] = np.asarray(X, dtype=np.float64)[zero]
     return out.astype(np.float32)
+
+
+@dataclass
+class SequenceWindowConfig:
+    """Parameters of a sequence-descriptor matcher (``--set delta.window=N``, ``--set smooth.window=N``).
+
+    Attributes:
+        window: ``L``, frames each sequence descriptor spans (the authors' ``--seqLength``, 16).
+    """
+
+    window: int = param(DEFAULT_WINDOW, ge=2, le=MAX_FRAMES, doc="frames each sequence descriptor spans (L)")
+
+
+@register_matcher("delta", title="Delta Descriptors (cosine nearest neighbour)", default=False,
+                  config=SequenceWindowConfig, transform=lambda X, c: delta_descriptors(X, c.window),
+                  distance="cosine")
+def delta_match(D: np.ndarray, settings) -> MatchResult:
+    """Each query's nearest reference by cosine distance of Delta Descriptors (the authors'
+    ``cdist(..., "cosine")`` and ``argmin``), with the single-image confidence of the run."""
+    return single_image(D, settings.single_confidence, settings.matcher.r_window)
+
+
+@register_matcher("smooth", title="smoothed descriptors (cosine nearest neighbour)", default=False,
+                  config=SequenceWindowConfig, transform=lambda X, c: smooth_descriptors(X, c.window),
+                  distance="cosine")
+def smooth_match(D: np.ndarray, settings) -> MatchResult:
+    """Each query's nearest reference by cosine distance of moving-average descriptors (the
+    authors' ``smooth``, the plain sequence baseline), with the run's single-image confidence."""
+    return single_image(D, settings.single_confidence, settings.matcher.r_window)

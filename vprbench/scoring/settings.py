@@ -34,6 +34,10 @@ class CellSettings:
             ``skip``; :mod:`vprbench.scoring.soft_ground_truth`).
         memory_mb: extra memory (MB) a tiled cell may use (None: from the machine).
         device: where tiled SeqSLAM runs (``cpu``, ``cuda``).
+        matchers: the matchers a cell is scored with (``--matchers``), or None: every registered
+            default one (``seqslam``, ``single`` and plugins').
+        matcher_configs: ``((name, config), …)``, each matcher's own parameters (``--set NAME.KEY=…``);
+            a matcher with a config class and no entry gets its defaults (:meth:`config_of`).
 
     Raises:
         ConfigError: a value is not one the field takes (names the field and the choices).
@@ -46,6 +50,19 @@ class CellSettings:
     soft_ground_truth: str = "mask"
     memory_mb: float | None = None
     device: str = "cpu"
+    matchers: tuple[str, ...] | None = None
+    matcher_configs: tuple[tuple[str, Any], ...] = ()
+
+    def config_of(self, name: str) -> Any:
+        """Matcher ``name``'s parameters: its entry of :attr:`matcher_configs`, else its config
+        class's defaults (None for a matcher without one)."""
+        for held, config in self.matcher_configs:
+            if held == name:
+                return config
+        from vprbench.scoring.registry import matcher_spec
+
+        spec = matcher_spec(name)
+        return spec.config() if spec is not None and spec.config is not None else None
 
     def __post_init__(self) -> None:
         for name, value, choices in (("single_confidence", self.single_confidence, SINGLE_CONFIDENCES),
@@ -62,6 +79,8 @@ class CellSettings:
         if any(n < 1 for n in ns):
             raise ConfigError(f"recall_at={self.recall_at!r}; give whole numbers >= 1, e.g. (10, 20)")
         object.__setattr__(self, "recall_at", ns)
+        if self.matchers is not None:
+            object.__setattr__(self, "matchers", tuple(self.matchers))
 
 
 def no_timer(name: str) -> ContextManager[Any]:

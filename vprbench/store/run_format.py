@@ -100,10 +100,10 @@ def is_numeric_column(column: str) -> bool:
     return column in NUMERIC_COLUMNS or recall_n(column) is not None or column in plugin_metric_columns()
 
 
-def scoring_record() -> dict[str, Any]:
-    """``run.json`` ``scoring``: the matchers (``name``, ``title``) and metric columns (``column``,
-    ``label``, ``matchers``) registered now, i.e. those a run scores its cells with."""
-    return {"matchers": [m.record() for m in matcher_specs()], "metrics": [m.record() for m in metric_specs()]}
+def scoring_record(matchers: list[str] | tuple[str, ...] | None = None) -> dict[str, Any]:
+    """``run.json`` ``scoring``: the matchers (``name``, ``title``) a run scores its cells with (those
+    named, or the registered defaults) and the metric columns (``column``, ``label``, ``matchers``)."""
+    return {"matchers": [m.record() for m in matcher_specs(matchers)], "metrics": [m.record() for m in metric_specs()]}
 
 
 def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[tuple[MatcherSpec, ...],
