@@ -11,7 +11,9 @@ from test_matching import structured_matrix
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import ConfigError
 from vprbench.scoring.matching import SeqSLAMConfig, seqslam
-from vprbench.scoring.seqslam_tiled import estimate_bytes, plan, seqslam_from_descriptors, seqslam_from_matrix, seqslam_tiled
+from seqslam_from_matrix import seqslam_from_matrix
+
+from vprbench.scoring.seqslam_tiled import estimate_bytes, plan, seqslam_from_descriptors, seqslam_tiled
 
 
 def assert_same(got, want):

@@ -207,7 +207,7 @@ ENTRIES: tuple[Entry, ...] = (
           "effb290a44fb4b8f11922303a37831a839f3b59e1ad8c5265e80024791db0a1a)"),
 )
 CATALOGUE: dict[str, Entry] = {e.name: e for e in ENTRIES}
-#: Names the registry already knows (their own presets, :mod:`vprbench.datasets.presets`).
+#: Names the registry already knows (their own presets, :mod:`vprbench.datasets.paper_presets`).
 BUILT_IN_PRESETS = ("nordland",)
 
 
@@ -227,10 +227,10 @@ def entry(name: str) -> Entry:
 
 def dataset_kinds() -> dict[str, Any]:
     """Every entry as a named dataset kind for :mod:`vprbench.plugins.dataset_registry` (but those with a
-    preset of their own): opened from its folder under the data root by :mod:`.presets`."""
+    preset of their own): opened from its folder under the data root by :mod:`.catalogue_kinds`."""
     from vprbench.plugins.dataset_registry import DatasetKind
 
-    module = "vprbench.datasets.downloads.presets"
+    module = "vprbench.datasets.downloads.catalogue_kinds"
     out = {}
     for e in ENTRIES:
         if e.name in BUILT_IN_PRESETS:
@@ -241,6 +241,6 @@ def dataset_kinds() -> dict[str, Any]:
     return out
 
 
-#: The config class of the named presets of each layout kind (:mod:`.presets`).
+#: The config class of the named presets of each layout kind (:mod:`.catalogue_kinds`).
 PRESET_CONFIGS = {"vpr-tutorial": "TutorialPresetConfig", "vpr-bench": "VprBenchPresetConfig",
                   "vpr-datasets-downloader": "UtmPresetConfig"}

@@ -25,7 +25,9 @@ import torch
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.scoring.knn import faiss_available, nearest
 from vprbench.scoring.matching import SeqSLAMConfig, contrast_enhance, seqslam, sequence_search, top_k
-from vprbench.scoring.seqslam_tiled import seqslam_from_descriptors, seqslam_from_matrix, sequence_search_torch
+from seqslam_from_matrix import seqslam_from_matrix
+
+from vprbench.scoring.seqslam_tiled import seqslam_from_descriptors, sequence_search_torch
 
 SMOKE = {2000: 300, 10000: 500, 30000: None}  # benchmark size → size when benchmarks are disabled
 

@@ -50,10 +50,10 @@ NAMED: dict[str, DatasetKind] = {
         "procedural road route under overcast/rain/fog with strong viewpoint change (GTAV-like)",
         "no files (rendered)"),
     "nordland": DatasetKind(
-        "nordland", f"{_D}.presets:nordland", f"{_D}.configs:NordlandConfig",
+        "nordland", f"{_D}.paper_presets:nordland", f"{_D}.configs:NordlandConfig",
         "Nordland four seasons, MDFL protocol (user-supplied; --data-root)", "spring/ summer/ fall/ winter/"),
     "gtav": DatasetKind(
-        "gtav", f"{_D}.presets:gtav", f"{_D}.configs:GTAVConfig",
+        "gtav", f"{_D}.paper_presets:gtav", f"{_D}.configs:GTAVConfig",
         "GTAV sunny/rainy/foggy, MDFL protocol (user-supplied; --data-root)", "sunny/ rainy/ foggy/"),
 }
 #: Modules that declare more named kinds (``"module:function"`` returning ``{name: DatasetKind}``),
@@ -148,12 +148,12 @@ def layouts() -> list[Layout]:
 register_layout("vpr-bench", recognise=f"{_D}.vpr_bench:looks_like_vpr_bench", open=f"{_D}.vpr_bench:open_vpr_bench",
                 config=f"{_D}.configs:VprBenchConfig", doc="VPR-Bench format (Zaffar et al. 2021)",
                 layout="query/ ref/ ground_truth_new.npy", priority=100)
-register_layout("vpr-datasets-downloader", recognise=f"{_D}.utm_layout:looks_like_utm_layout",
-                open=f"{_D}.utm_layout:open_utm_layout", config=f"{_D}.configs:UtmLayoutConfig",
+register_layout("vpr-datasets-downloader", recognise=f"{_D}.vpr_datasets_downloader:looks_like_utm_layout",
+                open=f"{_D}.vpr_datasets_downloader:open_utm_layout", config=f"{_D}.configs:UtmLayoutConfig",
                 doc="VPR-datasets-downloader (Pitts30k, MSLS, Tokyo 24/7, SF-XL, SVOX…): UTM within 25 m; SeqSLAM only "
                     "if ordered", layout="images/test/database/ images/test/queries*/ @east@north@…@.jpg [images/train/]",
                 priority=200)
-register_layout("vpr-tutorial", recognise=f"{_D}.gt_matrix:looks_like_gt_matrix", open=f"{_D}.gt_matrix:open_gt_matrix",
+register_layout("vpr-tutorial", recognise=f"{_D}.vpr_tutorial:looks_like_gt_matrix", open=f"{_D}.vpr_tutorial:open_gt_matrix",
                 config=f"{_D}.configs:GtMatrixConfig",
                 doc="VPR_Tutorial GThard/GTsoft (Schubert et al. 2023); soft matches are never false positives",
                 layout="<database>/ <query>/ GT.npz or GThard.npy [GTsoft.npy]", priority=300)

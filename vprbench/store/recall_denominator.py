@@ -5,7 +5,7 @@ A run records per ``metrics.csv`` row which denominator its recall@N values have
 default, read as ``matchable``). Runs whose rows of one dataset divide by different denominators are
 never averaged (docs/architecture.md invariant 3): :func:`recall_over_differences` names them for
 :func:`~vprbench.store.run_reader.merge_runs` to refuse. The report's labels are in
-:mod:`vprbench.report.denominators`.
+:mod:`vprbench.report.recall_labels`.
 """
 from __future__ import annotations
 

@@ -96,10 +96,6 @@ def written_metric_columns(rows: list[dict]) -> list[str]:
     return metric_columns(kept)
 
 
-def is_numeric_column(column: str) -> bool:
-    return column in NUMERIC_COLUMNS or recall_n(column) is not None or column in plugin_metric_columns()
-
-
 def scoring_record(matchers: list[str] | tuple[str, ...] | None = None) -> dict[str, Any]:
     """``run.json`` ``scoring``: the matchers (``name``, ``title``) a run scores its cells with (those
     named, or the registered defaults) and the metric columns (``column``, ``label``, ``matchers``)."""

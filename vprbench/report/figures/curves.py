@@ -12,7 +12,7 @@ import pandas as pd
 from vprbench.store.run_format import recall_n, safe_name
 from vprbench.store.run_reader import RunSet
 from vprbench.store.run_tables import read_curve
-from vprbench.report import denominators
+from vprbench.report import recall_labels
 from vprbench.report.figures.common import LINESTYLES, Figure, grid_shape, label_width, missing_note, panels, save_figure
 
 
@@ -99,12 +99,12 @@ def recall_figure(rs: RunSet, dataset: str, out: Path, colors: dict[str, str],
     ax.set_xlim(0.5, max(ns_all) + 0.5)
     ax.set_ylim(0, 1.0)
     ax.set_xlabel("N (nearest references)")
-    ax.set_ylabel(denominators.axis_label(denominators.values_of(rows)))
+    ax.set_ylabel(recall_labels.axis_label(recall_labels.values_of(rows)))
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, frameon=False)
     ax.set_title(title, fontsize=10)
     name = f"recall_at_n_{safe_name(dataset)}"
-    caption = ("Share of the queries (" + "; ".join(f"[{o}] {denominators.MEANING[o]}" for o in denominators.values_of(rows))
+    caption = ("Share of the queries (" + "; ".join(f"[{o}] {recall_labels.MEANING[o]}" for o in recall_labels.values_of(rows))
                + ") that have a true match among their N nearest references "
                "(single-image matching), mean over condition pairs; one point per N of the run's "
                "metrics.recall_at (add more with --set metrics.recall_at=1,5,10,20). SeqSLAM returns one match "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from vprbench.report import denominators
+from vprbench.report import recall_labels
 from vprbench.report.tables.common import (Table, aggregate, best_mask, fill_missing, fmt_cell, mean_or_nan,
                                            methods_in, status_notes, undefined_notes)
 from vprbench.store.run_format import recall_n
@@ -25,15 +25,15 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
         at = measures.index("r_at_5") + 1 if "r_at_5" in measures else len(measures)
         measures[at:at] = extra
     rows = rs.metrics[rs.metrics["matcher"] == matcher]
-    rows = rows.assign(recall_over=denominators.filled(rows))
+    rows = rows.assign(recall_over=recall_labels.filled(rows))
     keys = ["dataset", "recall_over", "method"]  # recall@N's denominator keys the columns (never averaged across)
     per_run = rows.groupby(["run_id", "seed", *keys], sort=False)[measures].agg(mean_or_nan).reset_index()
     methods = methods_in(rs, rs.dataset_order)
     cells, notes = status_notes(rs)
-    groups = [(d, o) for d in rs.dataset_order for o in denominators.values_of(rows[rows["dataset"] == d])]
+    groups = [(d, o) for d in rs.dataset_order for o in recall_labels.values_of(rows[rows["dataset"] == d])]
     several = {d for d, _ in groups if sum(g == d for g, _ in groups) > 1}
     columns = [(d, o, m) for d, o in groups for m in measures]
-    labels = [f"{d} {rs.metric_label(m)} [{o}]" if d in several else f"{d} {denominators.heading(rs.metric_label(m), m, o)}"
+    labels = [f"{d} {rs.metric_label(m)} [{o}]" if d in several else f"{d} {recall_labels.heading(rs.metric_label(m), m, o)}"
               for d, o, m in columns]
     label_of = dict(zip(columns, labels))
     display = pd.DataFrame("", index=methods, columns=labels, dtype=object)
@@ -58,7 +58,7 @@ def retrieval_table(rs: RunSet, matcher: str = "seqslam") -> Table:
         if matcher == "seqslam" else
         "R@N: fraction of the queries that have a true match among their N nearest references "
         "(more N: --set metrics.recall_at=1,5,10,20).")]
-    table_notes.append(denominators.note(o for _, o in groups))
+    table_notes.append(recall_labels.note(o for _, o in groups))
     table_notes += [notes[k] for k in notes if k[1] in methods]
     table_notes += undefined_notes(rs, matcher, rs.dataset_order)
     title = f"Retrieval measures — {rs.matcher_title(matcher)}"
