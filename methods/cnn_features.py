@@ -8,19 +8,14 @@ so that a method whose weights are missing can be listed and fails only when it 
 
 Weights of torchvision models are resolved by :func:`load_torchvision_weights`: an explicit file,
 else the torch hub cache, else a download through torchvision's own weights mechanism — but only
-after a short reachability probe (:func:`url_reachable`), so an offline machine fails in seconds
+after a short reachability probe (:func:`.weight_files.url_reachable`), so an offline machine fails in seconds
 instead of hanging in ``urlopen``.
 """
 from __future__ import annotations
 
-import os
-import threading
-import urllib.error
-import urllib.request
 from functools import partial
 from pathlib import Path
 from typing import Any, ClassVar
-from urllib.parse import urlparse
 
 import numpy as np
 import torch
@@ -29,6 +24,8 @@ from torch import nn
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.plugins.method import Method
 from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolve_device
+
+from . import weight_files
 
 #: How a ``(B, C, h, w)`` feature map becomes a descriptor: ``"none"`` flattens it (``C·h·w``
 #: values, keeps the spatial layout), ``"avg"``/``"max"``/``"gem"`` pool globally over ``h, w``
@@ -43,10 +40,6 @@ GEM_P = 3.0
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
-#: Seconds the reachability probe may take before the weights count as unavailable.
-PROBE_TIMEOUT_S = 5.0
-
-
 def pool_features(fmap: torch.Tensor, pooling: str) -> torch.Tensor:
     """Pool a ``(B, C, h, w)`` feature map into ``(B, D)``: ``D = C·h·w`` (``"none"``) or ``C``."""
     if pooling == "avg":
@@ -58,48 +51,19 @@ def pool_features(fmap: torch.Tensor, pooling: str) -> torch.Tensor:
     return fmap.reshape(fmap.shape[0], -1)  # logical NCHW order, whatever the memory format
 
 
-def hub_checkpoint_path(url: str) -> Path:
-    """Where torch hub caches ``url``: ``torch.hub.get_dir()/checkpoints/<file name>``."""
-    return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(urlparse(url).path)
-
-
-def url_reachable(url: str, timeout_s: float = PROBE_TIMEOUT_S) -> bool:
-    """Whether the server of ``url`` answers a ``HEAD`` request within ``timeout_s`` seconds.
-
-    An HTTP error status counts as an answer (the download itself then reports it). The request
-    runs in a daemon thread because ``urlopen``'s timeout does not cover DNS resolution, which can
-    stall for long on a machine without network.
-    """
-    result: list[bool] = []
-
-    def probe() -> None:
-        try:
-            with urllib.request.urlopen(urllib.request.Request(url, method="HEAD"), timeout=timeout_s):
-                result.append(True)
-        except urllib.error.HTTPError:  # the server answered, e.g. 405 for HEAD
-            result.append(True)
-        except Exception:  # noqa: BLE001 - any failure means "not reachable"
-            result.append(False)
-
-    thread = threading.Thread(target=probe, daemon=True, name="vprbench-url-probe")
-    thread.start()
-    thread.join(timeout_s)
-    return bool(result and result[0])
-
-
 def load_torchvision_weights(weights: Any, weights_file: str, owner: str) -> dict[str, torch.Tensor]:
     """Resolve a torchvision ``WeightsEnum`` member to a state dict, without hanging offline.
 
     Order: ``weights_file`` if given (must exist); else the torch hub cache
-    (:func:`hub_checkpoint_path`); else ``weights.get_state_dict`` downloads into that cache, tried
-    only when :func:`url_reachable` says the URL answers.
+    (:func:`.weight_files.hub_checkpoint_path`); else ``weights.get_state_dict`` downloads into that cache, tried
+    only when :func:`.weight_files.url_reachable` says the URL answers.
 
     Raises:
         MethodUnavailable: the file is missing and cannot be downloaded; the one-line message names
             the file, where to put it and the URL it comes from.
     """
     url = weights.url
-    cached = hub_checkpoint_path(url)
+    cached = weight_files.hub_checkpoint_path(url)
     file_name = cached.name
     if weights_file:
         path = Path(weights_file).expanduser()
@@ -111,7 +75,7 @@ def load_torchvision_weights(weights: Any, weights_file: str, owner: str) -> dic
         return _torch_load(path, owner)
     if cached.is_file():
         return _torch_load(cached, owner)
-    if not url_reachable(url):
+    if not weight_files.url_reachable(url):
         raise MethodUnavailable(
             f"{owner}: ImageNet weights file {cached} is missing and {url} cannot be reached (offline?); "
             f"download it to that path (the torch hub cache; TORCH_HOME moves it), or pass --set {owner}.weights_file=PATH"

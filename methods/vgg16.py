@@ -57,7 +57,8 @@ from vprbench.errors import ConfigError, MethodError
 from vprbench.plugins.method_registry import register_method
 from vprbench.params import batch, side
 
-from .cnn_features import CNNFeatureMethod, hub_checkpoint_path, load_torchvision_weights
+from .cnn_features import CNNFeatureMethod, load_torchvision_weights
+from .weight_files import hub_checkpoint_path
 
 #: Friendly layer name → number of modules of ``vgg16().features`` kept (the cut is after it).
 LAYERS = {"conv3_3": 16, "pool3": 17, "conv4_3": 23, "pool4": 24, "conv5_3": 30, "pool5": 31}

@@ -12,7 +12,7 @@ Weights are found, in order (:func:`locate_weights`):
    (``checkpoints/<file name>`` for ``torch.hub.load_state_dict_from_url``; ``netvlad/…`` for hloc's
    NetVLAD ``.mat``);
 3. a download into that place — only for files with a direct URL, and only after a short
-   reachability probe (:func:`vprbench.methods.cnn_features.url_reachable`), so an offline machine
+   reachability probe (:func:`vprbench.methods.weight_files.url_reachable`), so an offline machine
    fails in seconds. Files published only as Google Drive pages are never downloaded.
 
 Otherwise :class:`~vprbench.errors.MethodUnavailable` is raised with one line naming the file,
@@ -38,7 +38,7 @@ from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.plugins.method import Method
 from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolve_device
 
-from . import cnn_features
+from . import weight_files
 from .cnn_features import IMAGENET_MEAN, IMAGENET_STD
 
 
@@ -94,7 +94,7 @@ def locate_weights(owner: str, source: WeightsSource, weights_file: str, field: 
             f"{owner}: {source.variant} {source.noun} {cached} not found; download {source.file_name} from {source.url} "
             f"(Google Drive, no automatic download) to that path, or pass --set {owner}.{field}=PATH"
         )
-    if not cnn_features.url_reachable(source.url):
+    if not weight_files.url_reachable(source.url):
         raise MethodUnavailable(
             f"{owner}: {source.variant} {source.noun} {cached} not found and {source.url} cannot be reached (offline?); "
             f"download it to that path (the torch hub folder; TORCH_HOME moves it), or pass --set {owner}.{field}=PATH"

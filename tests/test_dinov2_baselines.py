@@ -41,7 +41,7 @@ from torch import nn
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
 from vprbench.methods import anyloc as anyloc_mod
-from vprbench.methods import cnn_features
+from vprbench.methods import cnn_features, weight_files
 from vprbench.methods import dinov2_backbone as vit_mod
 from vprbench.plugins.method_registry import create_method, method_class
 from vprbench.testing import check_method
@@ -235,7 +235,7 @@ def assert_loaded(model: nn.Module, state: dict[str, torch.Tensor]) -> None:
 def offline(tmp_path, monkeypatch):
     """An empty torch hub folder and no network; the (large) files written there are removed after the test."""
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
-    monkeypatch.setattr(cnn_features, "url_reachable", lambda url, timeout_s=5.0: False)
+    monkeypatch.setattr(weight_files, "url_reachable", lambda url, timeout_s=5.0: False)
 
     def no_download(*args, **kwargs):
         raise urllib.error.URLError("network disabled by the test")

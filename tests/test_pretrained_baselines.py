@@ -37,7 +37,7 @@ import torchvision
 from torch import nn
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
-from vprbench.methods import cnn_features
+from vprbench.methods import cnn_features, weight_files
 from vprbench.methods import cosplace as cosplace_mod
 from vprbench.methods import mixvpr as mixvpr_mod
 from vprbench.methods import netvlad as netvlad_mod
@@ -204,7 +204,7 @@ def assert_loaded(model: nn.Module, state: dict[str, torch.Tensor]) -> None:
 def offline(tmp_path, monkeypatch):
     """An empty torch hub folder and no network."""
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
-    monkeypatch.setattr(cnn_features, "url_reachable", lambda url, timeout_s=5.0: False)
+    monkeypatch.setattr(weight_files, "url_reachable", lambda url, timeout_s=5.0: False)
 
     def no_download(*args, **kwargs):
         raise urllib.error.URLError("network disabled by the test")
@@ -533,7 +533,7 @@ def test_direct_urls_are_downloaded_into_the_hub_folder_when_online(offline, mon
         fetched.append(url)
         torch.save(state, dst)
 
-    monkeypatch.setattr(cnn_features, "url_reachable", lambda url, timeout_s=5.0: True)
+    monkeypatch.setattr(weight_files, "url_reachable", lambda url, timeout_s=5.0: True)
     monkeypatch.setattr(torch.hub, "download_url_to_file", fake_download)
     m = create_method("cosplace", {"backbone": "ResNet18", "descriptor_dim": 32, "width": 32, "height": 32})
     assert_loaded(m.prepare(), state)

@@ -12,7 +12,7 @@ import torch
 from experiment_pages import assert_recorded
 
 from vprbench.errors import ConfigError, MethodError, MethodUnavailable
-from vprbench.methods import cnn_features
+from vprbench.methods import cnn_features, weight_files
 from vprbench.methods.effnet_lite0 import EffNetLite0, load_imagenet_net, weights_path
 from vprbench.methods.vgg16 import LAYERS, VGG16
 from vprbench.plugins.method_registry import create_method
@@ -30,7 +30,7 @@ def frames(n: int, w: int, h: int, seed: int = 0) -> np.ndarray:
 def offline(tmp_path, monkeypatch):
     """An empty torch hub cache and no network, whatever this machine has."""
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
-    monkeypatch.setattr(cnn_features, "url_reachable", lambda url, timeout_s=5.0: False)
+    monkeypatch.setattr(weight_files, "url_reachable", lambda url, timeout_s=5.0: False)
 
     def no_download(*args, **kwargs):
         raise urllib.error.URLError("network disabled by the test")
@@ -126,7 +126,7 @@ def test_vgg16_availability_reports_the_missing_cache_file(offline):
 
 
 def test_vgg16_failed_download_is_unavailable(offline, monkeypatch):
-    monkeypatch.setattr(cnn_features, "url_reachable", lambda url, timeout_s=5.0: True)
+    monkeypatch.setattr(weight_files, "url_reachable", lambda url, timeout_s=5.0: True)
     with pytest.raises(MethodUnavailable, match="downloading .*network disabled by the test"):
         VGG16().prepare()
 
@@ -155,7 +155,7 @@ def test_vgg16_loads_the_hub_cache_without_network(offline, monkeypatch):
     def must_not_probe(*args, **kwargs):
         raise AssertionError("the cached file must be used without touching the network")
 
-    monkeypatch.setattr(cnn_features, "url_reachable", must_not_probe)
+    monkeypatch.setattr(weight_files, "url_reachable", must_not_probe)
     m = VGG16({"layer": "conv3_3", "width": 32, "height": 32})
     x = frames(2, 32, 32)
     np.testing.assert_array_equal(m.describe(x), ref.describe(x))
@@ -177,8 +177,8 @@ def test_url_probe_is_bounded_by_its_timeout(monkeypatch):
     def hang(*args, **kwargs):
         time.sleep(3)
 
-    monkeypatch.setattr(cnn_features.urllib.request, "urlopen", hang)
-    assert cnn_features.url_reachable(VGG_URL, timeout_s=0.2) is False
+    monkeypatch.setattr(weight_files.urllib.request, "urlopen", hang)
+    assert weight_files.url_reachable(VGG_URL, timeout_s=0.2) is False
 
 
 @pytest.mark.parametrize(
@@ -192,8 +192,8 @@ def test_url_probe_outcomes(monkeypatch, error, reachable):
     def fail(*args, **kwargs):
         raise error
 
-    monkeypatch.setattr(cnn_features.urllib.request, "urlopen", fail)
-    assert cnn_features.url_reachable(VGG_URL, timeout_s=2.0) is reachable
+    monkeypatch.setattr(weight_files.urllib.request, "urlopen", fail)
+    assert weight_files.url_reachable(VGG_URL, timeout_s=2.0) is reachable
 
 
 def test_vgg_layer_table_cuts_after_the_named_module():
