@@ -16,7 +16,7 @@ from vprbench.errors import ConfigError, DatasetError
 from vprbench.params import Range
 from vprbench.plugins.dataset_registry import dataset_config, layouts, named_kinds
 from vprbench.plugins.method import make_config
-from vprbench.plugins.method_registry import create_method, list_methods, method_class
+from vprbench.plugins.method_registry import create_method, list_methods, method_class, method_source
 from vprbench.scoring.matching import SeqSLAMConfig
 
 
@@ -186,7 +186,7 @@ def test_retries_out_of_range_is_one_line(tmp_path, monkeypatch, capsys):
 # ------------------------------------------------------------ the declarative mechanism
 def _numeric_fields():
     classes = {"matcher": SeqSLAMConfig, "metrics": MetricsConfig, "run": RunConfig}
-    for name in list_methods():
+    for name in [n for n in list_methods() if method_source(n) == "built-in"]:  # not a test's plugin
         cls = getattr(method_class(name), "config_class", None)
         if cls is not None and dataclasses.is_dataclass(cls):
             classes[name] = cls

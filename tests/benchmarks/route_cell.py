@@ -107,11 +107,19 @@ def main(argv: list[str] | None = None) -> dict:
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     c0 = time.process_time()
+    settings_api = "settings" in inspect.signature(evaluate_cell_from_descriptors).parameters
+    if settings_api:  # the code since CellSettings: one settings object instead of loose options
+        from vprbench.scoring.settings import CellSettings
+
+        settings = CellSettings(SeqSLAMConfig(), "ratio", memory_mb=args.memory_mb)
     if args.dense:
-        rows, _ = evaluate_cell(pairwise_distances(ref, query, "l1"), gt, SeqSLAMConfig(), "ratio")
+        rows, _ = (evaluate_cell(pairwise_distances(ref, query, "l1"), gt, settings) if settings_api else
+                   evaluate_cell(pairwise_distances(ref, query, "l1"), gt, SeqSLAMConfig(), "ratio"))
     else:
         budget = {} if args.memory_mb is None else {"memory_mb": args.memory_mb}
-        if "info" in inspect.signature(evaluate_cell_from_descriptors).parameters:
+        if settings_api:
+            rows, _ = evaluate_cell_from_descriptors(ref, query, "l1", gt, settings, info=info)
+        elif "info" in inspect.signature(evaluate_cell_from_descriptors).parameters:
             rows, _ = evaluate_cell_from_descriptors(ref, query, "l1", gt, SeqSLAMConfig(), "ratio", info=info, **budget)
         else:  # code before the info argument: its plan for this cell, from its own planner
             rows, _ = evaluate_cell_from_descriptors(ref, query, "l1", gt, SeqSLAMConfig(), "ratio", **budget)
