@@ -24,7 +24,7 @@ from vprbench.stages import stage
 from vprbench.scoring.ground_truth import GroundTruth
 
 from .image_files import load_image_files_sizes, to_color_mode
-from .frame_groups import cached_frames_at, load_group, planned_group
+from .frame_groups import cached_frames_at, load_group
 
 Split = Literal["train", "test"]
 
@@ -106,7 +106,6 @@ class Dataset:
 
     def __init__(self) -> None:
         self._memory: dict[tuple, np.ndarray] = {}
-        self._planned: dict[str, list[tuple[tuple[int, int], str]]] = {}  # split → (size, color) a run will ask for
         self.use_disk_cache = True
         self.order_notes: list[str] = []  # human-readable notes on frame order/reference/sizes, for the run log
 
@@ -200,14 +199,24 @@ class Dataset:
         except DatasetError:
             return False
 
-    def plan_frames(self, wanted) -> None:
-        """The ``(split, (W, H), color)`` frames a run will ask for: each traversal split is then decoded
-        once for all its planned sizes, into the frame cache (:mod:`vprbench.datasets.frame_groups`)."""
-        self._planned = {}
+    def cache_frames(self, wanted) -> None:
+        """Put the ``(split, (W, H), color)`` frames a run will ask for in the frame cache, each
+        traversal split decoded (or rendered) once for all its sizes (:mod:`.frame_groups`); a
+        later :meth:`frames` reads them from there. Changes nothing without a writable disk cache
+        (each size is then decoded when asked for), nor for a split wanted at one size only."""
+        if not self.use_disk_cache or not cache_writable():
+            return
+        groups: dict[str, list[tuple[tuple[int, int], str]]] = {}
         for split, size, color in wanted:
-            group = self._planned.setdefault(split, [])
+            group = groups.setdefault(split, [])
             if (tuple(size), color) not in group:
                 group.append((tuple(size), color))
+        for split, group in groups.items():
+            if len(group) < 2:
+                continue
+            for c in (self.conditions if split == "test" else self.train_conditions()):
+                with stage("frames"):
+                    load_group(self, c, split, group, lambda sz, col, c=c: self._frame_path(c, split, sz, col))
 
     def frames(self, condition: str, split: Split, size: tuple[int, int], color: str = "rgb") -> np.ndarray:
         """Frames of one traversal's split: ``(N, H, W, C)`` uint8, ``size=(W, H)``, C=3 rgb / 1 gray.
@@ -235,8 +244,6 @@ class Dataset:
         expected = (len(idx), size[1], size[0], 1 if color == "gray" else 3)
         if not self.use_disk_cache or not cache_writable():
             arr = self._decode(condition, idx, size, color, split)
-        elif group := planned_group(self._planned, split, size, color):
-            arr = load_group(self, condition, split, group, lambda sz, c: self._frame_path(condition, split, sz, c))
         else:
             with locked(path):  # two runs on one cache: the second waits and reads the first's frames
                 arr = load_array(path, shape=expected, dtype=np.uint8)

@@ -2,10 +2,11 @@
 
 A run's methods want the same frames at different sizes and colour modes (SeqSLAM-SAD 64×32 grey,
 MDFL 64×64, EfficientNet 224×224). Loading each size on its own decodes every image file, or
-renders every synthetic frame, once per size. When the run says beforehand which sizes it will
-ask for (:meth:`~vprbench.datasets.base.Dataset.plan_frames`), the first request for a traversal's
-split loads the source frames once and resizes them to every planned size that is not yet in
-the frame cache, and stores those in the cache; the later requests read them from it.
+renders every synthetic frame, once per size. Told beforehand which sizes a run will ask for
+(:meth:`~vprbench.datasets.base.Dataset.cache_frames`, the runner's frames stage), a dataset loads
+each traversal split's source frames once, resizes them to every wanted size that is not yet in
+the frame cache and stores those there; :meth:`~vprbench.datasets.base.Dataset.frames` then reads
+them from it.
 
 The bytes are those of the one-size path: each planned array is ``resize_frame`` of the same
 source frame (then the same grey conversion), exactly as loading that size alone would make it.
@@ -29,16 +30,6 @@ if TYPE_CHECKING:
 
 #: ``(width, height)`` and colour mode of one planned frame array.
 SizeColor = tuple[tuple[int, int], str]
-
-
-def planned_group(planned: dict[str, list[SizeColor]], split: str, size: tuple[int, int], color: str
-                  ) -> list[SizeColor]:
-    """The planned sizes of ``split`` when ``(size, color)`` is among them (it first), else ``[]``."""
-    group = planned.get(split) or []
-    wanted = (tuple(size), color)
-    if wanted not in group or len(group) < 2:
-        return []
-    return [wanted, *(g for g in group if g != wanted)]
 
 
 def load_group(ds: "Dataset", condition: str, split: str, group: list[SizeColor],

@@ -17,6 +17,16 @@ def _isolated_cache(tmp_path_factory):
         os.environ["VPRBENCH_CACHE"] = old
 
 
+@pytest.fixture(autouse=True)
+def _one_job_unless_asked(monkeypatch):
+    """A run's default ``jobs`` (the CPU count) is one process here: tests patch module functions
+    that worker processes would not see. Tests of the workers ask for ``jobs`` themselves
+    (tests/test_jobs.py); runs started as subprocesses keep the real default."""
+    import vprbench.engine.executors as executors
+
+    monkeypatch.setattr(executors, "default_jobs", lambda threads, device: 1)
+
+
 @pytest.fixture(scope="session")
 def real_data() -> Path:
     """``$VPRBENCH_REAL_DATA`` (``../shared/data`` in CI); tests using it skip where it is unset."""

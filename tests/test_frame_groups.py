@@ -38,8 +38,8 @@ def test_planned_synthetic_frames_are_the_one_size_bytes_rendered_once(cache, mo
 
     cache("planned")
     planned = get_dataset("synthetic-seasons", **params)
-    planned.plan_frames(NEEDS)
     renders.clear()
+    planned.cache_frames(NEEDS)  # the runner's frames stage
     got = every_frame(planned)
     assert len(renders) == 4 * (15 + 12)  # each native frame once
     assert got.keys() == expected.keys()
@@ -47,8 +47,8 @@ def test_planned_synthetic_frames_are_the_one_size_bytes_rendered_once(cache, mo
         assert got[key].dtype == np.uint8 and np.array_equal(got[key], expected[key]), key
 
     again = get_dataset("synthetic-seasons", **params)  # a second run on the cache: nothing rendered
-    again.plan_frames(NEEDS)
     renders.clear()
+    again.cache_frames(NEEDS)
     assert all(np.array_equal(a, expected[k]) for k, a in every_frame(again).items()) and not renders
 
 
@@ -64,8 +64,8 @@ def test_planned_image_files_are_decoded_once(tmp_path, cache, monkeypatch):
     assert len(decoded) == 3 * 30 * 3
     cache("planned")
     planned = get_dataset(str(route), tolerance=1)
-    planned.plan_frames(needs)
     decoded.clear()
+    planned.cache_frames(needs)
     got = {(c, n): planned.frames(c, *n) for c in planned.conditions for n in needs}
     assert len(decoded) == 3 * 30
     assert all(np.array_equal(got[k], expected[k]) for k in expected)
@@ -74,10 +74,12 @@ def test_planned_image_files_are_decoded_once(tmp_path, cache, monkeypatch):
 def test_a_size_outside_the_plan_loads_alone(cache):
     cache("outside")
     ds = get_dataset("synthetic-seasons", train_frames=0, test_frames=12, gap=0)
-    ds.plan_frames([("test", (64, 32), "gray"), ("test", (64, 64), "rgb")])
-    ds.frames("spring", "test", (32, 32), "rgb")  # not planned: only that size is made
-    folder = next((ds._frame_path("spring", "test", (32, 32), "rgb")).parent.glob("*.npy"))
-    assert sorted(p.name for p in folder.parent.glob("*.npy")) == ["spring-test-32x32-rgb.npy"]
+    ds.frames("spring", "test", (32, 32), "rgb")  # nothing planned: only that size is made
+    folder = ds._frame_path("spring", "test", (32, 32), "rgb").parent
+    assert sorted(p.name for p in folder.glob("*.npy")) == ["spring-test-32x32-rgb.npy"]
+    ds.cache_frames([("test", (64, 32), "gray"), ("test", (64, 64), "rgb")])  # the frames stage: the planned sizes
+    planned = {f"{c}-test-{s}.npy" for c in ds.conditions for s in ("64x32-gray", "64x64-rgb")}
+    assert sorted(p.name for p in folder.glob("*.npy")) == sorted(planned | {"spring-test-32x32-rgb.npy"})
     ds.frames("spring", "test", (64, 32), "gray")
     assert sorted(p.name for p in folder.parent.glob("*.npy")) == [
         "spring-test-32x32-rgb.npy", "spring-test-64x32-gray.npy", "spring-test-64x64-rgb.npy"]

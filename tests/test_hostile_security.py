@@ -109,21 +109,6 @@ def test_a_cached_checkpoint_or_partial_checkpoint_that_runs_code_is_retrained_n
     assert not marker.exists()
 
 
-def test_fitted_weights_shipped_to_another_process_are_read_as_data(tmp_path):
-    from vprbench.engine.tasks import FitResult, restore_fit
-    import toy_learned  # noqa: F401
-
-    from vprbench.plugins.method_registry import create_method
-
-    marker = tmp_path / "MARKER"
-    buffer = io.BytesIO()
-    torch.save({"method": RunsCode(marker)}, buffer)
-    fit = FitResult(None, False, None, {}, [], {}, "", state=buffer.getvalue())
-    with pytest.raises(Exception):
-        restore_fit(create_method("toy-learned"), None, fit)
-    assert not marker.exists()
-
-
 # ------------------------------------------------------------------------------ 3. GT.npz
 def gt_matrix_folder(root: Path, n: int = 16) -> Path:
     make_route(root, conditions=("ref_day", "query_night"), n=n)

@@ -14,7 +14,8 @@ import pytest
 import vprbench.engine.runner as runner_mod
 from vprbench.engine.config import build_config
 from vprbench.errors import ConfigError
-from vprbench.engine.executors import _check_node, make_executor, node_needs
+from vprbench.engine.executors import make_executor
+from vprbench.engine.ray_executor import _check_node, node_needs
 from vprbench.engine.tasks import TaskContext
 
 from test_runner import make_route

@@ -109,15 +109,16 @@ def _build_run(sub, help_text: str) -> None:
     p_run.add_argument("--ordered-pairs", action="store_true", default=None,
                        help="score every ordered condition pair, not only first-named-as-reference")
     p_run.add_argument("--executor", choices=("local", "ray"),
-                       help="where the tasks run: local (this process, default) or ray (a Ray cluster; pip install "
-                            "\"vprbench[ray]\"); the results are the same")
+                       help="where the stage calls run: local (this machine, default) or ray (a Ray cluster; pip "
+                            "install \"vprbench[ray]\"); the results are the same")
+    p_run.add_argument("--jobs", type=int, metavar="N",
+                       help="worker processes of the local executor for independent fits, describes and cells "
+                            "(default: the CPU count; 1: everything in this process); the same numbers for every N")
     p_run.add_argument("--address", dest="ray_address", metavar="HOST:PORT",
                        help="the Ray cluster for --executor ray (default: a local Ray instance on this machine)")
     p_run.add_argument("--no-resume", action="store_true", help="start a new run even if a partial one matches")
     p_run.add_argument("--no-overlap", dest="overlap", action="store_false", default=None,
-                       help="run every task in this process, one after another (default: fixed torch methods such "
-                            "as effnet-lite0 describe in a second process while learned ones train, on 2+ CPUs; "
-                            "the same numbers either way)")
+                       help="deprecated: the same as --jobs 1")
 
 
 def _build_report(sub, help_text: str) -> None:
@@ -200,7 +201,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = build_config(args.config, args.overrides, methods=args.methods, datasets=args.datasets, plugins=args.plugins,
                        device=args.device, seed=args.seed, seeds=args.seeds, threads=args.threads,
                        data_root=args.data_root, ordered_pairs=args.ordered_pairs, executor=args.executor,
-                       ray_address=args.ray_address, overlap=args.overlap)
+                       ray_address=args.ray_address, jobs=args.jobs, overlap=args.overlap)
     from vprbench.engine.runner import run
 
     command = "vprbench " + " ".join(shlex.quote(a) for a in sys.argv[1:])

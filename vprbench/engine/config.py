@@ -9,7 +9,7 @@ TOML layout (every key optional)::
     threads = 1                                # torch threads (default 1; 0 = torch's default, one per core)
     device = "cpu"
     executor = "local"                         # or "ray" (ray_address = "HOST:6379" for a cluster)
-    overlap = true                             # describe fixed methods in a 2nd process while learned ones train
+    jobs = 2                                   # worker processes of the local executor (default: the CPU count)
     ordered_pairs = false
     single_confidence = "ratio"                # or "distance"
 
@@ -120,8 +120,11 @@ class RunConfig:
     #: :mod:`vprbench.engine.executors`). Neither changes a number, so neither is part of the run's key.
     executor: Literal["local", "ray"] = "local"
     ray_address: str | None = None  # ``ray.init(address=…)``; None: a local Ray instance
-    #: The local executor describes fixed torch methods in a second process while learned methods
-    #: train (:mod:`vprbench.engine.ahead`); the same numbers either way.
+    #: Worker processes of the local executor (:mod:`vprbench.engine.executors`): ``0`` = the CPU
+    #: count divided by ``threads`` (``1`` for a CUDA device), ``1`` = every stage call in this
+    #: process. The same numbers for every value.
+    jobs: int = param(0, ge=0, le=1024, doc="worker processes of the local executor (0 = the CPU count; 1 = this process only)")
+    #: Deprecated (``--no-overlap``): ``false`` is ``jobs = 1``; kept so older configs still load.
     overlap: bool = True
     matcher: SeqSLAMConfig = field(default_factory=SeqSLAMConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
@@ -145,9 +148,9 @@ class RunConfig:
 
 
 SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "data_root", "executor", "ray_address",
-           "overlap")
+           "jobs", "overlap")
 #: Fields that say where a run executes, not what it computes (left out of its config fingerprint).
-EXECUTION_KEYS = ("executor", "ray_address", "overlap")
+EXECUTION_KEYS = ("executor", "ray_address", "jobs", "overlap")
 LISTS = ("methods", "datasets", "plugins")
 DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 

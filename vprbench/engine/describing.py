@@ -35,6 +35,7 @@ class Described:
         timed_frames: frames those calls described (all frames described now, or a sample).
         n_frames: test frames over all conditions.
         from_cache: conditions whose descriptors were read from the cache.
+        files: condition → its descriptor file in the cache (read or written now; none uncached).
     """
 
     descriptors: dict[str, np.ndarray]
@@ -42,6 +43,7 @@ class Described:
     timed_frames: int
     n_frames: int
     from_cache: list[str] = field(default_factory=list)
+    files: dict[str, Path] = field(default_factory=dict)
 
     @property
     def ms_per_image(self) -> float:
@@ -91,25 +93,28 @@ def _describe(method: Method, dataset, folder: Path, use_cache: bool) -> Describ
     out: dict[str, np.ndarray] = {}
     seconds, timed, n = 0.0, 0, 0
     cached: list[str] = []
+    files: dict[str, Path] = {}
     for c in dataset.conditions:
         n_test = len(dataset.indices(c, "test"))
-        entry = load_array(folder / f"{cache_component(c)}.npy", rows=n_test, dtype=np.float32, finite=True) if use_cache else None
+        path = folder / f"{cache_component(c)}.npy"
+        entry = load_array(path, rows=n_test, dtype=np.float32, finite=True) if use_cache else None
         if entry is not None and entry.ndim == 2 and entry.shape[1] > 0:
             out[c] = entry
             cached.append(c)
+            files[c] = path
         else:
             frames = _inputs(method, dataset, c)
             desc, dt = _timed_describe(method, frames)
             out[c] = check_descriptors(desc, len(frames), method.name)
             seconds += dt
             timed += len(frames)
-            if use_cache:
-                save_array(folder / f"{cache_component(c)}.npy", out[c])
+            if use_cache and save_array(path, out[c]):
+                files[c] = path
         n += len(out[c])
     if timed == 0 and out:
         # Everything came from the cache: measure describe() on a sample now, never reuse a timing.
         seconds, timed = time_on_sample(method, dataset)
-    return Described(out, seconds, timed, n, cached)
+    return Described(out, seconds, timed, n, cached, files)
 
 
 def time_on_sample(method: Method, dataset) -> tuple[float, int]:

@@ -9,6 +9,7 @@ under which every method would look perfect. Nothing here decodes a frame or tra
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,6 +28,10 @@ from vprbench.plugins.method_registry import create_method, list_methods, load_p
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
+    from vprbench.scoring.ground_truth import GroundTruth
+
+#: Dataset name → (reference, query) → the pair's ground truth, as the dataset gives it.
+Truths = dict[str, dict[tuple[str, str], "GroundTruth"]]
 
 #: Presets that read a user-supplied root (``--data-root``).
 ROOTED_PRESETS = ("nordland", "gtav")
@@ -106,6 +111,28 @@ def make_method(name: str, cfg: RunConfig, seed: int | None = None) -> Method:
             raise
         raise MethodError(f"method {base!r} cannot be created: {type(exc).__name__}: {exc} (its __init__ failed; "
                           "fix the method, or leave it out of --methods)") from None
+
+
+class MethodCache:
+    """Each (method, seed) of a run built once in this process (:func:`make_method`).
+
+    ``get(name, seed)`` is the run's object for checks, labels and fingerprints; a unit that fits
+    it passes its ``dataset``: the first dataset fits that same object, another dataset gets its
+    own (a fitted method is fitted on one dataset).
+    """
+
+    def __init__(self, cfg: RunConfig) -> None:
+        self.cfg = cfg
+        self.built: dict[tuple, Method] = {}
+        self.owner: dict[tuple, str] = {}
+
+    def get(self, name: str, seed: str | int | None = None, dataset: str = "") -> Method:
+        key: tuple = (name, self.cfg.seed if seed in (None, "") else int(seed))
+        if dataset and self.owner.setdefault(key, dataset) != dataset:
+            key = (*key, dataset)
+        if key not in self.built:
+            self.built[key] = make_method(name, self.cfg, key[1])
+        return self.built[key]
 
 
 def method_label(name: str, method: Method) -> str:
@@ -204,11 +231,18 @@ def _has_parameter(spec: str, name: str) -> bool:
 MAX_TRUE_SHARE = 0.5
 
 
-def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"]) -> None:
+def pair_truths(cfg: RunConfig, datasets: list["Dataset"]) -> Truths:
+    """The ground truth of every condition pair of the run, each made once."""
+    return {ds.name: {(r, q): ds.ground_truth(r, q) for r, q in ds.condition_pairs(cfg.ordered_pairs)}
+            for ds in datasets}
+
+
+def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths | None = None) -> None:
     """Refuse ground truth that cannot separate methods: true matches covering most references."""
+    truths = truths or pair_truths(cfg, datasets)
     for ds in datasets:
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
-            gt = ds.ground_truth(ref, query)
+            gt = truths[ds.name][(ref, query)]
             share = float(np.mean([len(m) for m in gt.matches])) / max(gt.n_ref, 1) if gt.n_query else 0.0
             if share > MAX_TRUE_SHARE:
                 raise ConfigError(
@@ -218,11 +252,27 @@ def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"]) -> None:
                 )
 
 
+@dataclass
+class Prepared:
+    """What :func:`prepare` checked and made: method names, datasets, the methods (each built
+    once), and every pair's ground truth (each made once)."""
+
+    names: list[str]
+    datasets: list["Dataset"]
+    methods: MethodCache
+    truths: Truths
+
+
 def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
+    """:func:`prepare`'s method names and loaded datasets."""
+    prepared = prepare(cfg)
+    return prepared.names, prepared.datasets
+
+
+def prepare(cfg: RunConfig) -> Prepared:
     """Everything that can be checked before work starts: plugins, device, method names and
     parameters (also of methods given parameters but not selected), datasets, matcher vs. splits.
-
-    Returns the method names and the loaded datasets; ``cfg.device`` is resolved (``auto``).
+    ``cfg.device`` is resolved (``auto``).
     """
     from vprbench.plugins.tensors import resolve_device  # torch: only once the configuration itself is valid
 
@@ -231,19 +281,21 @@ def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
         load_plugin(plugin)
     cfg.device = str(resolve_device(cfg.device))
     names = resolve_method_names(cfg)
+    methods = MethodCache(cfg)
     for n in dict.fromkeys([*names, *cfg.method_config]):  # bad values surface now, not mid-run
-        method = make_method(n, cfg)
+        method = methods.get(n)
         if n in cfg.method_config and dataclasses.is_dataclass(method.config):  # typed, as run.json records
             cfg.method_config[n] = {k: getattr(method.config, k) for k in cfg.method_config[n]}
     datasets = load_datasets(cfg)
     check_file_names(cfg, datasets, names)
     check_matcher_fits(cfg, datasets)
     check_matcher_windows(cfg, datasets)
-    check_ground_truth(cfg, datasets)
-    return names, datasets
+    truths = pair_truths(cfg, datasets)
+    check_ground_truth(cfg, datasets, truths)
+    return Prepared(names, datasets, methods, truths)
 
 
-def describe_conditions(ds: "Dataset", cfg: RunConfig) -> list[str]:
+def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths | None = None) -> list[str]:
     """Lines for the run log: which condition is the reference, in which order frames are taken."""
     pairs = ds.condition_pairs(cfg.ordered_pairs)
     labels = pair_labels(ds.conditions, pairs)
@@ -256,7 +308,7 @@ def describe_conditions(ds: "Dataset", cfg: RunConfig) -> list[str]:
     lines = [f"[{ds.name}] {order}; pairs: " + ", ".join(f"{labels[p]} = {p[0]} → {p[1]}" for p in pairs)]
     lines += [f"[{ds.name}] {m}: n/a — {why}" for m, why in ds.unavailable_matchers().items()]
     for ref, query in pairs:
-        gt = ds.ground_truth(ref, query)
+        gt = truths[ds.name][(ref, query)] if truths else ds.ground_truth(ref, query)
         missing = gt.n_query - int(gt.has_match.sum())
         if missing:
             lines.append(f"[{ds.name}] {labels[(ref, query)]}: {missing} of {gt.n_query} queries have no true match "

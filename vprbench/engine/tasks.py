@@ -1,21 +1,29 @@
-"""The benchmark grid as tasks: fit, describe and score, each a function of plain data that
-*returns* what it computed (rows, curves, predictions, logs, timings, checkpoint identities).
+"""The run's stage calls, each a function of plain data that *returns* what it computed.
 
-The driver (:mod:`vprbench.engine.runner`) alone writes the run folder; an executor
-(:mod:`vprbench.engine.executors`) decides where the tasks run: in this process, in order (``local``),
-or on a Ray cluster (``ray``). A task of a remote executor gets a :class:`TaskContext` and a
-:class:`DatasetRef` and opens the dataset itself (``get_dataset(spec, **params)``, the path the
-preflight checks took), so frames never travel between processes.
+Two stages run per (dataset, method, seed) unit (docs/architecture.md, "A run's data path"):
 
-A method's own failure is not raised out of a task: :func:`guarded` turns it into a
-:class:`TaskFailure` (``skipped`` or ``failed``, with the reason the local executor records), so
-one method's problem never costs the others their work, wherever it ran.
+* :func:`describe_unit` — fit the method (or load its cached checkpoint file), then describe every
+  condition's test frames (or read the descriptor files of the cache): the fit and the
+  descriptors a later stage reads. A complete cache entry is the stage's output: nothing is
+  recomputed for it.
+* :func:`score_task` — one (reference, query) cell: distances, both matchers, metrics and
+  predictions from the descriptors (arrays, or the files :func:`describe_unit` left).
+
+The runner (:mod:`vprbench.engine.runner`) alone writes the run folder; an executor
+(:mod:`vprbench.engine.executors`) decides where the calls run. A call in another process gets a
+:class:`TaskContext` and a :class:`DatasetRef` and opens the dataset itself (``get_dataset(spec,
+**params)``, the path the preflight checks took), so frames never travel between processes.
+
+A method's own failure is not raised out of a call: :func:`guarded` turns it into a
+:class:`TaskFailure` (``skipped`` or ``failed``, with the reason the run records), so one
+method's problem never costs the others their work, wherever it ran.
 """
 from __future__ import annotations
 
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -31,7 +39,6 @@ from vprbench.scoring.matching import MatchResult
 from vprbench.scoring.metrics import PRCurve
 from vprbench.stages import recording, stage
 from vprbench.store.atomic import OutputError
-from vprbench.store.checkpoints import checkpoint_bytes, load_checkpoint
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
@@ -90,14 +97,13 @@ class TaskFailure:
     status: str
     reason: str
     trace: str = ""
+    fit: Any = None  # the unit's FitResult where its fit succeeded and its describe failed
 
 
 @dataclass
 class FitResult:
-    """What fitting one unit gave (``vprbench.engine.fitting.FitOutcome`` as plain data).
-
-    ``state`` holds the fitted weights (``torch.save`` bytes) when the describe task may run in
-    another process; ``identity`` is the checkpoint's content hash (keys its descriptors)."""
+    """What fitting one unit gave (``vprbench.engine.fitting.FitOutcome`` as plain data);
+    ``identity`` is the checkpoint's content hash (keys its descriptors)."""
 
     checkpoint: str | None
     from_cache: bool
@@ -106,7 +112,6 @@ class FitResult:
     log: list[dict[str, float]]
     diagnostics: dict[str, Any]
     identity: str
-    state: bytes | None = None
     stages: dict[str, dict[str, float]] = field(default_factory=dict)  # StageClock.table(): wall and CPU seconds per stage
 
 
@@ -115,7 +120,8 @@ class DescribeResult:
     """Descriptors of every condition's test frames of one unit, and the method row fields.
 
     Attributes:
-        descriptors: condition → ``(N, D)`` float32.
+        descriptors: condition → ``(N, D)`` float32 (or the ``.npy`` file holding it, where the
+            result crossed processes and the descriptor cache has the entry).
         row: ``methods.csv`` fields measured here (timing, descriptor size, warnings, extra).
         timing: ``run.json`` timings of the unit.
         warnings: why these descriptors cannot tell places apart (empty if they can).
@@ -123,7 +129,7 @@ class DescribeResult:
         ms_per_image: describe time per frame (this run's device and threads).
     """
 
-    descriptors: dict[str, np.ndarray]
+    descriptors: dict[str, np.ndarray | Path]
     row: dict[str, Any]
     timing: dict[str, Any]
     warnings: list[str]
@@ -132,10 +138,9 @@ class DescribeResult:
     n_conditions: int
     stages: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)  # the dataset's notes, where another process opened it
-    #: ``stages`` ran in another process beside this one (describing ahead); ``local_stages``: what
-    #: this process spent on the result meanwhile (waiting for it, timing describe on a sample).
-    concurrent: bool = False
-    local_stages: dict[str, dict[str, float]] = field(default_factory=dict)
+    fit: FitResult | None = None  # the fit the descriptors were made with (its own stages)
+    files: dict[str, Path] = field(default_factory=dict)  # condition → descriptor file in the cache
+    concurrent: bool = False  # ``stages`` ran in another process, beside this one
 
 
 @dataclass
@@ -154,6 +159,7 @@ class CellResult:
     n_queries: int = 0
     notes: list[str] = field(default_factory=list)
     stages: dict[str, dict[str, float]] = field(default_factory=dict)
+    concurrent: bool = False
 
 
 def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kwargs: Any) -> Any:
@@ -168,7 +174,7 @@ def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kw
         return upstream
     unit = next((a for a in args if isinstance(a, Unit)), None)
     name = unit.method if unit else next((getattr(a, "name", "?") for a in args if hasattr(a, "describe")), "?")
-    what = f"method {name!r} ({fn.__name__.removesuffix('_task').replace('timed_here', 'describe')})"
+    what = f"method {name!r} ({fn.__name__.removesuffix('_task')})"
     try:
         with kept_process_state(what):  # a chdir, umask, thread count… of its code ends with it
             return fn(*args, **kwargs)
@@ -189,8 +195,7 @@ def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kw
 
 
 # ----------------------------------------------------------------------------------- tasks
-def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method",
-             ship_state: bool = False) -> FitResult:
+def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> FitResult:
     """Fit ``method`` on ``dataset``'s training split, or load its cached checkpoint.
 
     Raises:
@@ -204,26 +209,19 @@ def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Metho
     with recording("fit") as clock:
         method.prepare()  # e.g. missing weights: skip before rendering or decoding any frame
         fit = ensure_fitted(method, dataset)
-        state = None
-        if ship_state and method.learned:
-            state = checkpoint_bytes({"method": method.state_dict()}, f"method {method.name!r}")
     return FitResult(str(fit.checkpoint) if fit.checkpoint is not None else None, fit.from_cache, fit.fit_seconds,
-                     dict(fit.provenance), list(fit.log), dict(fit.diagnostics), fit.identity, state, clock.table())
+                     dict(fit.provenance), list(fit.log), dict(fit.diagnostics), fit.identity, clock.table())
 
 
-def restore_fit(method: "Method", dataset: "Dataset", fit: FitResult) -> None:
-    """Put the fitted state of ``fit`` into a fresh ``method`` (another process than the fit's):
-    the shipped weights of a learned method, else a refit of what learns nothing (e.g. a
-    plugin's PCA; deterministic, and cheap next to a learned method's training)."""
-    method.prepare()
-    if fit.state is not None:
-        method.load_state_dict(load_checkpoint(fit.state)["method"])
-    elif not method.learned:
-        from vprbench.engine.fitting import ensure_fitted
-
-        ensure_fitted(method, dataset)
-    else:
-        raise MethodError(f"method {method.name!r}: its fitted weights did not reach the describe task; rerun the run")
+def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> Any:
+    """The describe stage of one unit: :func:`fit_task`, then :func:`describe_task` with the fitted
+    ``method`` (one object for both). Returns the :class:`DescribeResult` (its ``fit`` set), or the
+    :class:`TaskFailure` of whichever step failed."""
+    fit = guarded(fit_task, ctx, unit, dataset=dataset, method=method)
+    described = guarded(describe_task, ctx, unit, fit, dataset=dataset, method=method)
+    if not isinstance(fit, TaskFailure):
+        described.fit = fit
+    return described
 
 
 def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dataset", method: "Method") -> DescribeResult:
@@ -246,7 +244,7 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
     run_timing = {"fit_seconds": fit.fit_seconds, "fit_from_cache": fit.from_cache,
                   "describe_seconds": described.seconds, "descriptors_from_cache": described.from_cache, **timing}
     return DescribeResult(described.descriptors, row, run_timing, warnings, list(described.from_cache),
-                          described.ms_per_image, len(dataset.conditions), clock.table())
+                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files))
 
 
 class _FramesByCondition(Mapping):
@@ -274,15 +272,20 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     ``(N, D)``, :attr:`DescribeResult.descriptors`) with both matchers.
 
     Raises:
-        MethodError: the distances have NaN/inf values (the method's descriptors are broken).
+        MethodError: the distances have NaN/inf values (the method's descriptors are broken), on
+            the dense and the tiled path alike.
     """
     cfg = ctx.cfg
-    r, q = descriptors[ref], descriptors[query]
+    r, q = _array(descriptors[ref]), _array(descriptors[query])
     predictions: dict[str, MatchResult] = {}
     notes: list[str] = []
     t0 = time.perf_counter()
     with recording("metrics") as clock:
         if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
+            with stage("distances"):
+                bad = _non_finite_distances(r, q, metric)
+            if bad:
+                raise _broken(unit, metric, ref, query, bad)
             info: dict[str, Any] = {}
             rows, curves = evaluate_cell_from_descriptors(r, q, metric, gt, cfg.matcher, cfg.single_confidence,
                                                           cfg.metrics.recall_at, skip=skip, predictions=predictions,
@@ -295,12 +298,37 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
                 D = pairwise_distances(r, q, metric)
                 finite = np.isfinite(D).all()
             if not finite:
-                raise MethodError(f"method {unit.method!r}: the {metric} distances between {ref!r} and {query!r} "
-                                  f"have {int((~np.isfinite(D)).sum())} NaN/inf values; check its descriptors")
+                raise _broken(unit, metric, ref, query, int((~np.isfinite(D)).sum()))
             rows, curves = evaluate_cell(D, gt, cfg.matcher, cfg.single_confidence, cfg.metrics.recall_at,
                                          skip=skip, predictions=predictions, recall_over=unit.dataset.recall_over,
                                          soft_ground_truth=cfg.metrics.soft_ground_truth)
     return CellResult(ref, query, rows, curves, predictions, time.perf_counter() - t0, len(q), notes, clock.table())
+
+
+#: Query rows of one block of :func:`_non_finite_distances` (bounded memory on full routes).
+CHECK_ROWS = 2048
+
+
+def _array(descriptors: np.ndarray | Path) -> np.ndarray:
+    """Descriptors as an array: given, or read back from the descriptor file the describe stage left."""
+    return descriptors if isinstance(descriptors, np.ndarray) else np.load(descriptors, allow_pickle=False)
+
+
+def _non_finite_distances(r: np.ndarray, q: np.ndarray, metric: str) -> int:
+    """NaN/inf values of the ``metric`` distances ``r × q`` (the tiled path never holds the whole
+    matrix): 0 at once for finite descriptors too small for any sum to overflow float32, else
+    counted a block of :data:`CHECK_ROWS` queries at a time."""
+    if np.isfinite(r).all() and np.isfinite(q).all():
+        big = float(max(np.abs(r).max(initial=0.0), np.abs(q).max(initial=0.0)))
+        if metric == "cosine" or (2.0 * big) ** 2 * max(r.shape[1], 1) < float(np.finfo(np.float32).max) / 4:
+            return 0
+    return sum(int((~np.isfinite(pairwise_distances(r, q[i:i + CHECK_ROWS], metric))).sum())
+               for i in range(0, len(q), CHECK_ROWS))
+
+
+def _broken(unit: Unit, metric: str, ref: str, query: str, bad: int) -> MethodError:
+    return MethodError(f"method {unit.method!r}: the {metric} distances between {ref!r} and {query!r} "
+                       f"have {bad} NaN/inf values; check its descriptors")
 
 
 def tiled_note(info: dict[str, Any], n_ref: int, n_query: int, metric: str, seconds: float) -> str:

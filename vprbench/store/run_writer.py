@@ -1,11 +1,14 @@
 """The run folder (``results/<run-id>/``): writing it as a run goes, reading it back to resume.
 
-Format: ``docs/results-format.md``. Every file is rewritten atomically after each finished cell,
-so an interrupted run keeps everything it finished and a rerun picks up where it stopped.
+Format: ``docs/results-format.md``. A finished cell's curves and predictions are written atomically,
+then its rows are appended to ``metrics.csv`` in one write (the whole file is rewritten only
+when a row brings a column the header lacks), so an interrupted run keeps everything it finished
+and a rerun picks up where it stopped; a last line cut short by a kill is not a row.
 """
 from __future__ import annotations
 
 import json
+import os
 import secrets
 import time
 from pathlib import Path
@@ -17,7 +20,7 @@ import pandas as pd
 from vprbench.errors import RunFolderError
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.metrics import PRCurve
-from vprbench.store.atomic import OutputError, atomic_write
+from vprbench.store.atomic import OutputError, atomic_write, describe_os_error
 from vprbench.store.atomic import atomic_write_text as _atomic_write_text
 from vprbench.store.run_record import read_run_record
 from vprbench.store.run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
@@ -55,6 +58,7 @@ class RunFolder:
         self.metrics: list[dict[str, Any]] = []
         self.methods: dict[tuple[str, str, str], dict[str, Any]] = {}
         self.metrics = self._read(METRICS_CSV, METRIC_COLUMNS)
+        self._header: list[str] | None = None  # metrics.csv's columns as this object last wrote them
         for row in self._read(METHODS_CSV, METHOD_COLUMNS):
             self.methods[(row["dataset"], row["method"], row.get("seed", ""))] = as_text(row)
 
@@ -69,6 +73,11 @@ class RunFolder:
         if not path.is_file():
             return []
         try:
+            text = path.read_bytes()
+            if text and not text.endswith(b"\n"):  # an append cut short (kill -9): that row never counted
+                text = text[: text.rfind(b"\n") + 1]
+                with open(path, "r+b") as fh:
+                    fh.truncate(len(text))
             frame = pd.read_csv(path, keep_default_na=False, dtype=str)
         except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
             raise RunFolderError(f"cannot read {path} ({type(exc).__name__}); this run folder cannot be resumed: "
@@ -116,11 +125,29 @@ class RunFolder:
         metrics.csv (last, so a cell counts as done only once all its files are there)."""
         for matcher, curve in curves.items():
             self.write_curve(dataset, method, ref, query, matcher, curve, seed)
-        self.metrics.extend(as_text(r) for r in rows)
-        self._write_metrics()
+        new = [as_text(r) for r in rows]
+        self.metrics.extend(new)
+        columns = written_metric_columns(self.metrics)
+        path = self.path / METRICS_CSV
+        if columns != self._header or not path.is_file():
+            self._write_metrics()
+            return
+        data = pd.DataFrame(new, columns=columns).to_csv(index=False, header=False, float_format="%.6g").encode()
+        size = path.stat().st_size
+        try:
+            with open(path, "ab") as fh:  # one write: the cell's rows appear together
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:  # e.g. the disk filled up mid-row: the file goes back to its finished cells
+            with open(path, "r+b") as fh:
+                fh.truncate(size)
+            raise OutputError(f"cannot write {path}: {describe_os_error(exc, path.parent)}; free space or choose a "
+                              "writable folder, then rerun the same command (finished work is kept)") from None
 
     def _write_metrics(self) -> None:
-        frame = pd.DataFrame(self.metrics, columns=written_metric_columns(self.metrics))
+        self._header = written_metric_columns(self.metrics)
+        frame = pd.DataFrame(self.metrics, columns=self._header)
         _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
     def _write_methods(self) -> None:

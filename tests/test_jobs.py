@@ -1,0 +1,176 @@
+"""``--jobs N`` (issue 28 item 1): independent stage calls on N worker processes, results taken in
+run order — the run folder's numbers byte for byte those of one process; a method built once per
+(method, seed) in a process (issue 25 item 1); a worker that dies costs only the parallelism."""
+import json
+from concurrent.futures import Future
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from test_runner import make_route
+
+import vprbench.engine.executors as executors_mod
+import vprbench.engine.runner as runner_mod
+from vprbench.cli import main
+from vprbench.engine.config import build_config
+
+TOY = str(Path(__file__).with_name("toy_learned.py"))
+FIXED = '''
+import numpy as np
+import torch
+from vprbench import Method, register_method
+
+
+@register_method("toy-fixed-torch")
+class ToyFixedTorch(Method):
+    """A fixed random convolution (a stand-in for an ImageNet CNN)."""
+
+    metric = "cosine"
+    device_dependent = True
+
+    @property
+    def input_size(self):
+        return (24, 16)
+
+    def describe(self, frames):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(0)
+            conv = torch.nn.Conv2d(3, 4, 3)
+        x = torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 3, 1, 2))).float() / 255
+        with torch.no_grad():
+            return conv(x).flatten(1).numpy().astype(np.float32)
+'''
+#: A plugin whose constructor counts itself in a file (one line per construction, with the pid).
+COUNTED = '''
+import os
+import numpy as np
+from vprbench import Method, register_method
+
+
+@register_method("toy-counted")
+class ToyCounted(Method):
+    """Thumbnail descriptors; every construction appends its process id to $TOY_COUNT_FILE."""
+
+    metric = "l2"
+    device_dependent = False
+    input_size = (8, 4)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        with open(os.environ["TOY_COUNT_FILE"], "a") as fh:
+            fh.write(f"{os.getpid()}\\n")
+
+    def describe(self, frames):
+        return frames.reshape(len(frames), -1).astype(np.float32)
+'''
+NUMBERS = ("metrics.csv", "pr", "predictions", "training")
+TIMING = ["ms_per_image", "fit_seconds", "match_ms_per_query", "timed_frames"]
+
+
+@pytest.fixture
+def setup(tmp_path):
+    plugin = tmp_path / "fixed_torch.py"
+    plugin.write_text(FIXED)
+    route = make_route(tmp_path / "route", conditions=("a", "b", "c"), n=40)
+    return route, [TOY, str(plugin)]
+
+
+def run(route, plugins, out, *, jobs, cache, monkeypatch, seeds=None):
+    monkeypatch.setenv("VPRBENCH_CACHE", str(cache))
+    cfg = build_config(None, ["dataset.tolerance=1", "dataset.train_frames=15", "dataset.test_frames=25"],
+                       methods=["toy-learned", "toy-fixed-torch", "seqslam-sad"], datasets=[str(route)],
+                       plugins=plugins, jobs=jobs, seeds=seeds)
+    return runner_mod.run(cfg, out, run_id="r").path
+
+
+def files(folder: Path) -> dict[str, bytes]:
+    """Every file of the run folder that holds numbers, by its path in the folder (a training
+    log less its ``seconds`` column, a timing)."""
+    out = {}
+    for name in NUMBERS:
+        path = folder / name
+        for f in ([path] if path.is_file() else sorted(path.rglob("*")) if path.is_dir() else []):
+            if f.is_file():
+                data = f.read_bytes()
+                if name == "training" and f.suffix == ".csv":
+                    data = pd.read_csv(f, dtype=str).drop(columns=["seconds"]).to_csv(index=False).encode()
+                out[str(f.relative_to(folder))] = data
+    return out
+
+
+def test_jobs_1_and_2_give_byte_identical_run_folders(setup, tmp_path, monkeypatch):
+    route, plugins = setup
+    one = run(route, plugins, tmp_path / "one", jobs=1, cache=tmp_path / "c1", monkeypatch=monkeypatch, seeds="0,1")
+    two = run(route, plugins, tmp_path / "two", jobs=2, cache=tmp_path / "c2", monkeypatch=monkeypatch, seeds="0,1")
+    a, b = files(one), files(two)
+    assert "metrics.csv" in a and any(k.startswith("predictions") for k in a) and any(k.startswith("training") for k in a)
+    assert a.keys() == b.keys() and all(a[k] == b[k] for k in a)
+    m1, m2 = (pd.read_csv(p / "methods.csv").drop(columns=TIMING) for p in (one, two))
+    pd.testing.assert_frame_equal(m1, m2)
+    assert (m2["status"] == "ok").all() and (pd.read_csv(two / "methods.csv")["ms_per_image"] > 0).all()
+    record = json.loads((two / "run.json").read_text())
+    assert record["executor"]["jobs"] == 2 and record["status"] == "complete"
+    assert set(record["timings"]["stages"]) == set(json.loads((one / "run.json").read_text())["timings"]["stages"])
+
+
+def test_metrics_csv_is_the_same_for_every_number_of_jobs(setup, tmp_path, monkeypatch):
+    route, plugins = setup
+    base = (run(route, plugins, tmp_path / "one", jobs=1, cache=tmp_path / "c1", monkeypatch=monkeypatch)
+            / "metrics.csv").read_bytes()
+    for jobs in (3, 4):  # more workers than the machine's cores, and than the units of a stage
+        out = run(route, plugins, tmp_path / f"j{jobs}", jobs=jobs, cache=tmp_path / f"c{jobs}", monkeypatch=monkeypatch)
+        assert (out / "metrics.csv").read_bytes() == base
+
+
+def test_a_worker_that_dies_costs_only_the_parallelism(setup, tmp_path, monkeypatch):
+    from concurrent.futures.process import BrokenProcessPool
+
+    class DeadPool:  # every call's worker is killed (out of memory, kill -9)
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def submit(self, *args):
+            future = Future()
+            future.set_exception(BrokenProcessPool("killed"))
+            return future
+
+        def shutdown(self, *args, **kwargs):
+            pass
+
+    route, plugins = setup
+    together = run(route, plugins, tmp_path / "one", jobs=1, cache=tmp_path / "c1", monkeypatch=monkeypatch)
+    monkeypatch.setattr(executors_mod, "ProcessPoolExecutor", DeadPool)
+    survived = run(route, plugins, tmp_path / "two", jobs=2, cache=tmp_path / "c2", monkeypatch=monkeypatch)
+    assert (survived / "metrics.csv").read_bytes() == (together / "metrics.csv").read_bytes()
+    assert (pd.read_csv(survived / "methods.csv")["status"] == "ok").all()
+
+
+def test_a_one_seed_run_builds_each_method_once_per_process(tmp_path, monkeypatch):
+    plugin = tmp_path / "counted.py"
+    plugin.write_text(COUNTED)
+    count = tmp_path / "count"
+    monkeypatch.setenv("TOY_COUNT_FILE", str(count))
+    route = make_route(tmp_path / "route", conditions=("a", "b", "c"), n=30)
+    monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
+    for jobs in (1, 2):
+        count.write_text("")
+        cfg = build_config(None, ["dataset.tolerance=1"], methods=["toy-counted", "seqslam-sad"],
+                           datasets=[str(route)], plugins=[str(plugin)], jobs=jobs)
+        runner_mod.run(cfg, tmp_path / f"out{jobs}")
+        pids = count.read_text().split()
+        assert len(pids) == len(set(pids)), (jobs, pids)  # never twice in one process
+        assert len(pids) == jobs  # this process, and (jobs=2) the worker that described it
+
+
+def test_jobs_is_checked_and_no_overlap_is_a_deprecated_jobs_1(tmp_path, capsys, monkeypatch):
+    route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
+    monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
+    args = ["run", "--methods", "seqslam-sad", "--datasets", str(route), "--set", "dataset.tolerance=1"]
+    assert main([*args, "--out", str(tmp_path / "bad"), "--jobs", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "jobs" in err and "Traceback" not in err
+    assert main([*args, "--out", str(tmp_path / "old"), "--no-overlap"]) == 0
+    (folder,) = (tmp_path / "old").iterdir()
+    record = json.loads((folder / "run.json").read_text())
+    assert record["executor"]["jobs"] == 1 and record["executor"]["overlap"] is False
+    assert "--no-overlap) is deprecated; it now means jobs = 1" in (folder / "run.log").read_text()

@@ -1,0 +1,196 @@
+"""``--executor ray``: the run's stage calls as Ray tasks, on a cluster or a local Ray instance.
+
+Each :meth:`RayExecutor.describe` is one Ray task (the unit's fit and describe, a GPU where the
+method is torch and the device CUDA) with two returns: the small summary for the runner and the
+descriptors for the score tasks only, so they never travel to the runner. Each
+:meth:`RayExecutor.score` is a Ray task whose input is that descriptors reference; Ray schedules
+the tasks as their inputs become ready, anywhere in the cluster. The runner takes results in run
+order, as from the local executor (:mod:`vprbench.engine.executors`), so the run folder is the same.
+Workers that die are retried (:data:`MAX_RETRIES`); a method's own error is never retried (it is a
+:class:`~vprbench.engine.tasks.TaskFailure`).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from vprbench.errors import ConfigError
+from vprbench.engine.executors import open_dataset, worker_setup
+from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, describe_unit, guarded, score_task
+from vprbench.scoring.ground_truth import GroundTruth
+
+if TYPE_CHECKING:
+    from vprbench.datasets.base import Dataset
+    from vprbench.engine.preflight import MethodCache
+
+#: Times Ray reruns a task whose worker died (killed, out of memory, node lost).
+MAX_RETRIES = 3
+
+_LOADED_PLUGINS: set[str] = set()
+_DATASETS: dict = {}
+
+
+def _remote_describe(ctx: TaskContext, unit: Unit):
+    """In a Ray worker: the describe stage; returns ``(summary, descriptors)``."""
+    from vprbench.engine.preflight import MethodCache
+
+    def body(ctx: TaskContext, unit: Unit):
+        worker_setup(ctx, _LOADED_PLUGINS)
+        ds, method = open_dataset(_DATASETS, unit), MethodCache(ctx.cfg).get(unit.method, unit.seed)
+        return describe_unit(ctx, unit, dataset=ds, method=method)
+
+    result = guarded(body, ctx, unit, fatal_output=True)
+    if isinstance(result, TaskFailure):
+        return result, result
+    result.concurrent = True
+    descriptors, result.descriptors = result.descriptors, {}
+    return result, descriptors
+
+
+def _remote_score(ctx: TaskContext, unit: Unit, descriptors, ref, query, metric, gt, skip):
+    def body(*args):
+        import warnings
+
+        worker_setup(ctx, _LOADED_PLUGINS)
+        with warnings.catch_warnings():  # Ray's zero-copy arrays are read-only; the distances only read them
+            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+            return score_task(*args)
+
+    result = guarded(body, ctx, unit, descriptors, ref, query, metric, gt, skip, fatal_output=True)
+    if not isinstance(result, TaskFailure):
+        result.concurrent = True
+    return result
+
+
+def node_needs(ctx: TaskContext) -> list[str]:
+    """Paths every node must see at the same place: dataset folders, the data root, plugin files."""
+    cfg = ctx.cfg
+    paths = [s for s in cfg.datasets if "/" in s or s.startswith(".") or Path(s).expanduser().is_dir()]
+    if cfg.data_root:
+        paths.append(cfg.data_root)
+    paths += [p for p in cfg.plugins if p.endswith(".py")]
+    return [str(Path(p).expanduser().resolve()) for p in paths]
+
+
+def _check_node(paths: list[str]) -> dict[str, Any]:
+    import socket
+
+    from vprbench._version import __version__
+
+    return {"host": socket.gethostname(), "version": __version__, "missing": [p for p in paths if not Path(p).exists()]}
+
+
+class _RayPending:
+    """A submitted Ray task; ``result()`` is its value, or a ``TaskFailure`` where Ray gave up."""
+
+    def __init__(self, executor: "RayExecutor", ref: Any, kind: str, descriptors: Any = None) -> None:
+        self.executor, self.ref, self.kind, self.descriptors = executor, ref, kind, descriptors
+
+    def result(self) -> Any:
+        ray = self.executor.ray
+        try:
+            return ray.get(self.ref)
+        except ray.exceptions.RayError as exc:  # retries exhausted (the worker died each time), or cancelled
+            return TaskFailure("failed", f"Ray task {self.kind} failed after {self.executor.max_retries} retries: "
+                                         f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+
+    def cancel(self) -> None:
+        self.executor.ray.cancel(self.ref)
+
+
+class RayExecutor:
+    """Stage calls on Ray (module docstring).
+
+    Args:
+        address: a running cluster's address (``ray.init(address=…)``); ``None`` starts a local
+            instance on this machine (unless the caller already initialised Ray, which is reused).
+        init_kwargs: extra ``ray.init`` arguments for a local instance (tests: ``num_cpus=2``).
+    """
+
+    name = "ray"
+    parallel = True
+
+    def __init__(self, address: str | None = None, init_kwargs: dict[str, Any] | None = None,
+                 max_retries: int = MAX_RETRIES) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("--executor ray needs Ray: pip install \"vprbench[ray]\" (or pip install ray), "
+                              "or run with --executor local") from None
+        self.ray, self.address, self.max_retries = ray, address, max_retries
+        self.init_kwargs = dict(init_kwargs or {})
+        self._owned = False
+        self._pending: list[_RayPending] = []
+
+    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache") -> None:
+        ray = self.ray
+        if not ray.is_initialized():
+            kwargs = {"include_dashboard": False, "log_to_driver": True, **self.init_kwargs}
+            try:
+                ray.init(address=self.address, **kwargs)
+            except ConnectionError as exc:
+                raise ConfigError(f"cannot connect to the Ray cluster at {self.address!r} ({exc}); start it with "
+                                  "`ray start --head` and pass its address (--address HOST:6379), or leave "
+                                  "--address out for a local Ray instance") from None
+            self._owned = True
+        self.ctx, self.methods = ctx, methods
+        self._ctx_ref = ray.put(ctx)
+        self._check_nodes(ctx)
+        opts = {"max_retries": self.max_retries, "retry_exceptions": False}
+        self._describe = ray.remote(**opts)(_remote_describe)
+        self._score = ray.remote(**opts)(_remote_score)
+
+    def _check_nodes(self, ctx: TaskContext) -> None:
+        """Every alive node imports this vprbench and sees the run's dataset folders and plugin
+        files at the same paths; otherwise one error naming each node and what it lacks."""
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        from vprbench._version import __version__
+
+        ray = self.ray
+        paths = node_needs(ctx)
+        check = ray.remote(num_cpus=0, max_retries=1)(_check_node)
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        refs = {n["NodeManagerAddress"]: check.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+            n["NodeID"], soft=False)).remote(paths) for n in nodes}
+        problems = []
+        for addr, ref in refs.items():
+            try:
+                info = ray.get(ref, timeout=120)
+            except Exception as exc:  # noqa: BLE001 - e.g. vprbench not importable on that node
+                problems.append(f"node {addr}: cannot run vprbench ({type(exc).__name__}: {str(exc).splitlines()[0]})")
+                continue
+            if info["version"] != __version__:
+                problems.append(f"node {addr}: vprbench {info['version']}, the driver has {__version__}")
+            if info["missing"]:
+                problems.append(f"node {addr}: missing {', '.join(info['missing'])}")
+        if problems:
+            raise ConfigError("the Ray cluster cannot run this benchmark: " + "; ".join(problems) + ". Every node "
+                              "needs the same vprbench version, the dataset folders and plugin files at the same "
+                              "paths as on the driver, and a writable $VPRBENCH_CACHE (see README, Running on a cluster)")
+
+    def _track(self, pending: _RayPending) -> _RayPending:
+        self._pending.append(pending)
+        return pending
+
+    def describe(self, unit: Unit) -> _RayPending:
+        """One Ray task; a GPU for a learned or torch method under ``--device cuda``."""
+        method = self.methods.get(unit.method, unit.seed)
+        gpu = self.ctx.cfg.device.startswith("cuda") and (method.learned or method.device_dependent)
+        summary, descriptors = self._describe.options(num_returns=2, num_cpus=1, num_gpus=1 if gpu else 0).remote(
+            self._ctx_ref, unit)
+        return self._track(_RayPending(self, summary, "describe", descriptors))
+
+    def score(self, unit: Unit, described: _RayPending, ref: str, query: str, metric: str, gt: GroundTruth,
+              skip: dict[str, str]) -> _RayPending:
+        obj = self._score.options(num_cpus=1).remote(self._ctx_ref, unit, described.descriptors, ref, query, metric,
+                                                     gt, skip)
+        return self._track(_RayPending(self, obj, "score"))
+
+    def close(self) -> None:
+        for pending in self._pending:
+            pending.cancel()
+        self._pending.clear()
+        if self._owned:
+            self.ray.shutdown()
+            self._owned = False
