@@ -80,7 +80,6 @@ def test_a_size_outside_the_plan_loads_alone(cache):
     ds.cache_frames([("test", (64, 32), "gray"), ("test", (64, 64), "rgb")])  # the frames stage: the planned sizes
     planned = {f"{c}-test-{s}.npy" for c in ds.conditions for s in ("64x32-gray", "64x64-rgb")}
     assert sorted(p.name for p in folder.glob("*.npy")) == sorted(planned | {"spring-test-32x32-rgb.npy"})
-    ds.frames("spring", "test", (64, 32), "gray")
-    assert sorted(p.name for p in folder.parent.glob("*.npy")) == [
-        "spring-test-32x32-rgb.npy", "spring-test-64x32-gray.npy", "spring-test-64x64-rgb.npy"]
+    ds.frames("spring", "test", (64, 32), "gray")  # a planned size: read from the cache, nothing new made
+    assert sorted(p.name for p in folder.glob("*.npy")) == sorted(planned | {"spring-test-32x32-rgb.npy"})
     assert os.environ["VPRBENCH_CACHE"].endswith("outside")

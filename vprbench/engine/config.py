@@ -116,7 +116,7 @@ class RunConfig:
     single_confidence: Literal["ratio", "distance"] = "ratio"
     data_root: str | None = None
     plugins: list[str] = field(default_factory=list)
-    #: Where the grid's tasks run: ``local`` (this process) or ``ray`` (a Ray cluster; see
+    #: Where the stage calls run: ``local`` (this machine) or ``ray`` (a Ray cluster; see
     #: :mod:`vprbench.engine.executors`). Neither changes a number, so neither is part of the run's key.
     executor: Literal["local", "ray"] = "local"
     ray_address: str | None = None  # ``ray.init(address=…)``; None: a local Ray instance
