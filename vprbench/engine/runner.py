@@ -120,7 +120,8 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         "seeds": cfg.run_seeds(),
         "threads": torch.get_num_threads(),
         "cpu_policy": cpu_policy(cfg.threads),
-        "executor": {**{key: getattr(cfg, key) for key in EXECUTION_KEYS}, "jobs": jobs},
+        "executor": {**{key: getattr(cfg, key) for key in EXECUTION_KEYS},
+                     "jobs": jobs if cfg.executor == "local" else None},  # the worker processes it had
         "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
                               "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg, prep)}
                      for d in prep.datasets},
