@@ -33,6 +33,9 @@ class ToyFixedTorch(Method):
         return (24, 16)
 
     def describe(self, frames):
+        from vprbench.progress import say
+
+        say(f"toy-fixed-torch: describing {len(frames)} frames")  # a line of the method's own, for run.log
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(0)
             conv = torch.nn.Conv2d(3, 4, 3)
@@ -108,6 +111,8 @@ def test_jobs_1_and_2_give_byte_identical_run_folders(setup, tmp_path, monkeypat
     m1, m2 = (pd.read_csv(p / "methods.csv").drop(columns=TIMING) for p in (one, two))
     pd.testing.assert_frame_equal(m1, m2)
     assert (m2["status"] == "ok").all() and (pd.read_csv(two / "methods.csv")["ms_per_image"] > 0).all()
+    said = [(p / "run.log").read_text().count("toy-fixed-torch: describing 25 frames") for p in (one, two)]
+    assert said == [3, 3]  # a method's own lines reach run.log from a worker as from this process
     record = json.loads((two / "run.json").read_text())
     assert record["executor"]["jobs"] == 2 and record["status"] == "complete"
     assert set(record["timings"]["stages"]) == set(json.loads((one / "run.json").read_text())["timings"]["stages"])

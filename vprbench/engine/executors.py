@@ -66,11 +66,13 @@ class LocalExecutor:
         self._pool: ProcessPoolExecutor | None = None
         self._futures: list[Future] = []
 
-    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache") -> None:
+    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
+              log: Path | None = None) -> None:
+        """Ready to take calls; ``log``: the run's ``run.log``, where the workers' lines go too."""
         self.ctx, self.datasets, self.methods = ctx, datasets, methods
         if self.parallel:
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_init_worker, initargs=(ctx,))
+                                             initializer=_init_worker, initargs=(ctx, log))
 
     def _here(self, kind: str, unit: Unit, *args: Any) -> Deferred:
         if kind == "describe":
@@ -140,11 +142,17 @@ class _Pooled:
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(ctx: TaskContext) -> None:
-    """A worker ignores Ctrl-C (the runner stops it), draws no progress bars, and runs as the
-    runner's process does: its plugins, CPU policy, torch threads and seeds."""
+def _init_worker(ctx: TaskContext, log: Path | None) -> None:
+    """A worker ignores Ctrl-C (the runner stops it), draws no progress bars, writes its lines
+    (a training's epochs) to the run's ``run.log`` as the runner does, and runs as the runner's
+    process does: its plugins, CPU policy, torch threads and seeds."""
+    from vprbench.progress import logging_to
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["VPRBENCH_PROGRESS"] = "0"
+    if log is not None:
+        _WORKER["log"] = logging_to(log)
+        _WORKER["log"].__enter__()  # for the worker's life
     worker_setup(ctx)
     _WORKER.update(ctx=ctx, datasets={}, methods=None)
 

@@ -122,8 +122,9 @@ class RayExecutor:
         self._owned = False
         self._pending: list[_RayPending] = []
 
-    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache") -> None:
-        ray = self.ray
+    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
+              log: Path | None = None) -> None:
+        ray = self.ray  # (``log``: workers' lines reach the driver's console through Ray, not run.log)
         if not ray.is_initialized():
             kwargs = {"include_dashboard": False, "log_to_driver": True, **self.init_kwargs}
             try:

@@ -145,7 +145,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         writer = Writer(cfg, prep, folder, record, summary, timings, inputs)
         try:
             executor.start(TaskContext(cfg, torch.get_num_threads()), {d.name: d for d in prep.datasets},
-                           prep.methods)
+                           prep.methods, folder.path / RUN_LOG)
             units = _open_units(cfg, prep, plan, writer)
             described = [(u, executor.describe(u.unit)) for u in units]
             for u, pending in described:
