@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -34,6 +35,9 @@ if TYPE_CHECKING:
     from vprbench.engine.preflight import MethodCache
 
 EXECUTORS = ("local", "ray")
+
+#: Seconds an idle worker gets to exit at the end of a run before it is terminated.
+WORKER_EXIT_SECONDS = 60
 
 
 class Deferred:
@@ -65,6 +69,7 @@ class LocalExecutor:
         self.parallel = self.jobs > 1
         self._pool: ProcessPoolExecutor | None = None
         self._futures: list[Future] = []
+        self.lingering: dict[int, list[str]] = {}  # worker pid → threads of plugin code still running there
 
     def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
               log: Path | None = None) -> None:
@@ -88,7 +93,7 @@ class LocalExecutor:
         except (BrokenProcessPool, RuntimeError):  # a worker died earlier: the rest runs here
             return self._here(kind, unit, *args)
         self._futures.append(future)
-        return _Pooled(future, lambda: self._here(kind, unit, *args).result(), self._notes(unit))
+        return _Pooled(future, lambda: self._here(kind, unit, *args).result(), self._notes(unit), self.lingering)
 
     def _notes(self, unit: Unit) -> Callable[[Any], None]:
         def merge(result: Any) -> None:  # what the worker's copy of the dataset noted (e.g. mixed sizes)
@@ -106,28 +111,41 @@ class LocalExecutor:
         return self._submit("score", unit, described.result().descriptors, ref, query, metric, gt, skip)
 
     def close(self) -> None:
+        """Stop the workers: they exit once idle; one still running a call (an interrupted or
+        failed run) or kept alive by a thread of plugin code is terminated, not waited for."""
         if self._pool is None:
             return
         processes = list((getattr(self._pool, "_processes", None) or {}).values())
         busy = not all(f.done() for f in self._futures)
-        self._pool.shutdown(wait=not busy, cancel_futures=True)
-        if busy:  # an interrupted or failed run: calls still running are stopped, not waited for
-            for process in processes:
-                if process.is_alive():
-                    process.terminate()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            if not busy and process.pid not in self.lingering:
+                process.join(WORKER_EXIT_SECONDS)
+            if process.is_alive():
+                process.terminate()
+                process.join(5)
+        if self.lingering:
+            names = sorted({n for names in self.lingering.values() for n in names})
+            print(f"warning: {len(names)} thread(s) that are not daemons were still running in a worker process "
+                  f"when vprbench finished: {', '.join(names)}; exiting without waiting for them (a plugin that "
+                  "starts a thread should make it a daemon or stop it)", file=sys.stderr)
         self._pool, self._futures = None, []
 
 
 class _Pooled:
     """A call on a worker process; ``fallback`` runs it here where the worker died."""
 
-    def __init__(self, future: Future, fallback: Callable[[], Any], merge: Callable[[Any], None]) -> None:
-        self.future, self.fallback, self.merge, self.value, self.done = future, fallback, merge, None, False
+    def __init__(self, future: Future, fallback: Callable[[], Any], merge: Callable[[Any], None],
+                 lingering: dict[int, list[str]]) -> None:
+        self.future, self.fallback, self.merge, self.lingering = future, fallback, merge, lingering
+        self.value, self.done = None, False
 
     def result(self) -> Any:
         if not self.done:
             try:
-                self.value = self.future.result()
+                self.value, pid, threads = self.future.result()
+                if threads:
+                    self.lingering[pid] = threads
                 self.merge(self.value)
             except BrokenProcessPool:  # killed, out of memory: this call runs in this process
                 self.value = self.fallback()
@@ -186,7 +204,18 @@ def open_dataset(cache: dict, unit: Unit):
     return cache[unit.dataset]
 
 
-def _in_worker(kind: str, unit: Unit, *args: Any) -> Any:
+def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
+    """One stage call in a worker: ``(result, pid, threads)``, ``threads`` naming those that are no
+    daemons and still run (plugin code's: the worker could not exit while they do)."""
+    import threading
+
+    result = _call(kind, unit, *args)
+    threads = [repr(t.name) for t in threading.enumerate()
+               if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    return result, os.getpid(), threads
+
+
+def _call(kind: str, unit: Unit, *args: Any) -> Any:
     ctx = _WORKER["ctx"]
     if kind == "score":
         return guarded(score_task, ctx, unit, *args, fatal_output=True)
