@@ -44,3 +44,33 @@ def test_the_run_log_says_how_a_tiled_cell_used_its_memory(tmp_path, monkeypatch
     log = (run.path / "run.log").read_text()
     assert "tiled SeqSLAM over 40×40 (l1): 1 of 1 chunks of 1024 queries kept" in log
     assert "GiB available" in log and "none recomputed" in log
+
+
+@pytest.mark.parametrize("tiled", [False, True])
+def test_overflowing_distances_fail_the_method_on_both_paths(tmp_path, monkeypatch, tiled):
+    """Finite descriptors whose l2 distances overflow float32 (inf) are refused on the tiled path as
+    on the dense one (issue 25: every check on every branch), never scored."""
+    from vprbench import Method
+    from vprbench.plugins import method_registry as registry
+
+    class Huge(Method):
+        metric = "l2"
+
+        def describe(self, frames):
+            return (frames.reshape(len(frames), -1)[:, :8].astype(np.float32) + 1) * 3e19
+
+    saved = registry.snapshot()
+    registry.register_method("test-huge")(Huge)
+    try:
+        if tiled:
+            monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)
+        route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
+        cfg = build_config(None, ["dataset.tolerance=1"], methods=["test-huge"], datasets=[str(route)])
+        summary = runner_mod.run(cfg, tmp_path / "out")
+    finally:
+        registry.restore(saved)
+    meth = pd.read_csv(summary.path / "methods.csv", keep_default_na=False).iloc[0]
+    assert meth.status == "failed"
+    assert meth.reason.startswith("method 'test-huge': the l2 distances between 'a' and 'b' have ")
+    assert meth.reason.endswith(" NaN/inf values; check its descriptors")
+    assert not (summary.path / "metrics.csv").exists() or len(pd.read_csv(summary.path / "metrics.csv")) == 0
