@@ -179,3 +179,20 @@ def test_jobs_is_checked_and_no_overlap_is_a_deprecated_jobs_1(tmp_path, capsys,
     record = json.loads((folder / "run.json").read_text())
     assert record["executor"]["jobs"] == 1 and record["executor"]["overlap"] is False
     assert "--no-overlap) is deprecated; it now means jobs = 1" in (folder / "run.log").read_text()
+
+
+def test_a_pairs_ground_truth_is_made_once_per_run(tmp_path, monkeypatch):
+    """Issue 25: the ground truth of a pair was built five times or more per run (checks, run log,
+    run.json, each cell twice); now once, in the preflight, whatever the methods."""
+    from vprbench.datasets.base import Dataset
+
+    calls = []
+    real = Dataset.ground_truth
+    monkeypatch.setattr(Dataset, "ground_truth", lambda self, r, q: calls.append((r, q)) or real(self, r, q))
+    route = make_route(tmp_path / "route", conditions=("a", "b", "c"), n=30)
+    monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
+    cfg = build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad", "seqslam-sad[patch=4]"],
+                       datasets=[str(route)], jobs=1)
+    summary = runner_mod.run(cfg, tmp_path / "out")
+    assert len(pd.read_csv(summary.path / "metrics.csv")) == 2 * 3 * 2
+    assert sorted(calls) == [("a", "b"), ("a", "c"), ("b", "c")]
