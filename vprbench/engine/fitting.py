@@ -1,5 +1,6 @@
 """Train learned methods once and cache their checkpoints.
 
+The file is the ``fitted`` checkpoint envelope of :mod:`vprbench.store.checkpoints`.
 Checkpoint path: ``<cache>/checkpoints/<dataset>-<dataset fp>/<method>-<training fp>[-<runtime>].pt``.
 The training fingerprint covers config, seed and code; ``<runtime>`` (torch methods) covers the
 torch version, thread count and device, which change the learned weights. A changed anything
@@ -20,7 +21,7 @@ from typing import Any
 from vprbench.store.cache import cache_root, cache_writable, damaged, fingerprint
 from vprbench.plugins.method import FitReport, Method
 from vprbench.store.atomic import atomic_write, locked, sha256_file
-from vprbench.store.checkpoints import checkpoint_bytes, load_checkpoint
+from vprbench.store.checkpoints import checkpoint_bytes, envelope, load_checkpoint, open_envelope
 from vprbench.store.path_names import cache_component
 from vprbench.plugins.epoch_loop import discard_partial
 
@@ -63,8 +64,8 @@ def _load(method: Method, path: Path) -> FitOutcome | None:
     if not path.is_file():
         return None
     try:
-        state = load_checkpoint(path)  # weights only: a replaced file in a shared cache runs nothing
-        method.load_state_dict(state["method"])
+        state = open_envelope(load_checkpoint(path), "fitted", method.name, "")  # weights only: runs nothing
+        method.load_state_dict(state["state"])
     except Exception as exc:  # noqa: BLE001 - truncated, empty, or not ours: train again
         damaged(path, f"cannot be loaded: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
         return None
@@ -115,9 +116,9 @@ def _fit(method: Method, dataset, path: Path | None) -> FitOutcome:
     diagnostics = dict(getattr(report, "diagnostics", None) or {})
     if path is None:
         return FitOutcome(None, seconds, False, provenance, report.log, diagnostics)
-    data = checkpoint_bytes({"method": method.state_dict(), "fit_seconds": seconds, "name": method.name,
-                             "config": method.config_dict(), "dataset": dataset.name, "seed": method.seed,
-                             "provenance": provenance, "diagnostics": diagnostics}, f"method {method.name!r}")
+    data = checkpoint_bytes(envelope("fitted", method.name, state=method.state_dict(), fit_seconds=seconds,
+                                     config=method.config_dict(), dataset=dataset.name, seed=method.seed,
+                                     provenance=provenance, diagnostics=diagnostics), f"method {method.name!r}")
     with atomic_write(path) as fh:
         fh.write(data)
     discard_partial(workdir)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from vprbench.progress import progress, say
 from vprbench.store.atomic import atomic_write
-from vprbench.store.checkpoints import checkpoint_bytes, load_checkpoint
+from vprbench.store.checkpoints import checkpoint_bytes, envelope, load_checkpoint, open_envelope
 
 EpochFn = Callable[[int, torch.Generator], dict[str, float]]
 
@@ -110,7 +110,7 @@ class EpochLoop:
         if path is None or not path.is_file():
             return 0
         try:
-            state = load_checkpoint(path)  # weights only: a replaced file runs nothing
+            state = open_envelope(load_checkpoint(path), "partial", self.name, "")  # weights only: runs nothing
         except Exception as exc:  # noqa: BLE001 - a damaged file: report, remove, start again
             say(f"[{self.name}] partial checkpoint {path} is damaged ({type(exc).__name__}); training from epoch 1")
             path.unlink(missing_ok=True)
@@ -133,13 +133,9 @@ class EpochLoop:
         if path is None:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        state = {
-            "fingerprint": self.fingerprint,
-            "epochs_done": epochs_done,
-            "modules": {k: m.state_dict() for k, m in self.modules.items()},
-            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
-            "log": self.log,
-        }
+        state = envelope("partial", self.name, fingerprint=self.fingerprint, epochs_done=epochs_done,
+                         modules={k: m.state_dict() for k, m in self.modules.items()},
+                         optimizers={k: o.state_dict() for k, o in self.optimizers.items()}, log=self.log)
         data = checkpoint_bytes(state, f"{self.name} (partial checkpoint)")
         with atomic_write(path) as fh:  # a unique temporary name: concurrent trainings never collide
             fh.write(data)

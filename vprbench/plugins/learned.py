@@ -6,8 +6,9 @@
 * the frame check against its own input size and colour mode (:meth:`check_frames`);
 * the epoch loop with a resumable partial checkpoint keyed by config, code and the training frames
   (:meth:`run_epochs`, which also records the log and the time of resumed epochs);
-* one versioned checkpoint envelope (:meth:`envelope` / :meth:`open_envelope`): format, method
-  name, resolved config, seed, weights, training log, plus what the method adds;
+* its checkpoint as the one envelope of :mod:`vprbench.store.checkpoints` (kind ``weights``,
+  :meth:`envelope` / :meth:`open_envelope`): resolved config, seed, weights, training log, plus
+  what the method adds;
 * profiles resolved into the config dataclass itself (each method's config does this in
   ``__post_init__``), so the fingerprint hashes concrete values.
 """
@@ -23,11 +24,9 @@ import torch
 from vprbench.errors import MethodError
 from vprbench.plugins.method import FitReport, Method, TrainSet
 from vprbench.plugins.epoch_loop import EpochLoop
+from vprbench.store import checkpoints
 
 T = TypeVar("T")
-
-#: Version of the checkpoint envelope (bump when its layout changes; old files are refused).
-CHECKPOINT_FORMAT = 2
 
 
 class LearnedTorchMethod(Method):
@@ -77,16 +76,9 @@ class LearnedTorchMethod(Method):
         return FitReport(list(self.training_log), loop.resumed_seconds)
 
     def envelope(self, weights: dict[str, Any], **extra: Any) -> dict[str, Any]:
-        """The checkpoint: format, method, resolved config, seed, CPU weights, training log, ``extra``."""
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "method": self.name,
-            "config": self.config_dict(),
-            "seed": self.seed,
-            "weights": weights,
-            "training_log": [dict(row) for row in self.training_log],
-            **extra,
-        }
+        """The checkpoint (kind ``weights``): resolved config, seed, CPU weights, training log, ``extra``."""
+        return checkpoints.envelope("weights", self.name, config=self.config_dict(), seed=self.seed, weights=weights,
+                                    training_log=[dict(row) for row in self.training_log], **extra)
 
     def open_envelope(self, state: Any) -> dict[str, Any]:
         """Validate a checkpoint of :meth:`envelope`; restore the seed and the training log.
@@ -94,10 +86,11 @@ class LearnedTorchMethod(Method):
         Raises:
             MethodError: not a checkpoint of this method in this format.
         """
-        if not isinstance(state, dict) or state.get("method") != self.name or state.get("format") != CHECKPOINT_FORMAT:
-            got = state.get("format") if isinstance(state, dict) else type(state).__name__
-            raise MethodError(f"method {self.name!r}: not a {self.name} checkpoint of format {CHECKPOINT_FORMAT} "
-                              f"(got {got}); delete it and retrain (`vprbench train {self.name}`)")
+        state = checkpoints.open_envelope(state, "weights", self.name,
+                                          f"delete it and retrain (`vprbench train {self.name}`)")
+        if state.get("method") != self.name:
+            raise MethodError(f"method {self.name!r}: not a {self.name} checkpoint (it names no method); delete it "
+                              f"and retrain (`vprbench train {self.name}`)")
         self.seed = int(state["seed"])
         self.training_log = [dict(row) for row in state.get("training_log", [])]
         return state

@@ -9,6 +9,14 @@ node reads it: it is reported as a damaged entry and trained again.
 A state that could not be read back that way (a ``Path``, a dataclass, a custom object) is
 refused when it is *saved* (:func:`checkpoint_bytes`), with the global torch named, so a method
 never writes a checkpoint that every later run would throw away.
+
+**One format** (issue 25 item 4): every checkpoint vprbench writes is an :func:`envelope` —
+``{"format", "kind", "method", …}`` — of one of three kinds: ``fitted`` (a fitted method in the
+checkpoint cache, :mod:`vprbench.engine.fitting`: its ``state`` and how it was made), ``weights`` (a
+learned torch method's ``state_dict()``, :mod:`vprbench.plugins.learned`) and ``partial`` (an
+epoch loop's resumable state, :mod:`vprbench.plugins.epoch_loop`). :func:`open_envelope` checks
+kind and method, and reads the three layouts written before it (format 2 and unversioned) as
+this one, so no cached checkpoint is trained again.
 """
 from __future__ import annotations
 
@@ -73,3 +81,45 @@ def checkpoint_bytes(state: Any, owner: str) -> bytes:
                           f"({detail or type(exc).__name__}); keep only tensors, NumPy arrays and plain types "
                           "(numbers, strings, lists, dicts) in state_dict()") from None
     return data
+
+
+#: Version of the checkpoint envelope (bump when its layout changes).
+CHECKPOINT_FORMAT = 3
+KINDS = ("fitted", "weights", "partial")
+
+
+def envelope(kind: str, method: str, **fields: Any) -> dict[str, Any]:
+    """A checkpoint of ``kind`` (:data:`KINDS`) of method ``method``: the format, kind, method name
+    and ``fields`` (the kind's own)."""
+    return {"format": CHECKPOINT_FORMAT, "kind": kind, "method": method, **fields}
+
+
+def _current(state: dict[str, Any]) -> dict[str, Any]:
+    """An envelope written before format 3, in this format (the same fields under their new names)."""
+    if "format" in state or "kind" in state:
+        legacy = state.get("format") == 2 and "kind" not in state  # a learned method's weights until now
+        return {**state, "format": CHECKPOINT_FORMAT, "kind": "weights"} if legacy else state
+    if "epochs_done" in state:  # an epoch loop's partial checkpoint
+        return {"format": CHECKPOINT_FORMAT, "kind": "partial", "method": None, **state}
+    if "name" in state:  # the checkpoint cache's file: the state was under "method", the name under "name"
+        rest = {k: v for k, v in state.items() if k not in ("name", "method")}
+        return {"format": CHECKPOINT_FORMAT, "kind": "fitted", "method": state["name"], "state": state.get("method"),
+                **rest}
+    return state
+
+
+def open_envelope(state: Any, kind: str, method: str | None, fix: str) -> dict[str, Any]:
+    """``state`` as a checkpoint envelope of ``kind`` for ``method`` (``None``: any method).
+
+    Raises:
+        MethodError: anything else (names the method, the format and ``fix``).
+    """
+    state = _current(state) if isinstance(state, dict) else state
+    ok = (isinstance(state, dict) and state.get("kind") == kind and state.get("format") == CHECKPOINT_FORMAT
+          and (method is None or state.get("method") in (method, None)))
+    if not ok:
+        got = (f"{state.get('kind')} of {state.get('method')!r}, format {state.get('format')}"
+               if isinstance(state, dict) else type(state).__name__)
+        raise MethodError(f"method {method!r}: not a {method} checkpoint ({kind}) of format {CHECKPOINT_FORMAT} "
+                          f"(got {got}); {fix}")
+    return state
