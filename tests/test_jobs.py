@@ -64,6 +64,8 @@ class ToyCounted(Method):
             fh.write(f"{os.getpid()}\\n")
 
     def describe(self, frames):
+        with open(os.environ["TOY_COUNT_FILE"] + ".describe", "a") as fh:
+            fh.write(f"{os.getpid()}-{id(self)}\\n")
         return frames.reshape(len(frames), -1).astype(np.float32)
 '''
 NUMBERS = ("metrics.csv", "pr", "predictions", "training")
@@ -165,6 +167,15 @@ def test_a_one_seed_run_builds_each_method_once_per_process(tmp_path, monkeypatc
         pids = count.read_text().split()
         assert len(pids) == len(set(pids)), (jobs, pids)  # never twice in one process
         assert len(pids) == jobs  # this process, and (jobs=2) the worker that described it
+    count.write_text("")  # two datasets: the second fits an object of its own (a fitted method has one dataset)
+    other = make_route(tmp_path / "other", conditions=("a", "b", "c"), n=30, seed=3)
+    cfg = build_config(None, ["dataset.tolerance=1"], methods=["toy-counted"], datasets=[str(route), str(other)],
+                       plugins=[str(plugin)], jobs=1)
+    described = tmp_path / "count.describe"
+    described.write_text("")
+    runner_mod.run(cfg, tmp_path / "two-datasets")
+    assert len(count.read_text().split()) == 2
+    assert len(set(described.read_text().split())) == 2  # each dataset described by its own object
 
 
 def test_jobs_is_checked_and_no_overlap_is_a_deprecated_jobs_1(tmp_path, capsys, monkeypatch):
@@ -196,3 +207,23 @@ def test_a_pairs_ground_truth_is_made_once_per_run(tmp_path, monkeypatch):
     summary = runner_mod.run(cfg, tmp_path / "out")
     assert len(pd.read_csv(summary.path / "metrics.csv")) == 2 * 3 * 2
     assert sorted(calls) == [("a", "b"), ("a", "c"), ("b", "c")]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_method_fitted_on_one_dataset_is_not_reused_on_the_next(tmp_path, monkeypatch, jobs):
+    """Each (method, seed) is built once per process, but a second dataset fits an object of its own:
+    its rows are those of a run on that dataset alone."""
+    first = make_route(tmp_path / "first", conditions=("a", "b"), n=40, seed=1)
+    second = make_route(tmp_path / "second", conditions=("a", "b"), n=40, seed=2)
+    sets = ["dataset.tolerance=1", "dataset.train_frames=15", "dataset.test_frames=25", "toy-learned.epochs=2"]
+
+    def rows(datasets, out):
+        monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / f"cache-{out}"))
+        cfg = build_config(None, sets, methods=["toy-learned"], datasets=[str(d) for d in datasets], plugins=[TOY],
+                           jobs=jobs)
+        m = pd.read_csv(runner_mod.run(cfg, tmp_path / out).path / "metrics.csv", dtype=str, keep_default_na=False)
+        return m[m.dataset == "second"].drop(columns=["inputs_fingerprint"]).reset_index(drop=True)
+
+    both, alone = rows([first, second], "both"), rows([second], "alone")
+    assert len(both) == 2
+    pd.testing.assert_frame_equal(both, alone)

@@ -82,7 +82,7 @@ class LocalExecutor:
     def _here(self, kind: str, unit: Unit, *args: Any) -> Deferred:
         if kind == "describe":
             return Deferred(describe_unit, self.ctx, unit, dataset=self.datasets[unit.dataset.name],
-                            method=self.methods.get(unit.method, unit.seed))
+                            method=self.methods.get(unit.method, unit.seed, unit.dataset.name))
         return Deferred(guarded, score_task, self.ctx, unit, *args)
 
     def _submit(self, kind: str, unit: Unit, *args: Any) -> Any:
@@ -226,7 +226,7 @@ def _call(kind: str, unit: Unit, *args: Any) -> Any:
     ds = guarded(open_dataset, _WORKER["datasets"], unit, fatal_output=True)
     if isinstance(ds, TaskFailure):
         return ds
-    method = guarded(_WORKER["methods"].get, unit.method, unit.seed, fatal_output=True)
+    method = guarded(_WORKER["methods"].get, unit.method, unit.seed, unit.dataset.name, fatal_output=True)
     result = method if isinstance(method, TaskFailure) else describe_unit(ctx, unit, dataset=ds, method=method)
     return as_files(result, ds)
 

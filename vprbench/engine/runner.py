@@ -108,31 +108,8 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
                 with kept_process_state(f"method {n!r} (fingerprint)"):
                     inputs[method_key(ds.name, n, s)] = cell_inputs(ds, prep.methods.get(n, s))
         folder, resumed = open_run_folder(out_dir, run_id, resume, config_dict, inputs)
-    record = folder.read_record() if resumed else {}
-    record.update({
-        "run_id": folder.run_id,
-        "created": record.get("created") or datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "status": "partial",
-        "command": command,
-        "config": config_dict,
-        "config_fingerprint": config_fp,
-        "seed": cfg.seed,
-        "seeds": cfg.run_seeds(),
-        "threads": torch.get_num_threads(),
-        "cpu_policy": cpu_policy(cfg.threads),
-        "executor": {**{key: getattr(cfg, key) for key in EXECUTION_KEYS},
-                     "jobs": jobs if cfg.executor == "local" else None},  # the worker processes it had
-        "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
-                              "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg, prep)}
-                     for d in prep.datasets},
-        "inputs": inputs,
-        "methods": record.get("methods") or {},
-        "versions": versions(),
-        "git_commit": git_commit(),
-        "source": source_info(),
-        "machine": machine(),
-        "timings": record.get("timings") or {},
-    })
+    record = _record(cfg, prep, folder.read_record() if resumed else {}, folder.run_id, command, config_dict,
+                     config_fp, inputs, jobs)
     timings = RunTimings(record["timings"], clock, startup_seconds, executor.parallel, started)
     folder.write_record(record)
     summary = RunSummary(path=folder.path, resumed=resumed)
@@ -157,6 +134,36 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         record["finished"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         writer.write_record()
     return summary
+
+
+def _record(cfg: RunConfig, prep: Prepared, record: dict[str, Any], run_id: str, command: str,
+            config_dict: dict[str, Any], config_fp: str, inputs: dict[str, Any], jobs: int) -> dict[str, Any]:
+    """``run.json`` as the run starts (``record``: what a resumed run's folder holds)."""
+    record.update({
+        "run_id": run_id,
+        "created": record.get("created") or datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "status": "partial",
+        "command": command,
+        "config": config_dict,
+        "config_fingerprint": config_fp,
+        "seed": cfg.seed,
+        "seeds": cfg.run_seeds(),
+        "threads": torch.get_num_threads(),
+        "cpu_policy": cpu_policy(cfg.threads),
+        "executor": {**{key: getattr(cfg, key) for key in EXECUTION_KEYS},
+                     "jobs": jobs if cfg.executor == "local" else None},  # the worker processes it had
+        "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
+                              "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg, prep)}
+                     for d in prep.datasets},
+        "inputs": inputs,
+        "methods": record.get("methods") or {},
+        "versions": versions(),
+        "git_commit": git_commit(),
+        "source": source_info(),
+        "machine": machine(),
+        "timings": record.get("timings") or {},
+    })
+    return record
 
 
 def _open_units(cfg: RunConfig, prep: Prepared, plan: list[tuple[str, str]], writer: Writer) -> list[UnitState]:
