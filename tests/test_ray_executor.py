@@ -14,7 +14,8 @@ import pytest
 import vprbench.engine.runner as runner_mod
 from vprbench.engine.config import build_config
 from vprbench.errors import ConfigError
-from vprbench.engine.executors import _check_node, make_executor, node_needs
+from vprbench.engine.executors import make_executor
+from vprbench.engine.ray_executor import _check_node, node_needs
 from vprbench.engine.tasks import TaskContext
 
 from test_runner import make_route
@@ -111,7 +112,8 @@ def test_ray_run_equals_the_local_run(tmp_path, caches, ray_instance, monkeypatc
     m = pd.read_csv(remote / "metrics.csv")
     assert set(m.method) == {"seqslam-sad", "toy-learned"} and len(m) == 3 * 2 * 3  # (1 + 2 seeds) × 3 pairs × 2
     rec = pd.read_json(remote / "run.json", typ="series")
-    assert rec["status"] == "complete" and rec["executor"] == {"executor": "ray", "ray_address": None, "overlap": True}
+    assert rec["status"] == "complete" and rec["executor"] == {"executor": "ray", "ray_address": None, "jobs": None,
+                                                           "overlap": True}
     # The learned method was trained by a Ray worker into the Ray run's cache, once per seed.
     assert len(list((caches[1] / "checkpoints").rglob("toy-learned-*.pt"))) == 2
     assert (remote / "training" / "route" / "toy-learned@seed1.csv").is_file()
