@@ -126,6 +126,27 @@ def test_failed_and_unavailable_methods_do_not_hide_the_others(route, tmp_path, 
     assert set(pd.read_csv(summary.path / "metrics.csv")["method"]) == {"seqslam-sad"}
 
 
+def test_the_end_of_a_run_names_the_skipped_methods_once(route, tmp_path, temp_methods, capsys):
+    """Each skip's reason is printed once, as it happens; the end of the run names the skipped
+    methods in one line and says where the reasons are (issue 26 item 6: every reason was repeated)."""
+    from vprbench.cli import main
+
+    class Offline(Method):
+        def prepare(self):
+            raise MethodUnavailable("weights file /x/offline-weights.pth is missing; put it there")
+
+        def describe(self, frames):
+            return np.zeros((len(frames), 2), np.float32)
+
+    temp_methods("test-offline", Offline)
+    temp_methods("test-offline2", Offline)
+    assert main(["run", "--methods", "test-offline,seqslam-sad,test-offline2", "--datasets", str(route),
+                 "--out", str(tmp_path / "out"), "--set", "dataset.tolerance=1", "--jobs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("offline-weights.pth") == 2  # once per skipped method, as it happened
+    assert f"skipped (2): {route.name}/test-offline, {route.name}/test-offline2 — why: the lines above, run.log" in out
+
+
 def test_run_json_records_what_chose_a_methods_defaults(route, tmp_path, temp_methods):
     class Chosen(Method):
         choices = {"picked": {"pooling": "none"}, "chosen_by": "experiments/effnet-pooling/README.md#picked"}

@@ -212,8 +212,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = run(cfg, Path(args.out), run_id=args.run_id, resume=not args.no_resume, command=command,
                   startup_seconds=time.perf_counter() - _STARTED)
     print(f"\nrun folder: {summary.path}")
-    for line in summary.skipped:
-        print(f"skipped: {line}")
+    if summary.skipped:  # each reason was printed as it happened (and is in run.log): names only here
+        names = list(dict.fromkeys(line.split(": ", 1)[0] for line in summary.skipped))
+        print(f"skipped ({len(names)}): {', '.join(names)} — why: the lines above, run.log in the run folder, "
+              "or `vprbench list --check`")
     for line in summary.failed:
         print(f"FAILED: {line}")
     print(f"next: vprbench report {summary.path}")
