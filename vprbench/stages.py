@@ -34,7 +34,7 @@ STAGES: dict[str, str] = {
     "seqslam": "SeqSLAM on a cell (tiled cells: with their distances)",
     "single": "single-image matching and the top-N ranking of a cell (tiled cells: with their distances)",
     "metrics": "PR curves and every metric of a cell",
-    "waiting": "waiting for the describing-ahead worker to finish a describe the run needs next",
+    "waiting": "(runs made before --jobs only) waiting for the describing-ahead worker",
     "writing": "the run folder's files (metrics, curves, predictions, logs, run.json)",
     "other": "the run's wall time that no stage claims (in-process executor only)",
 }

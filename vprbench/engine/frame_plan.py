@@ -1,7 +1,7 @@
 """Which frames a run will ask each dataset for, said before the first one is loaded.
 
 The methods of a run want a dataset's frames at their own sizes and colour modes; told all of them
-up front (:meth:`~vprbench.datasets.base.Dataset.plan_frames`), a dataset decodes each image (or
+up front (the frames stage, :meth:`~vprbench.datasets.base.Dataset.cache_frames`), a dataset decodes each image (or
 renders each synthetic frame) once per traversal split for every size, instead of once per size.
 Methods that cannot run here (missing weights: :meth:`~vprbench.plugins.method.Method.availability`)
 and methods that read no frames are left out, so no frame is made for nothing.

@@ -11,9 +11,9 @@ the machine shared with other work):
   this saw 20–30×); ``PASSIVE`` (threads sleep instead of spinning) brought that to 1.4–1.7× and
   1.6×; one thread to 1.1–1.2× for both;
 * alone, two threads took 0.74–1.11× one thread's time on the epoch and 0.70–0.76× on
-  EfficientNet's describe — but a run's second core is better spent on a second task (describing ahead while
-  learned methods train, :mod:`vprbench.engine.ahead`), where two threads per process would make
-  the run its own busy neighbour;
+  EfficientNet's describe — but a run's second core is better spent on a second task (a ``--jobs`` worker
+  process, :mod:`vprbench.engine.executors`), where two threads per process would make the run its
+  own busy neighbour;
 * the thread count changes float32 sums, so it changes trained weights and descriptors: a fixed
   default gives the same bytes for the same configuration on any machine, where "one per core"
   gave different numbers on a laptop and a server. It is never chosen by load (a benchmark whose
