@@ -1,5 +1,11 @@
 """A literal, loop-by-loop transcription of OpenSeqSLAM (0-based), used as the oracle for the
-vectorised matcher. Slow by design: no vectorisation beyond one trajectory at a time."""
+vectorised matcher. Slow by design: no vectorisation beyond one trajectory at a time.
+
+``window="centred"`` is ``matlab/doFindMatches.m`` of OpenSLAM-org/openslam_openseqslam @ 1ff633b
+(``n_start = N - ds/2``, ``match = min_idx + ds/2``, ``N = ds/2+1 … size(DD,2)-ds/2`` 1-based);
+``window="trailing"`` is the same code with the ICRA 2012 paper's sequence ``T - ds … T``
+(openslam_openseqslam issue #1): ``n_start = N - ds``, ``match = min_idx + ds``, ``N = ds+1 …
+size(DD,2)``. Matches past the last reference are clipped to it, as vprbench reports them."""
 from __future__ import annotations
 
 import math
@@ -22,7 +28,8 @@ def oracle_contrast_enhance(D: np.ndarray, R: int) -> np.ndarray:
     return DD - DD.min()
 
 
-def oracle_seqslam(D: np.ndarray, *, R=10, ds=10, vmin=0.8, vmax=1.2, vstep=0.1, r_window=10, enhance=True):
+def oracle_seqslam(D: np.ndarray, *, R=10, ds=10, vmin=0.8, vmax=1.2, vstep=0.1, r_window=10, enhance=True,
+                   window="centred"):
     n_ref, n_q = D.shape
     DD = oracle_contrast_enhance(D, R) if enhance else D.astype(np.float64)
     ds = ds + ds % 2
@@ -31,14 +38,15 @@ def oracle_seqslam(D: np.ndarray, *, R=10, ds=10, vmin=0.8, vmax=1.2, vstep=0.1,
     moves = list(range(math.floor(vmin * ds + 1e-9), math.floor(vmax * ds + 1e-9) + 1))
     best = np.full(n_q, -1)
     conf = np.full(n_q, np.nan)
-    for n in range(ds // 2, n_q - ds // 2):
+    lead = ds if window == "trailing" else ds // 2  # the query's place in its sequence
+    for n in range(lead, n_q - (ds - lead)):
         score = np.full(n_ref + 1, np.inf)  # start rows 0..n_ref, the last one is the +inf row
         for s in range(n_ref + 1):
             for m in moves:
                 total = 0.0
                 for k in range(ds + 1):
                     r = s + (k * m) // ds
-                    total += DD[r, n - ds // 2 + k] if r < n_ref else math.inf
+                    total += DD[r, n - lead + k] if r < n_ref else math.inf
                 score[s] = min(score[s], total)
         i = int(np.argmin(score))
         lo, hi = max(0, i - r_window // 2), min(n_ref, i + r_window // 2)
@@ -47,6 +55,6 @@ def oracle_seqslam(D: np.ndarray, *, R=10, ds=10, vmin=0.8, vmax=1.2, vstep=0.1,
         ratio = score[i] / m2 if m2 > 0 else 1.0
         if not math.isfinite(score[i]):
             ratio = 1.0
-        best[n] = min(i + ds // 2, n_ref - 1)
+        best[n] = min(i + lead, n_ref - 1)
         conf[n] = 1.0 - min(max(ratio, 0.0), 1.0)
     return best, conf

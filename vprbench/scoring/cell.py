@@ -23,6 +23,7 @@ from vprbench.scoring.matching import MatchResult, top_k
 from vprbench.scoring.measures import recall_column, recall_ns
 from vprbench.scoring.metrics import PRCurve, pr_curve, recall_at_k
 from vprbench.scoring.registry import Cell, MatcherSpec, matcher_specs, metric_specs
+from vprbench.scoring.seqslam_window import in_window
 from vprbench.scoring.settings import CellSettings, Timer, no_timer
 from vprbench.scoring.soft_ground_truth import (dense_enhanced, has_soft, masked_distances, remask_seqslam,
                                                 scored_ground_truth, streamed_enhanced, unscore_masked)
@@ -82,7 +83,8 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFA
         if "seqslam" not in skip and "seqslam" in results:
             with timer("seqslam"):
                 results["seqslam"] = remask_seqslam(results["seqslam"], gt, settings.matcher,
-                                                    dense_enhanced(D, settings.matcher), D.shape[0])
+                                                    dense_enhanced(D, settings.matcher), D.shape[0],
+                                                    settings.config_of("seqslam").window)
     with timer("single"):  # the top-N ranking belongs to single-image retrieval
         ranked = top_k(Dm, ns[-1])
     with timer("metrics"):
@@ -120,14 +122,16 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
         if masking:
             single = unscore_masked(single, gt)
     with timer("seqslam"):
+        window = settings.config_of("seqslam").window
         results = {"seqslam": (_skipped(shape) if "seqslam" in skip else
-                               seqslam_from_descriptors(ref, query, metric, settings.matcher, device=settings.device,
-                                                        memory_mb=settings.memory_mb, info=info)),
+                               in_window(seqslam_from_descriptors(ref, query, metric, settings.matcher,
+                                                                  device=settings.device, memory_mb=settings.memory_mb,
+                                                                  info=info), window, settings.matcher.ds, len(ref))),
                    "single": single}
         if masking and "seqslam" not in skip:
             columns = streamed_enhanced(lambda a, b: pairwise_distances(ref, query[a:b], metric), len(ref),
                                         len(query), settings.matcher)
-            results["seqslam"] = remask_seqslam(results["seqslam"], gt, settings.matcher, columns, len(ref))
+            results["seqslam"] = remask_seqslam(results["seqslam"], gt, settings.matcher, columns, len(ref), window)
     for spec in specs:  # sequence descriptors: nearest neighbours in blocks, like single-image matching
         if spec.transform is not None and spec.name not in skip:
             with timer(_stage_of(spec)):

@@ -31,6 +31,7 @@ import numpy as np
 
 from vprbench.params import MAX_FRAMES, param
 from vprbench.scoring.registry import register_matcher
+from vprbench.scoring.seqslam_window import SeqSLAMWindowConfig, in_window
 
 #: Fastest trajectory speed in references per query that a configuration may give (the dataset
 #: bounds ``v_max·ds`` more tightly in preflight).
@@ -326,10 +327,10 @@ def single_image(D: np.ndarray, confidence: str = "distance", r_window: int = 10
 # The built-in matchers, in row order (vprbench.scoring.registry); ``config``: the cell's
 # CellSettings (vprbench.scoring.settings).
 
-@register_matcher("seqslam", title="sequence matching (SeqSLAM)")
+@register_matcher("seqslam", title="sequence matching (SeqSLAM)", config=SeqSLAMWindowConfig)
 def seqslam_matcher(D: np.ndarray, config) -> MatchResult:
-    """:func:`seqslam` with the run's ``matcher.*`` parameters."""
-    return seqslam(D, config.matcher)
+    """:func:`seqslam` with the run's ``matcher.*`` parameters, in the window of ``seqslam.window``."""
+    return in_window(seqslam(D, config.matcher), config.config_of("seqslam").window, config.matcher.ds, D.shape[0])
 
 
 @register_matcher("single", title="single-image matching")

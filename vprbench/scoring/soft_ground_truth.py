@@ -35,6 +35,7 @@ import numpy as np
 
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult, SeqSLAMConfig, contrast_enhance, local_contrast, sequence_search
+from vprbench.scoring.seqslam_window import window_lead
 
 #: ``metrics.soft_ground_truth`` values (see the module docstring), the default first.
 SOFT_MODES = ("mask", "hard", "skip")
@@ -75,17 +76,19 @@ def unscore_masked(result: MatchResult, gt: GroundTruth) -> MatchResult:
     return MatchResult(best, conf)
 
 
-def _excluded_starts(refs: np.ndarray, n_ref: int, half: int) -> np.ndarray:
-    """SeqSLAM start rows whose match (``min(start + ds/2, n_ref - 1)``) is one of ``refs``."""
-    starts = [np.asarray(refs, dtype=np.int64) - half]
+def _excluded_starts(refs: np.ndarray, n_ref: int, lead: int) -> np.ndarray:
+    """SeqSLAM start rows whose match (``min(start + lead, n_ref - 1)``; ``lead``: ``ds/2``
+    centred, ``ds`` trailing) is one of ``refs``."""
+    starts = [np.asarray(refs, dtype=np.int64) - lead]
     if n_ref - 1 in refs:  # every start past the end is clipped to the last reference
-        starts.append(np.arange(max(n_ref - 1 - half, 0), n_ref))
+        starts.append(np.arange(max(n_ref - 1 - lead, 0), n_ref))
     s = np.concatenate(starts)
     return np.unique(s[(s >= 0) & (s < n_ref)])
 
 
 def remask_seqslam(result: MatchResult, gt: GroundTruth, config: SeqSLAMConfig,
-                   enhanced_columns: Callable[[int, int], np.ndarray], n_ref: int) -> MatchResult:
+                   enhanced_columns: Callable[[int, int], np.ndarray], n_ref: int,
+                   window: str = "centred") -> MatchResult:
     """SeqSLAM's result with, for each query whose best match is soft-only, the search done again
     without the starts that match its soft-only references.
 
@@ -98,17 +101,20 @@ def remask_seqslam(result: MatchResult, gt: GroundTruth, config: SeqSLAMConfig,
         enhanced_columns: ``(a, b)`` → the enhanced, shifted matrix's columns ``a:b`` with its
             ``+inf`` padding rows (as :func:`~vprbench.scoring.matching.contrast_enhance` returns).
         n_ref: the number of references.
+        window: ``seqslam.window`` of ``result`` (a trailing sequence ends at its query, and its
+            start + ``ds`` is the match: :mod:`~vprbench.scoring.seqslam_window`).
     """
     half = config.even_ds // 2
+    lead = window_lead(window, config.even_ds)
     best = np.asarray(result.best_ref, dtype=np.int64).copy()
     conf = np.asarray(result.confidence, dtype=np.float64).copy()
     for q in np.flatnonzero(gt.is_soft(best)):
-        window = np.array(enhanced_columns(q - half, q + half + 1), dtype=np.float32, copy=True)
-        window[_excluded_starts(gt.soft[q], n_ref, half), 0] = np.inf
-        again = sequence_search(window, n_ref, config)
-        b, c = int(again.best_ref[half]), float(again.confidence[half])
+        cols = np.array(enhanced_columns(q - lead, q - lead + config.even_ds + 1), dtype=np.float32, copy=True)
+        cols[_excluded_starts(gt.soft[q], n_ref, lead), 0] = np.inf
+        again = sequence_search(cols, n_ref, config)  # centred on the sequence's middle column
+        b, c = min(int(again.best_ref[half]) + lead - half, n_ref - 1), float(again.confidence[half])
         soft_again = len(gt.soft[q]) and np.isin(b, gt.soft[q])
-        masked_all = not np.isfinite(window[: n_ref + 1, 0]).any()
+        masked_all = not np.isfinite(cols[: n_ref + 1, 0]).any()
         best[q], conf[q] = (-1, np.nan) if soft_again or masked_all else (b, c)
     return MatchResult(best, conf)
 
