@@ -1,0 +1,94 @@
+"""Condition leakage and its removal (vprbench.plugins.condition): the probe reads a linearly encoded
+condition and only that; INLP leaves a fresh probe on held-out places within 0.05 of chance, on a
+matrix built to carry the condition and on real Nordland descriptors."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vprbench.plugins.condition import NullspaceProjection, chance_level, condition_probe, place_groups
+
+
+def route(n_places=240, n_cond=4, dim=128, cond_scale=0.8, seed=0):
+    """Descriptors = place code + condition code + noise, each place seen once per condition."""
+    rng = np.random.default_rng(seed)
+    places = np.tile(np.arange(n_places), n_cond)
+    conds = np.repeat(np.arange(n_cond), n_places)
+    X = (rng.normal(size=(n_places, dim))[places] + cond_scale * rng.normal(size=(n_cond, dim))[conds]
+         + 0.3 * rng.normal(size=(len(places), dim)))
+    return X.astype(np.float32), conds, places
+
+
+def test_place_groups_keep_neighbours_together():
+    g = place_groups(np.array([5, 6, 14, 15, 25]), block=10)
+    assert g.tolist() == [0, 0, 0, 1, 2]
+
+
+def test_chance_is_the_most_frequent_condition():
+    assert chance_level(np.array([0, 0, 0, 1])) == 0.75
+    assert np.isnan(chance_level(np.array([])))
+
+
+def test_probe_reads_an_encoded_condition_and_not_a_missing_one():
+    X, conds, places = route()
+    acc, chance = condition_probe(X, conds, places)
+    assert chance == 0.25 and acc > 0.95
+    X0, _, _ = route(cond_scale=0.0)
+    acc0, _ = condition_probe(X0, conds, places)
+    assert abs(acc0 - 0.25) < 0.08
+
+
+def test_inlp_brings_a_fresh_probe_to_chance_and_keeps_the_places():
+    X, conds, places = route(seed=1)
+    proj = NullspaceProjection(seed=0).fit(X, conds, places)
+    assert proj.rank_removed >= 3 and proj.history[0] > 0.9
+    Xp = proj.transform(X)
+    assert Xp.shape == X.shape and Xp.dtype == np.float32
+    acc, chance = condition_probe(Xp, conds, places, seed=7)  # a fresh probe, another seed
+    assert acc <= chance + 0.05
+    # places survive: cross-condition nearest neighbour is right more often than before
+    def nn_correct(Y):
+        a, b = Y[conds == 0], Y[conds == 3]
+        d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+        return float((d.argmin(0) == np.arange(len(b))).mean())
+    assert nn_correct(Xp) >= nn_correct(X)
+    record = proj.record()
+    assert record["rank_removed"] == proj.rank_removed and record["iterations"] == len(proj.history)
+
+
+def test_inlp_on_a_condition_free_matrix_removes_nothing():
+    X, conds, places = route(cond_scale=0.0, seed=2)
+    proj = NullspaceProjection().fit(X, conds, places)
+    assert proj.rank_removed == 0
+    np.testing.assert_allclose(proj.transform(X), X, rtol=1e-5, atol=1e-5)
+
+
+def test_transform_before_fit_is_an_error():
+    with pytest.raises(RuntimeError):
+        NullspaceProjection().transform(np.zeros((2, 3)))
+
+
+REAL = os.environ.get("VPRBENCH_REAL_DATA")
+
+
+@pytest.mark.skipif(not REAL, reason="VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
+def test_inlp_on_real_nordland_descriptors():
+    """SeqSLAM's SAD descriptors of the Nordland dev training frames (summer, winter): the season is
+    readable before, and a fresh probe on held-out places is within 0.05 of chance after."""
+    import vprbench
+
+    ds = vprbench.get_dataset(str(Path(REAL) / "nordland_64x32_dev"), train_frames=600, test_frames=200,
+                              tolerance=1)
+    method = vprbench.create_method("seqslam-sad")
+    parts = [method.describe(ds.frames(c, "train", method.input_size, method.color)) for c in ("summer", "winter")]
+    X = np.concatenate(parts)
+    conds = np.repeat([0, 1], [len(p) for p in parts])
+    places = np.concatenate([np.arange(len(p)) for p in parts])
+    before, chance = condition_probe(X, conds, places)
+    assert before > 0.9
+    proj = NullspaceProjection().fit(X, conds, places)
+    after, chance = condition_probe(proj.transform(X), conds, places, seed=3)
+    assert after <= chance + 0.05, (before, after, proj.record())
