@@ -234,6 +234,19 @@ class Dataset:
         self._memory[key] = arr
         return arr
 
+    def frames_at(self, condition: str, split: Split, local: np.ndarray, size: tuple[int, int],
+                  color: str = "rgb") -> np.ndarray:
+        """Rows ``local`` (indices within the split) of :meth:`frames`, the same bytes: ``(n, H, W, C)``
+        uint8, a new writable array. Taken from the split in memory or in the frame cache where it
+        is there, else only these frames are decoded (or rendered)."""
+        local = np.asarray(local, dtype=np.int64)
+        key = (condition, split, tuple(size), color)
+        cached = self.use_disk_cache and cache_writable() and self._frame_path(condition, split, tuple(size), color).is_file()
+        if key in self._memory or cached:
+            return self.frames(condition, split, size, color)[local].copy()
+        with stage("frames"):
+            return self._decode(condition, self.indices(condition, split)[local], tuple(size), color, split)
+
     def _frame_path(self, condition: str, split: Split, size: tuple[int, int], color: str) -> Path:
         return (cache_root() / "frames" / f"{cache_component(self.name)}-{self.fingerprint()}"
                 / f"{cache_component(condition)}-{split}-{size[0]}x{size[1]}-{color}.npy")
