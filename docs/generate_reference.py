@@ -240,7 +240,10 @@ def metrics_columns_page() -> str:
 
 def _matcher_sections() -> list[str]:
     """``[matcher.NAME]`` of every registered matcher with parameters of its own (``--set NAME.KEY=…``)."""
+    from vprbench.plugins.extensions import load_group
     from vprbench.scoring.registry import all_matchers
+
+    load_group("vprbench.matchers")  # seqnet, seqnet-seqslam (vprbench.methods.seqnet, an entry point)
 
     out = []
     for spec in all_matchers():

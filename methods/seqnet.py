@@ -29,8 +29,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import torch
-from torch import nn
 
 from vprbench.errors import ConfigError, MethodError
 from vprbench.params import check, param
@@ -78,17 +76,32 @@ class SeqNetSeqSLAMConfig(SeqNetConfig):
     k: int = param(DEFAULT_K, ge=1, le=100_000, doc="K: SeqNet's top references per query re-ranked")
 
 
-class SeqNet(nn.Module):
-    """``(B, L, D)`` → ``(B, dim)`` unit vectors: ``Conv1d(D, dim, w)``, mean over time, L2 norm."""
+def SeqNet(in_dim: int, dim: int, kernel: int = DEFAULT_KERNEL) -> Any:
+    """The model, an ``nn.Module``: ``(B, L, D)`` → ``(B, dim)`` unit vectors — ``Conv1d(D, dim, w)``,
+    mean over time, L2 norm (torch is imported here, not with the module: ``vprbench list``)."""
+    return _model_class()(in_dim, dim, kernel)
 
-    def __init__(self, in_dim: int, dim: int, kernel: int = DEFAULT_KERNEL) -> None:
-        super().__init__()
-        self.conv = nn.Conv1d(in_dim, dim, kernel_size=kernel)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.ndim < 3:
-            x = x.unsqueeze(1)  # (B, D) is a sequence of one
-        return nn.functional.normalize(self.conv(x.permute(0, 2, 1)).mean(-1), p=2, dim=1)
+_CLASS: list[type] = []
+
+
+def _model_class() -> type:
+    if not _CLASS:
+        import torch
+        from torch import nn
+
+        class SeqNetModule(nn.Module):
+            def __init__(self, in_dim: int, dim: int, kernel: int) -> None:
+                super().__init__()
+                self.conv = nn.Conv1d(in_dim, dim, kernel_size=kernel)
+
+            def forward(self, x: torch.Tensor) -> torch.Tensor:
+                if x.ndim < 3:
+                    x = x.unsqueeze(1)  # (B, D) is a sequence of one
+                return nn.functional.normalize(self.conv(x.permute(0, 2, 1)).mean(-1), p=2, dim=1)
+
+        _CLASS.append(SeqNetModule)
+    return _CLASS[0]
 
 
 def sequence_windows(n: int, window: int) -> np.ndarray:
@@ -99,8 +112,10 @@ def sequence_windows(n: int, window: int) -> np.ndarray:
     return start[:, None] + np.arange(L)[None, :]
 
 
-def describe_sequences(model: SeqNet, X: np.ndarray, window: int, *, batch: int = 512) -> np.ndarray:
+def describe_sequences(model: Any, X: np.ndarray, window: int, *, batch: int = 512) -> np.ndarray:
     """``(N, dim)`` float32 SeqNet descriptors of one traversal's ``(N, D)`` descriptors."""
+    import torch
+
     X = np.asarray(X, dtype=np.float32)
     if X.ndim != 2 or len(X) == 0:
         raise ValueError(f"SeqNet needs an (N, D) traversal, got shape {X.shape}")
@@ -116,7 +131,7 @@ def describe_sequences(model: SeqNet, X: np.ndarray, window: int, *, batch: int 
 class FittedSeqNet:
     """A trained SeqNet and what its training recorded (``history``: per epoch ``loss``, ``val_auc``)."""
 
-    model: SeqNet
+    model: Any  # the SeqNet module
     window: int
     epoch: int
     history: list[dict[str, float]] = field(default_factory=list)
@@ -154,6 +169,8 @@ def fit_seqnet(X: np.ndarray, places: np.ndarray, conditions: np.ndarray, config
     Raises:
         MethodError: fewer than two conditions, or too few places for a batch (one line, the fix).
     """
+    import torch
+
     from vprbench.methods.place_loss import PlaceBatchSampler, PlaceLoss
     from vprbench.plugins.diagnostics import retrieval_auc, validation_split
     from vprbench.plugins.method import TrainSet
@@ -167,8 +184,9 @@ def fit_seqnet(X: np.ndarray, places: np.ndarray, conditions: np.ndarray, config
     train = TrainSet(np.zeros((len(X), 1, 1, 1), np.uint8), conditions, names, places)
     fit_idx, val_idx = validation_split(train, config.validation_share)
     g = torch.Generator().manual_seed(int(seed))
-    torch.manual_seed(int(seed))
-    model = SeqNet(X.shape[1], config.dim or X.shape[1], config.kernel)
+    with torch.random.fork_rng(devices=[]):  # seeded weights, the process's own generator left as it was
+        torch.manual_seed(int(seed))
+        model = SeqNet(X.shape[1], config.dim or X.shape[1], config.kernel)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     loss_fn = PlaceLoss()
     sampler = PlaceBatchSampler(places[fit_idx], conditions[fit_idx], places_per_batch=config.places_per_batch,
@@ -187,7 +205,11 @@ def fit_seqnet(X: np.ndarray, places: np.ndarray, conditions: np.ndarray, config
             term.loss.backward()
             opt.step()
             losses.append(float(term.loss.detach()))
-        row = {"loss": float(np.mean(losses)) if losses else float("nan")}
+        if not losses:
+            raise MethodError(f"seqnet: no batch of {config.places_per_batch} places at least {config.exclude_within + 1} "
+                              f"places apart could be drawn from {len(sampler.eligible)} training places; lower "
+                              "seqnet.places_per_batch or seqnet.exclude_within")
+        row = {"loss": float(np.mean(losses))}
         if val_win is not None:
             model.eval()
             with torch.no_grad():
@@ -221,3 +243,50 @@ def rerank_by_sequence(D: np.ndarray, shortlist: np.ndarray, window: int) -> tup
         if n_q else np.zeros((0, shortlist.shape[1]))
     order = np.argsort(scores, axis=1, kind="stable")
     return scores, np.take_along_axis(shortlist, order, axis=1)
+
+
+# ------------------------------------------------------------------------------- the matchers
+def _fit(X: np.ndarray, conditions: np.ndarray, places: np.ndarray, config: SeqNetConfig, seed: int) -> FittedSeqNet:
+    """:attr:`~vprbench.scoring.registry.MatcherSpec.fit` of both matchers: :func:`fit_seqnet`."""
+    return fit_seqnet(X, places, conditions, config, seed)
+
+
+def _confidence(d1: np.ndarray, d2: np.ndarray, kind: str) -> np.ndarray:
+    """The run's single-image confidence from the best and second-best distances (float64)."""
+    from vprbench.scoring.matching import ratio_confidence
+
+    return -d1 if kind == "distance" else ratio_confidence(d1, d2)
+
+
+def seqnet_match(Ds: np.ndarray, settings, D: np.ndarray):
+    """Each query's nearest reference by cosine distance of SeqNet descriptors (the authors match
+    L2-normalised SeqNet descriptors by L2 distance: the same order), the run's confidence."""
+    from vprbench.scoring.matching import single_image
+
+    return single_image(Ds, settings.single_confidence, settings.matcher.r_window)
+
+
+def seqnet_seqslam_match(Ds: np.ndarray, settings, D: np.ndarray):
+    """SeqNet's top ``k`` references per query re-ranked by the authors' sequence score on the
+    method's own distances ``D`` (:func:`rerank_by_sequence`); the confidence compares the best
+    and second-best re-ranked scores (``distance``: minus the best)."""
+    from vprbench.scoring.matching import MatchResult, top_k
+
+    config = settings.config_of("seqnet-seqslam")
+    shortlist = top_k(Ds, config.k)
+    scores, order = rerank_by_sequence(D, shortlist, config.window)
+    ranked = np.sort(scores, axis=1, kind="stable")
+    d2 = ranked[:, 1] if ranked.shape[1] > 1 else np.full(len(ranked), np.inf)
+    return MatchResult(order[:, 0].astype(np.int64), _confidence(ranked[:, 0], d2, settings.single_confidence))
+
+
+def _register() -> None:
+    from vprbench.scoring.registry import register_matcher
+
+    register_matcher("seqnet", title="SeqNet sequence descriptors (cosine nearest neighbour)", default=False,
+                     config=SeqNetConfig, fit=_fit, distance="cosine")(seqnet_match)
+    register_matcher("seqnet-seqslam", title="SeqNet short-list, sequence re-ranking", default=False,
+                     config=SeqNetSeqSLAMConfig, fit=_fit, distance="cosine")(seqnet_seqslam_match)
+
+
+_register()

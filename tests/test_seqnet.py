@@ -107,3 +107,96 @@ def test_parameters_are_range_checked_with_their_names():
     with pytest.raises(ConfigError, match="k"):
         build(SeqNetSeqSLAMConfig, {"k": 0}, "seqnet-seqslam")
     assert (SeqNetConfig().window, SeqNetConfig().kernel, SeqNetSeqSLAMConfig().k) == (5, 3, 20)
+
+
+# ------------------------------------------------------------------------------ in a run
+def _run(tmp_path, *extra, n=90, test=40):
+    import json
+
+    import pandas as pd
+    from test_matcher_axis import route
+
+    from vprbench.cli import main
+
+    data = route(tmp_path / "route", n=n)
+    out = tmp_path / "out"
+    code = main(["run", "--methods", "seqslam-sad", "--datasets", str(data), "--out", str(out), "--run-id", "r",
+                 "--set", "dataset.tolerance=1", "--set", "matcher.ds=4", "--set", f"dataset.test_frames={test}", *extra])
+    if code:
+        return code, None, None
+    folder = out / "r"
+    return code, pd.read_csv(folder / "metrics.csv").set_index("matcher"), json.loads((folder / "run.json").read_text())
+
+
+def test_seqnet_rows_come_from_a_seqnet_trained_on_the_training_frames_only(tmp_path, monkeypatch):
+    """The run's seqnet rows equal fit_seqnet on the unit's training descriptors (frames 0…49 of
+    each condition; the test split is the last 40) applied to its test descriptors; the re-ranked
+    rows equal rerank_by_sequence of SeqNet's top k on the method's own distances."""
+    import vprbench
+    from vprbench.methods import seqnet as module
+
+    seen = []
+    real = module.fit_seqnet
+    monkeypatch.setattr(module, "fit_seqnet", lambda X, *a, **k: seen.append(X.copy()) or real(X, *a, **k))
+    params = ["--set", "seqnet.places_per_batch=4", "--set", "seqnet.epochs=2", "--set", "seqnet.dim=8",
+              "--set", "seqnet-seqslam.places_per_batch=4", "--set", "seqnet-seqslam.epochs=2",
+              "--set", "seqnet-seqslam.dim=8", "--set", "seqnet-seqslam.k=5"]
+    code, rows, record = _run(tmp_path, "--matchers", "seqslam,single,seqnet,seqnet-seqslam", *params)
+    assert code == 0
+    assert rows.index.tolist() == ["seqslam", "single", "seqnet", "seqnet-seqslam"]
+    assert (rows.status == "ok").all(), rows.reason.tolist()
+    assert record["config"]["matcher_config"]["seqnet-seqslam"]["k"] == 5
+    ds = vprbench.get_dataset(str(tmp_path / "route"), tolerance=1, test_frames=40)
+    method = vprbench.create_method("seqslam-sad")
+    train = {c: method.describe(ds.frames(c, "train", method.input_size, method.color)) for c in ("day", "dusk")}
+    test = {c: method.describe(ds.frames(c, "test", method.input_size, method.color)) for c in ("day", "dusk")}
+    assert len(seen) == 2 and all(len(X) == 100 for X in seen)  # 50 training frames × 2 conditions
+    np.testing.assert_array_equal(seen[0], np.concatenate([train["day"], train["dusk"]]))
+    gt = ds.ground_truth("day", "dusk")
+    from vprbench.engine.config import build_config, matcher_configs
+    from vprbench.scoring.distances import pairwise_distances
+    from vprbench.scoring.matching import top_k
+
+    configs = dict(matcher_configs(build_config(None, params[1::2], matchers="seqnet,seqnet-seqslam")))
+    labels = np.repeat([0, 1], 50)
+    places = np.tile(np.arange(50), 2)
+    pred = pd_read(tmp_path)
+    for name in ("seqnet", "seqnet-seqslam"):
+        fitted = real(seen[0], places, labels, configs[name], 0)
+        Ds = pairwise_distances(fitted(test["day"]), fitted(test["dusk"]), "cosine")
+        if name == "seqnet":
+            best = Ds.argmin(axis=0)
+        else:
+            D = pairwise_distances(test["day"], test["dusk"], method.metric)
+            best = module.rerank_by_sequence(D, top_k(Ds, 5), configs[name].window)[1][:, 0]
+        assert pred[pred.matcher == name]["best_ref"].tolist() == best.tolist(), name
+        r_at_1 = float(np.mean([int(b) in set(gt.matches[q]) for q, b in enumerate(best) if len(gt.matches[q])]))
+        assert rows.loc[name, "r_at_1"] == pytest.approx(r_at_1, abs=1e-9)
+
+
+def pd_read(tmp_path):
+    import pandas as pd
+
+    return pd.read_csv(tmp_path / "out" / "r" / "predictions" / "route" / "seqslam-sad" / "day__dusk.csv")
+
+
+def test_seqnet_without_training_frames_is_na_with_the_reason_and_the_default_run_never_fits(tmp_path, monkeypatch):
+    from vprbench.methods import seqnet as module
+
+    monkeypatch.setattr(module, "fit_seqnet", lambda *a, **k: pytest.fail("fitted in a run that does not name seqnet"))
+    code, rows, record = _run(tmp_path / "a", n=60, test=60)
+    assert code == 0 and rows.index.tolist() == ["seqslam", "single"]
+    code, _, _ = _run(tmp_path / "b", "--matchers", "seqslam,seqnet", n=60, test=60)
+    import csv
+
+    rows = {r["matcher"]: r for r in csv.DictReader(open(tmp_path / "b" / "out" / "r" / "metrics.csv"))}
+    assert code == 0 and rows["seqnet"]["status"] == "n/a" and rows["seqnet"]["auc"] == ""
+    assert "matcher 'seqnet' learns on training descriptors: dataset 'route' has no training frames" \
+        in rows["seqnet"]["reason"]
+    assert rows["seqslam"]["status"] == "ok"
+
+
+def test_seqnet_on_unordered_frames_is_refused(tmp_path, capsys):
+    code, _, _ = _run(tmp_path, "--matchers", "single,seqnet", "--set", "dataset.ordered=false")
+    assert code == 2
+    assert "matcher 'seqnet' follows the frames' route order, but dataset 'route'" in capsys.readouterr().err

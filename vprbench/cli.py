@@ -248,8 +248,10 @@ def cmd_list(args: argparse.Namespace) -> int:
             print(f"  {'':<16} {status}")
     for where, err in errors.items():
         print(f"  (failed to load {where}: {err})")
+    from vprbench.plugins.extensions import load_group
     from vprbench.scoring.registry import all_matchers
 
+    load_group("vprbench.matchers")  # seqnet, seqnet-seqslam and plugins' (their modules import no torch)
     print("\nmatchers (--matchers; * = used by default):")
     for spec in all_matchers():
         print(f"  {spec.name:<16} {'*' if spec.default else ' '} {spec.title}")

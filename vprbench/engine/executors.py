@@ -108,7 +108,9 @@ class LocalExecutor:
 
     def score(self, unit: Unit, described: Any, ref: str, query: str, metric: str, gt: GroundTruth,
               skip: dict[str, str]) -> Any:
-        return self._submit("score", unit, described.result().descriptors, ref, query, metric, gt, skip)
+        result = described.result()
+        return self._submit("score", unit, result.descriptors, ref, query, metric, gt,
+                            {**skip, **getattr(result, "learned_skip", {})}, getattr(result, "learned", None))
 
     def close(self) -> None:
         """Stop the workers: they exit once idle; one still running a call (an interrupted or

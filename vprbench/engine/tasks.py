@@ -142,6 +142,11 @@ class DescribeResult:
     fit: FitResult | None = None  # the fit the descriptors were made with (its own stages)
     files: dict[str, Path] = field(default_factory=dict)  # condition → descriptor file in the cache
     concurrent: bool = False  # ``stages`` ran in another process, beside this one
+    #: Matchers learned on training descriptors (:mod:`~vprbench.engine.sequence_fitting`): matcher →
+    #: condition → ``(N, D')``, matcher → why it has none, matcher → what its fit recorded.
+    learned: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    learned_skip: dict[str, str] = field(default_factory=dict)
+    learned_record: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -222,7 +227,34 @@ def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "
     described = guarded(describe_task, ctx, unit, fit, dataset=dataset, method=method)
     if not isinstance(fit, TaskFailure):
         described.fit = fit
+    if isinstance(described, DescribeResult) and _learned_specs(ctx.cfg):  # --matchers seqnet…: none by default
+        _fit_learned(ctx, unit, fit, described, dataset, method)
     return described
+
+
+def _fit_learned(ctx: TaskContext, unit: Unit, fit: Any, described: DescribeResult, dataset: "Dataset",
+                 method: "Method") -> None:
+    """:func:`~vprbench.engine.sequence_fitting.fit_sequence_matchers` into ``described``."""
+    from vprbench.engine.sequence_fitting import fit_sequence_matchers
+
+    seed = unit.seed_arg if unit.seed_arg is not None else ctx.cfg.seed
+    tag = fit.identity[:8] if isinstance(fit, FitResult) else ""
+    with recording("fit") as clock:
+        learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, tag, described.descriptors)
+    if isinstance(learned, TaskFailure):  # the method's own describe() failed on its training frames
+        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in _learned_specs(ctx.cfg)}
+        return
+    described.learned, described.learned_skip, described.learned_record = learned
+    for kind, seconds in clock.table().items():
+        held = described.stages.setdefault(kind, {})
+        for name, value in seconds.items():
+            held[name] = held.get(name, 0.0) + value
+
+
+def _learned_specs(cfg: RunConfig) -> list[Any]:
+    from vprbench.engine.sequence_fitting import learned_matchers
+
+    return learned_matchers(cfg)
 
 
 def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dataset", method: "Method") -> DescribeResult:
@@ -268,9 +300,11 @@ class _FramesByCondition(Mapping):
 
 
 def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray], ref: str, query: str, metric: str,
-               gt: GroundTruth, skip: dict[str, str]) -> CellResult:
+               gt: GroundTruth, skip: dict[str, str], learned: dict[str, dict[str, np.ndarray]] | None = None
+               ) -> CellResult:
     """Score the cell ``ref → query`` of a described unit (``descriptors``: condition →
-    ``(N, D)``, :attr:`DescribeResult.descriptors`) with both matchers.
+    ``(N, D)``, :attr:`DescribeResult.descriptors`) with every matcher of the run; ``learned``:
+    :attr:`DescribeResult.learned` (the sequence descriptors of matchers fitted on training frames).
 
     Raises:
         MethodError: the distances have NaN/inf values (the method's descriptors are broken), on
@@ -302,7 +336,8 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
             if not finite:
                 raise _broken(unit, metric, ref, query, int((~np.isfinite(D)).sum()))
             rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=stage,
-                                         descriptors=(r, q, metric))
+                                         descriptors=(r, q, metric),
+                                         learned={n: (c[ref], c[query]) for n, c in (learned or {}).items()})
     return CellResult(ref, query, rows, curves, predictions, time.perf_counter() - t0, len(q), notes, clock.table())
 
 

@@ -128,6 +128,8 @@ class Writer:
                 say(f"[{u.ds.name}] {u.tag}: WARNING — {w}")
             self.folder.set_method_row({**u.base, "status": "ok", "reason": "", **described.row})
             entry["warnings"] = described.warnings
+            if described.learned_record:  # --matchers seqnet…: each learned matcher's chosen epoch and history
+                entry["matcher_fits"] = described.learned_record
             self.record["timings"][u.key] = described.timing
             u.described = described
         self.write_record()

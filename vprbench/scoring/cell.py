@@ -38,7 +38,8 @@ _DEFAULT = CellSettings()
 
 def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFAULT, *,
                   skip: dict[str, str] | None = None, predictions: dict[str, MatchResult] | None = None,
-                  timer: Timer = no_timer, descriptors: tuple[np.ndarray, np.ndarray, str] | None = None
+                  timer: Timer = no_timer, descriptors: tuple[np.ndarray, np.ndarray, str] | None = None,
+                  learned: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
                   ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve]]:
     """Metrics and PR curves of every registered matcher on ``D[ref, query]`` (``(n_ref, n_query)``,
     lower = more similar).
@@ -55,7 +56,10 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFA
     soft-only references at ``+inf``, SeqSLAM is searched again for those queries; no setting
     changes a cell without soft references. ``descriptors``: ``(ref, query, metric)``, the
     ``(N, D)`` descriptors ``D`` came from, which a sequence-descriptor matcher (``delta``,
-    ``smooth``) transforms and compares itself; without them its row is ``n/a``.
+    ``smooth``) transforms and compares itself; without them its row is ``n/a``. ``learned``: for
+    a matcher learned on training descriptors (``seqnet``, :attr:`MatcherSpec.fit`), its
+    ``(ref, query)`` sequence descriptors of this cell, made by the describe stage; without them
+    its row is ``n/a``.
     """
     ns = recall_ns(settings.recall_at)
     skip = skip or {}
@@ -63,12 +67,18 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFA
     masking = settings.soft_ground_truth == "mask" and has_soft(gt)
     Dm = masked_distances(D, gt) if masking else D  # candidates of all but SeqSLAM: no soft-only reference
     specs = matcher_specs(settings.matchers)
-    skip = {**_needs_descriptors(specs, descriptors), **skip}
+    skip = {**_needs_descriptors(specs, descriptors), **_needs_training(specs, learned), **skip}
     results = {}
     for spec in specs:
         with timer(_stage_of(spec)):
             if spec.name in skip:
                 results[spec.name] = _skipped(D.shape)
+            elif spec.fit is not None:
+                from vprbench.scoring.distances import pairwise_distances
+
+                Ds = pairwise_distances(*learned[spec.name], spec.distance)
+                results[spec.name] = _checked(spec, spec.fn(masked_distances(Ds, gt) if masking else Ds, settings, Dm),
+                                              D.shape)
             elif spec.transform is not None:
                 Ds = _sequence_distances(spec, descriptors, settings)
                 results[spec.name] = _checked(spec, spec.fn(masked_distances(Ds, gt) if masking else Ds, settings),
@@ -153,6 +163,13 @@ def _needs_descriptors(specs, descriptors) -> dict[str, str]:
     return {s.name: f"matcher {s.name!r} compares sequence descriptors, and this cell was given a difference "
                     "matrix only; score it from the descriptors (vprbench run, or vprbench.score)"
             for s in specs if s.transform is not None}
+
+
+def _needs_training(specs, learned) -> dict[str, str]:
+    """Matchers learned on training descriptors whose sequence descriptors this cell lacks → why."""
+    return {s.name: f"matcher {s.name!r} is learned on the training split's descriptors, and this cell was given "
+                    "none; score it with vprbench run on a dataset with training frames (--set dataset.test_frames=N)"
+            for s in specs if s.fit is not None and s.name not in (learned or {})}
 
 
 def _sequence_distances(spec: MatcherSpec, descriptors: tuple[np.ndarray, np.ndarray, str],

@@ -88,6 +88,12 @@ class MatcherSpec:
     distance: str | None = None
     #: Follows the frames' route order (SeqSLAM, Delta Descriptors): refused on unordered datasets.
     sequence: bool = False
+    #: A learned sequence descriptor: ``fit(X, conditions, places, config, seed) -> f`` on the unit's
+    #: *training* descriptors (``(N, D)``, ``(N,)``, ``(N,)``; the engine computes them only for a run
+    #: that names such a matcher), once per unit; ``f(X)`` maps each condition's ``(N, D)`` test
+    #: descriptors to ``(N, D')``, compared under ``distance``; ``fn(D', settings, D)`` then gets the
+    #: learned distances and the method's own (a re-ranking may use both).
+    fit: Callable[..., Any] | None = None
 
     def record(self) -> dict[str, Any]:
         """What ``run.json`` keeps of it (``scoring.matchers``)."""
@@ -174,13 +180,14 @@ def register_metric(column: str, *, label: str, matchers: tuple[str, ...] | list
 
 def register_matcher(name: str, *, title: str, default: bool = True, config: type | None = None,
                      transform: Callable[..., Any] | None = None, distance: str | None = None,
-                     sequence: bool = False) -> Callable[[F], F]:
+                     sequence: bool = False, fit: Callable[..., Any] | None = None) -> Callable[[F], F]:
     """Decorator: ``fn(D, config) -> MatchResult`` becomes the matcher ``name`` (a row per cell).
 
     ``default``: whether a run without ``--matchers`` uses it. ``config``: a dataclass of its own
     parameters (``--set NAME.KEY=…``; the instance is ``settings.config_of(NAME)``). ``transform``
     and ``distance``: a sequence-descriptor matcher (:class:`MatcherSpec`). ``sequence``: it
-    follows the route order of the frames.
+    follows the route order of the frames. ``fit`` (with ``distance``): a matcher learned on the
+    training descriptors (:attr:`MatcherSpec.fit`).
 
     Raises:
         ConfigError: the name is not a file-name word (lower case, digits, ``-``, ``_``), or another
@@ -198,10 +205,13 @@ def register_matcher(name: str, *, title: str, default: bool = True, config: typ
         if held is not None and not _same(held.fn, fn):
             raise ConfigError(f"matcher {name!r} is registered twice: by {_where(held.fn)} and by {_where(fn)}; "
                               "rename one, or leave one plugin out")
-        if (transform is None) != (distance is None):
-            raise ConfigError(f"{_where(fn)}: matcher {name!r}: give transform and distance together (or neither)")
+        if transform is not None and fit is not None:
+            raise ConfigError(f"{_where(fn)}: matcher {name!r}: give transform or fit, not both")
+        if (transform is None and fit is None) != (distance is None):
+            raise ConfigError(f"{_where(fn)}: matcher {name!r}: give transform (or fit) and distance together (or neither)")
         _MATCHERS[name] = MatcherSpec(name, title, fn, _where(fn).startswith("vprbench.scoring."), bool(default),
-                                      config, transform, distance, bool(sequence) or transform is not None)
+                                      config, transform, distance,
+                                      bool(sequence) or transform is not None or fit is not None, fit)
         return fn
 
     return decorate
