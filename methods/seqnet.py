@@ -25,6 +25,7 @@ Arrays in, arrays out: ``(N, D)`` float descriptors, ``(N,)`` int64 places and c
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -67,6 +68,10 @@ class SeqNetConfig:
         if self.kernel > self.window:
             raise ConfigError(f"{name}.kernel={self.kernel} is wider than {name}.window={self.window}; "
                               f"give kernel <= window (the authors: window 5, kernel 3)")
+
+    def fit_key(self) -> tuple:
+        """What the training reads (every field of :class:`SeqNetConfig`): equal keys, one fit."""
+        return tuple((f.name, getattr(self, f.name)) for f in dataclasses.fields(SeqNetConfig))
 
 
 @dataclass

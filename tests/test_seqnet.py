@@ -150,7 +150,7 @@ def test_seqnet_rows_come_from_a_seqnet_trained_on_the_training_frames_only(tmp_
     method = vprbench.create_method("seqslam-sad")
     train = {c: method.describe(ds.frames(c, "train", method.input_size, method.color)) for c in ("day", "dusk")}
     test = {c: method.describe(ds.frames(c, "test", method.input_size, method.color)) for c in ("day", "dusk")}
-    assert len(seen) == 2 and all(len(X) == 100 for X in seen)  # 50 training frames × 2 conditions
+    assert len(seen) == 1 and len(seen[0]) == 100  # one fit for both (same training settings), 50 frames × 2 conditions
     np.testing.assert_array_equal(seen[0], np.concatenate([train["day"], train["dusk"]]))
     gt = ds.ground_truth("day", "dusk")
     from vprbench.engine.config import build_config, matcher_configs
@@ -200,3 +200,17 @@ def test_seqnet_on_unordered_frames_is_refused(tmp_path, capsys):
     code, _, _ = _run(tmp_path, "--matchers", "single,seqnet", "--set", "dataset.ordered=false")
     assert code == 2
     assert "matcher 'seqnet' follows the frames' route order, but dataset 'route'" in capsys.readouterr().err
+
+
+def test_a_cell_without_learned_descriptors_gives_seqnet_an_na_row_with_the_reason():
+    import vprbench.methods.seqnet  # noqa: F401 (registers the matchers, as the entry points do)
+    from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.ground_truth import GroundTruth
+    from vprbench.scoring.settings import CellSettings
+
+    D = np.random.default_rng(0).random((30, 30)).astype(np.float32)
+    gt = GroundTruth.from_positions(np.arange(30.0), np.arange(30.0), radius=1.5)
+    rows, _ = evaluate_cell(D, gt, CellSettings(matchers=("single", "seqnet")))
+    assert rows["seqnet"]["status"] == "n/a" and np.isnan(rows["seqnet"]["auc"])
+    assert "matcher 'seqnet' is learned on the training split's descriptors" in rows["seqnet"]["reason"]
+    assert rows["single"]["status"] == "ok"

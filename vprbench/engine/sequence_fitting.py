@@ -55,10 +55,15 @@ def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, 
         return {}, {s.name: f"matcher {s.name!r} learns on training descriptors: {exc}" for s in specs}, {}
     X, labels, places = train.stacked()
     learned, skip, record = {}, {}, {}
+    fits: dict[Any, Any] = {}  # one fit per distinct training (seqnet-seqslam reuses seqnet's)
     for spec in specs:
+        config = configs[spec.name]
+        key = (spec.fit, config.fit_key() if hasattr(config, "fit_key") else (spec.name, repr(config)))
         try:
-            with stage("fit"):
-                fitted = spec.fit(X, labels, places, configs[spec.name], int(seed))
+            if key not in fits:
+                with stage("fit"):
+                    fits[key] = spec.fit(X, labels, places, config, int(seed))
+            fitted = fits[key]
             learned[spec.name] = {c: np.asarray(fitted(_array(d)), dtype=np.float32) for c, d in descriptors.items()}
         except VprbenchError as exc:
             skip[spec.name] = f"matcher {spec.name!r}: {exc}"

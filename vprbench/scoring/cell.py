@@ -168,7 +168,8 @@ def _needs_descriptors(specs, descriptors) -> dict[str, str]:
 def _needs_training(specs, learned) -> dict[str, str]:
     """Matchers learned on training descriptors whose sequence descriptors this cell lacks → why."""
     return {s.name: f"matcher {s.name!r} is learned on the training split's descriptors, and this cell was given "
-                    "none; score it with vprbench run on a dataset with training frames (--set dataset.test_frames=N)"
+                    "none (vprbench.score and --executor ray do not make them); score it with vprbench run on the "
+                    "local executor"
             for s in specs if s.fit is not None and s.name not in (learned or {})}
 
 
