@@ -214,3 +214,12 @@ def test_a_cell_without_learned_descriptors_gives_seqnet_an_na_row_with_the_reas
     assert rows["seqnet"]["status"] == "n/a" and np.isnan(rows["seqnet"]["auc"])
     assert "matcher 'seqnet' is learned on the training split's descriptors" in rows["seqnet"]["reason"]
     assert rows["single"]["status"] == "ok"
+
+
+def test_list_shows_the_seqnet_matchers(capsys):
+    from vprbench.cli import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "  seqnet             SeqNet sequence descriptors (cosine nearest neighbour)" in out
+    assert "  seqnet-seqslam     SeqNet short-list, sequence re-ranking" in out
