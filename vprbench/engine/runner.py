@@ -40,6 +40,7 @@ from vprbench.engine.preflight import MethodCache, Prepared, load_datasets, prep
 from vprbench.progress import logging_to, say
 from vprbench.store.path_names import check_run_id
 from vprbench.store.provenance import git_commit, machine, source_info, versions
+from vprbench.store.protocol import build_protocol, write_protocol_csv
 from vprbench.plugins.containment import kept_process_state, watching_interrupts
 from vprbench.engine.resume import cell_inputs, open_run_folder
 from vprbench.store.run_format import RUN_LOG, method_key, scoring_record
@@ -111,11 +112,14 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
             for n, s in plan:
                 with kept_process_state(f"method {n!r} (fingerprint)"):
                     inputs[method_key(ds.name, n, s)] = cell_inputs(ds, prep.methods.get(n, s))
+        sizes = {n: "{}×{} {}".format(*prep.methods.get(n, s).input_size, prep.methods.get(n, s).color) for n, s in plan}
         folder, resumed = open_run_folder(out_dir, run_id, resume, config_dict, inputs)
     record = _record(cfg, prep, folder.read_record() if resumed else {}, folder.run_id, command, config_dict,
                      config_fp, inputs, jobs)
+    record["protocol"] = build_protocol(record, sizes)  # the protocol card (docs/results-format.md)
     timings = RunTimings(record["timings"], clock, startup_seconds, executor.parallel, started)
     folder.write_record(record)
+    write_protocol_csv(folder.path, record)
     summary = RunSummary(path=folder.path, resumed=resumed)
     with logging_to(folder.path / RUN_LOG):
         say(f"run {folder.run_id}: {command or 'vprbench run'}")

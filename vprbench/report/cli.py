@@ -19,6 +19,9 @@ from vprbench.store.run_reader import RunSet, load_runs
 from vprbench.report.paper import load_paper
 from vprbench.report.render import FORMATS, md_text, to_markdown, write_table
 from vprbench.report.tables import all_tables
+from vprbench.report.tables.not_run import NOT_RUN_TITLE, not_run_lines
+from vprbench.report.tables.protocol import protocol_table
+from vprbench.report.tables.tolerance import tolerance_table
 
 OUTPUT_FORMATS = (*FORMATS, "html")
 FIGURE_FORMATS = ("png", "pdf")
@@ -124,6 +127,8 @@ def _report_md(tables, figures, rs: RunSet, out: Path) -> str:
     for fig in figures:
         target = quote(fig.png.relative_to(out).as_posix())
         lines += [f"## {md_text(fig.title)}", "", f"![{md_text(fig.title)}]({target})", "", md_text(fig.caption), ""]
+    skipped = not_run_lines(rs)  # what did not run, once, at the end
+    lines += [f"## {NOT_RUN_TITLE}", "", *(f"- {md_text(line)}" for line in skipped), ""] if skipped else []
     return "\n".join(lines)
 
 
@@ -175,6 +180,10 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
         beside = published_table(rs, load_published())
         if beside is not None:  # after Table 1, where --paper's other comparison is
             tables.insert(sum(t.name.startswith("table1_") for t in tables), beside)
+    tables.insert(0, protocol_table(rs))  # the protocol card comes first
+    with stage("tolerance"):
+        tolerance = tolerance_table(rs)
+    tables += [tolerance] if tolerance is not None else []
     written: list[Path] = []
     table_formats = tuple(f for f in formats if f in FORMATS)
     with stage("tables"):
@@ -182,6 +191,11 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
             written += write_table(table, out, table_formats)
     with stage("figures"):
         drawn = _figures(rs, out, figure_formats, figure_matchers, examples) if figures else []
+        if figures and tolerance is not None and not tolerance.data.empty:
+            from vprbench.report.figures import method_colors
+            from vprbench.report.figures.tolerance import tolerance_figures
+
+            drawn += tolerance_figures(rs, tolerance.data, out, method_colors(rs), _plots(figure_formats))
         written += [p for fig in drawn for p in fig.paths]
     with stage("pages"):
         if "md" in formats:
@@ -195,6 +209,10 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
     return rs, tables, written
 
 
+def _plots(figure_formats: tuple[str, ...] | None) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(["png", *(figure_formats or PLOT_FORMATS)]))  # pages embed/link PNGs
+
+
 def _figures(rs: RunSet, out: Path, figure_formats: tuple[str, ...] | None, figure_matchers: tuple[str, ...],
              examples: int) -> list:
     """Every figure (and the example strips), drawn and saved."""
@@ -202,7 +220,7 @@ def _figures(rs: RunSet, out: Path, figure_formats: tuple[str, ...] | None, figu
 
     present = set(rs.metrics["matcher"])
     matchers = [m for m in figure_matchers if m in present]
-    plots = tuple(dict.fromkeys(["png", *(figure_formats or PLOT_FORMATS)]))  # pages embed/link PNGs
+    plots = _plots(figure_formats)
     pictures = tuple(dict.fromkeys(["png", *(figure_formats or DIAGNOSTIC_FORMATS)]))
     drawn = all_figures(rs, out, matchers, plots, pictures)
     if examples > 0:

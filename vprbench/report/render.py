@@ -29,7 +29,7 @@ _md_cell = md_text
 def to_markdown(table: Table, *, heading: str = "###") -> str:
     """GitHub Markdown: a heading, the table (best per column in bold), the notes as a list."""
     display = table.display
-    header = ["method", *map(str, display.columns)]
+    header = [display.index.name or "method", *map(str, display.columns)]  # the row labels' heading
     lines = [f"{heading} {md_text(table.title)}", "",
              "| " + " | ".join(map(_md_cell, header)) + " |",
              "|" + "|".join([":---"] + ["---:"] * len(display.columns)) + "|"]
@@ -67,7 +67,7 @@ def to_latex(table: Table) -> str:
 def to_html(table: Table) -> str:
     """An HTML ``<table>`` fragment with a caption and the notes below."""
     esc = html.escape
-    head = "".join(f"<th>{esc(str(c))}</th>" for c in ["method", *table.display.columns])
+    head = "".join(f"<th>{esc(str(c))}</th>" for c in [table.display.index.name or "method", *table.display.columns])
     rows = []
     for label, row in table.display.iterrows():
         cells = "".join(

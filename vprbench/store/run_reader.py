@@ -22,6 +22,7 @@ from vprbench.scoring.pairs import pair_labels
 from vprbench.store import run_format as fmt
 from vprbench.store.consistency import (check_auc_against_predictions, repeated_cells, soft_mode_differences,
                                         soft_notes, without_cells)
+from vprbench.store.protocol import protocol_differences
 from vprbench.store.recall_denominator import recall_over_differences
 from vprbench.store.run_format import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, REQUIRED_FILES
 from vprbench.store.run_record import parse_run_record
@@ -299,9 +300,9 @@ def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
 
     Raises:
         RunFolderError: runs that share a dataset were scored with different matcher or metric
-            settings, divide its recall@N differently (``recall_over``) or treat its soft ground
-            truth differently (``soft_ground_truth``), unless ``separate``: then each run is shown
-            apart.
+            settings, divide its recall@N differently (``recall_over``), treat its soft ground
+            truth differently (``soft_ground_truth``) or differ in its protocol (ground truth, tolerance,
+            splits: :mod:`vprbench.store.protocol`), unless ``separate``: then each run is shown apart.
 
     A (dataset, method, seed) that a later run computed from inputs identical to an earlier run's
     (the same command run twice, a copied folder) keeps the earlier run's rows only, with a note:
@@ -311,7 +312,7 @@ def merge_runs(runs: list[Run], *, separate: bool = False) -> RunSet:
     if len(set(ids)) != len(ids):
         raise RunFolderError(f"runs share a run_id ({', '.join(ids)}); merge distinct runs")
     differing = [] if separate else [*_scoring_differences(runs), *recall_over_differences(runs),
-                                     *soft_mode_differences(runs)]
+                                     *soft_mode_differences(runs), *protocol_differences(runs)]
     if differing:
         raise RunFolderError("these runs were scored with different settings, so their numbers cannot be averaged "
                              f"({'; '.join(differing)}); pass --separate-runs to show each run apart")

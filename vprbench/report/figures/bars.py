@@ -11,7 +11,7 @@ from matplotlib.ticker import FuncFormatter
 
 from vprbench.store.run_format import safe_name
 from vprbench.store.run_reader import RunSet
-from vprbench.report.figures.common import Figure, label_width, missing_note, panels, save_figure
+from vprbench.report.figures.common import Figure, label_width, panels, save_figure
 
 
 def auc_bars_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: dict[str, str],
@@ -48,7 +48,7 @@ def auc_bars_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: d
     n_runs = int(agg["count"].max())
     caption = ("Bars: AUC of each method per condition pair"
                + (f"; mean over up to {n_runs} runs, error bars = std" if n_runs > 1 else "")
-               + "." + missing_note(rs, dataset, methods))
+               + ".")
     return Figure(name, title, caption, save_figure(fig, out, name, formats))
 
 

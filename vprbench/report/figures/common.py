@@ -13,7 +13,6 @@ from matplotlib.figure import Figure as MplFigure
 
 from vprbench.store.atomic import atomic_write
 from vprbench.store.run_reader import RunSet
-from vprbench.report.tables import status_notes
 
 
 #: Fixed colours for the paper's methods (so they read the same in every report); others get
@@ -106,10 +105,3 @@ def label_width(labels: list[str], fontsize: float = 8) -> float:
 def grid_shape(n: int) -> tuple[int, int]:
     cols = min(n, 3)
     return math.ceil(n / cols), cols
-
-
-def missing_note(rs: RunSet, dataset: str, methods: list[str]) -> str:
-    cells, _ = status_notes(rs)
-    gone = [f"{rs.labels.get(m, m)} ({cells[(dataset, m)]})" for m in rs.method_order
-            if (dataset, m) in cells and m not in methods]
-    return f" Not shown: {', '.join(gone)}." if gone else ""

@@ -13,7 +13,7 @@ from vprbench.store.run_format import recall_n, safe_name
 from vprbench.store.run_reader import RunSet
 from vprbench.store.run_tables import read_curve
 from vprbench.report import recall_labels
-from vprbench.report.figures.common import LINESTYLES, Figure, grid_shape, label_width, missing_note, panels, save_figure
+from vprbench.report.figures.common import LINESTYLES, Figure, grid_shape, label_width, panels, save_figure
 
 
 def pr_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: dict[str, str],
@@ -70,7 +70,6 @@ def pr_figure(rs: RunSet, dataset: str, matcher: str, out: Path, colors: dict[st
     name = f"pr_{safe_name(dataset)}_{matcher}"
     caption = ("One panel per condition pair (reference → query), one curve per method"
                + (" and run (line style = run)" if len(rs.runs) > 1 else "") + "."
-               + missing_note(rs, dataset, methods)
                + (f" Missing curve files: {', '.join(missing)}." if missing else ""))
     return Figure(name, title, caption, save_figure(fig, out, name, formats))
 
@@ -108,5 +107,5 @@ def recall_figure(rs: RunSet, dataset: str, out: Path, colors: dict[str, str],
                + ") that have a true match among their N nearest references "
                "(single-image matching), mean over condition pairs; one point per N of the run's "
                "metrics.recall_at (add more with --set metrics.recall_at=1,5,10,20). SeqSLAM returns one match "
-               "per query, so it has R@1 only (see the tables)." + missing_note(rs, dataset, methods))
+               "per query, so it has R@1 only (see the tables).")
     return Figure(name, title, caption, save_figure(fig, out, name, formats))

@@ -88,8 +88,10 @@ def warning_notes(rs: RunSet, datasets: list[str] | None = None) -> list[str]:
 def status_notes(rs: RunSet) -> tuple[dict[tuple[str, str], str], dict[tuple[str, str], str]]:
     """Per (dataset, method): the cell text for methods without values, and a note.
 
-    A method with no ``ok`` run reads ``skipped``/``failed``; a note gives each run's reason.
-    A method ``ok`` in some runs but not others keeps its values and gets a note.
+    A method with no ``ok`` run reads ``skipped``/``failed`` and gets no note: tables show what
+    ran (:func:`methods_in`), and the report lists what did not once, at its end
+    (:mod:`.not_run`). A method ``ok`` in some runs but not others keeps its values and gets a
+    note giving each run's reason.
     """
     cells, notes = {}, {}
     for (dataset, method), rows in rs.methods.groupby(["dataset", "method"], sort=False):
@@ -103,14 +105,18 @@ def status_notes(rs: RunSet) -> tuple[dict[tuple[str, str], str], dict[tuple[str
         reasons = "; ".join(
             f"{status}{' in run(s) ' + ', '.join(ids) if many else ''}: {reason}"
             for (status, reason), ids in by_reason.items())
-        notes[(dataset, method)] = f"{method} on {dataset} — {reasons}"
         if len(bad) == len(rows):
             cells[(dataset, method)] = "/".join(dict.fromkeys(bad["status"]))
+        else:
+            notes[(dataset, method)] = f"{method} on {dataset} — {reasons}"
     return cells, notes
 
 
 def methods_in(rs: RunSet, datasets: list[str]) -> list[str]:
-    present = set(rs.methods.loc[rs.methods["dataset"].isin(datasets), "method"])
+    """The methods that ran on ``datasets`` (an ``ok`` row in ``methods.csv`` or rows in ``metrics.csv``),
+    in run order; those that were skipped or failed everywhere are listed once, at the report's end."""
+    rows = rs.methods[rs.methods["dataset"].isin(datasets)]
+    present = set(rows.loc[rows["status"] == "ok", "method"])
     present |= set(rs.metrics.loc[rs.metrics["dataset"].isin(datasets), "method"])
     return [m for m in rs.method_order if m in present]
 
