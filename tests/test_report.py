@@ -102,11 +102,13 @@ def test_mean_auc_is_the_mean_over_pairs(run):
         best_method = expected[dataset].idxmax()
         assert table.best[dataset].sum() == 1
         assert table.best.at[rs.labels[best_method], dataset]
-    assert list(table.display.index) == ["mdfl", "seqslam-sad", "vgg16", "bigan",
+    assert list(table.display.index) == ["mdfl", "seqslam-sad", "bigan",  # vgg16 was skipped: not a row
                                          "effnet-lite0 (ImageNet)"]
 
 
-def test_skipped_and_failed_methods_show_status_and_reason(tmp_path):
+def test_skipped_and_failed_methods_are_not_rows_of_the_tables(tmp_path):
+    """Tables show what ran; the skipped and failed methods and their reasons are said once, at the
+    end of the report (tests/test_report_protocol.py counts them there)."""
     methods = (FakeMethod("seqslam-sad"), FakeMethod("mdfl", learned=True),
                FakeMethod("vgg16", status="skipped", reason="weights missing: see README"),
                FakeMethod("bigan", status="failed", reason="RuntimeError: NaN descriptors"))
@@ -114,14 +116,13 @@ def test_skipped_and_failed_methods_show_status_and_reason(tmp_path):
     rs = load_runs([str(run)], tmp_path)
     for table in all_tables(rs):
         text = to_markdown(table)
-        assert "skipped" in text and "weights missing: see README" in text, table.name
-        assert "failed" in text and "RuntimeError: NaN descriptors" in text, table.name
+        assert "weights missing: see README" not in text and "NaN descriptors" not in text, table.name
     table = mean_auc_table(rs)
-    assert _cell(table, "vgg16", "gtav") == "skipped"
-    assert _cell(table, "bigan", "gtav") == "failed"
-    csv = table.data.set_index(["dataset", "method"])
-    assert csv.at[("gtav", "bigan"), "status"] == "failed"
-    assert "NaN descriptors" in csv.at[("gtav", "bigan"), "reason"]
+    assert list(table.display.index) == ["seqslam-sad", "mdfl"]
+    from vprbench.report.tables.not_run import not_run_lines
+
+    assert not_run_lines(rs) == ["vgg16 — skipped: weights missing: see README",
+                                 "bigan — failed: RuntimeError: NaN descriptors"]
 
 
 def test_pair_table_uses_pair_labels(run):
@@ -168,7 +169,7 @@ def test_cost_table_units_and_values(run):
     methods = pd.read_csv(run / "methods.csv").set_index(["dataset", "method"])
     ms = methods.at[("gtav", "mdfl"), "ms_per_image"]
     assert table.display.at["mdfl — gtav", "ms / image"] == f"{ms:.3g}"
-    assert table.display.at["vgg16 — gtav", "ms / image"] == "skipped"
+    assert "vgg16 — gtav" not in table.display.index  # skipped: listed once at the report's end
     assert table.display.at["mdfl — gtav", "match ms / query"] == "n/a"  # fake run: written without it
 
 
@@ -199,9 +200,8 @@ def test_paper_columns_only_for_published_datasets(tmp_path):
     assert float(_cell(table, "mdfl", "nordland Δ")) == pytest.approx(ours - 0.912, abs=2e-3)
     # a method the paper did not run is never given a paper value
     assert _cell(table, "effnet-lite0 (ImageNet)", "gtav paper") == "not in paper"
-    # skipped here, published there: the paper value stays, the difference does not
-    assert _cell(table, "vgg16", "gtav paper") == "0.715"
-    assert _cell(table, "vgg16", "gtav Δ") == "—"
+    # skipped here, published there: not a row (tables show what ran; the end of the report says why)
+    assert "vgg16" not in table.display.index
     # the paper column is not a candidate for bold
     assert not table.best["gtav paper"].any()
     data = table.data.set_index(["dataset", "method"])
@@ -261,9 +261,11 @@ def test_run_where_every_method_was_skipped(tmp_path):
     """No cell was scored, so the runner wrote no metrics.csv: still a report, with reasons."""
     run = write_fake_run(tmp_path, methods=(FakeMethod("vgg16", status="skipped", reason="no weights"),))
     (run / "metrics.csv").unlink()
-    table = mean_auc_table(load_runs([str(run)], tmp_path))
-    assert table.display.at["vgg16", "gtav"] == "skipped"
-    assert any("no weights" in n for n in table.notes)
+    rs = load_runs([str(run)], tmp_path)
+    assert mean_auc_table(rs).display.empty
+    from vprbench.report.tables.not_run import not_run_lines
+
+    assert not_run_lines(rs) == ["vgg16 — skipped: no weights"]
 
 
 def test_names_are_made_file_safe_like_the_runner(tmp_path):
