@@ -10,7 +10,6 @@ from report_fixtures import FakeMethod, write_fake_run
 
 from vprbench.errors import RunFolderError
 from vprbench.report.cli import generate
-from vprbench.report.tables.tolerance import cell_curve, tolerances
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.metrics import QueryOutcome, auc, pr_curve, recall_at_1
 from vprbench.store.run_reader import load_runs
@@ -138,6 +137,8 @@ def _random_cell(seed, n=60):
 
 @pytest.mark.parametrize("over", ["matchable", "all"])
 def test_aligned_curve_is_the_ground_truth_builders_at_every_tolerance(over):
+    from vprbench.report.tables.tolerance import cell_curve, tolerances
+
     best, confidence = _random_cell(0)
     n = len(best)
     steps = tolerances(4, "frames")
@@ -151,6 +152,8 @@ def test_aligned_curve_is_the_ground_truth_builders_at_every_tolerance(over):
 
 
 def test_position_curve_is_the_ground_truth_builders_and_keeps_the_runs_denominator():
+    from vprbench.report.tables.tolerance import cell_curve, tolerances
+
     best, confidence = _random_cell(1)
     n = len(best)
     rng = np.random.default_rng(2)
