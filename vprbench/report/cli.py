@@ -15,6 +15,7 @@ from vprbench.store.atomic import atomic_write_text
 
 from vprbench.errors import VprbenchError
 from vprbench.stages import recording, stage
+from vprbench.store.protocol import PROTOCOL_CSV
 from vprbench.store.run_reader import RunSet, load_runs
 from vprbench.report.paper import load_paper
 from vprbench.report.render import FORMATS, md_text, to_markdown, write_table
@@ -134,10 +135,10 @@ def _report_md(tables, figures, rs: RunSet, out: Path) -> str:
 
 def _clear_previous(out: Path) -> None:
     """Remove an earlier report's tables and figures so none goes stale (the report owns
-    ``tables/`` and ``figures/``; the runner never writes there)."""
+    ``tables/`` and ``figures/``; the runner writes only ``tables/protocol.csv`` there, which stays)."""
     for folder, suffixes in (("tables", FORMATS), ("figures", FIGURE_FORMATS)):
         for path in (out / folder).glob("*"):
-            if path.is_file() and path.suffix[1:] in suffixes:
+            if path.is_file() and path.suffix[1:] in suffixes and path.relative_to(out) != PROTOCOL_CSV:
                 path.unlink()
 
 

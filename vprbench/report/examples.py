@@ -22,6 +22,7 @@ import pandas as pd
 
 from vprbench.store.run_format import PREDICTION_COLUMNS, predictions_path, safe_name
 from vprbench.report.figures.common import DPI, Figure
+from vprbench.report.recorded import recorded_dataset
 from vprbench.store.run_reader import Run, RunSet
 
 #: Thumbnail size (W, H) in pixels, examples per strip, and border width.
@@ -29,7 +30,6 @@ THUMB = (96, 64)
 N_EXAMPLES = 8
 BORDER = 4
 COLORS = {"correct": (44, 160, 44), "wrong": (214, 39, 40), "soft": (150, 150, 150)}
-ROOTED_PRESETS = ("nordland", "gtav")
 
 
 def pick_examples(pred: pd.DataFrame, n: int = N_EXAMPLES) -> pd.DataFrame:
@@ -39,33 +39,6 @@ def pick_examples(pred: pd.DataFrame, n: int = N_EXAMPLES) -> pd.DataFrame:
     order = scored.sort_values("confidence", ascending=False, kind="stable")
     wrong, right = order[order["correct"] == 0], order[order["correct"] == 1]
     return pd.concat([wrong, right]).head(n)
-
-
-def open_recorded_dataset(run: Run, name: str) -> tuple[Any | None, str]:
-    """The dataset ``name`` of ``run``, opened from the spec and parameters in ``run.json``, and
-    ``""`` — or ``None`` and why it cannot be opened (or differs from the run's frames)."""
-    from vprbench.plugins.dataset_registry import dataset_kind, get_dataset
-    from vprbench.errors import VprbenchError
-
-    config = run.record.get("config") or {}
-    recorded = (run.record.get("datasets") or {}).get(name) or {}
-    for spec in config.get("datasets") or []:
-        params = dict((config.get("dataset_config") or {}).get(spec) or {})
-        if spec in ROOTED_PRESETS and config.get("data_root") and "root" not in params:
-            params["root"] = config["data_root"]
-        try:
-            dataset_kind(spec)
-            ds = get_dataset(spec, **params)
-        except (VprbenchError, OSError) as exc:
-            if Path(spec).name == name or spec == name or params.get("name") == name:
-                return None, f"cannot open {spec} ({str(exc).splitlines()[0][:160]})"
-            continue
-        if ds.name != name:
-            continue
-        if recorded.get("fingerprint") and ds.fingerprint() != recorded["fingerprint"]:
-            return None, f"its frames or ground truth at {spec} changed since the run"
-        return ds, ""
-    return None, "run.json names no dataset spec that opens as it"
 
 
 class Thumbnails:
@@ -201,7 +174,7 @@ def all_example_figures(rs: RunSet, out: Path, matchers: list[str], formats: tup
         if metrics.empty or not (run.path / "predictions").is_dir():
             continue
         for dataset in dict.fromkeys(metrics["dataset"]):
-            ds, why = open_recorded_dataset(run, dataset)
+            ds, why = recorded_dataset(rs, run, dataset)  # opened once per report (the tolerance curves share it)
             if ds is None:
                 notes.append(f"example figures for {dataset} ({run.run_id}) skipped: {why}")
                 continue

@@ -14,10 +14,11 @@ NOT_RUN_TITLE = "Not run"
 MAX_REASON = 240
 
 
-def one_line(reason: object) -> str:
-    """A reason as one line: whitespace (newlines of a multi-line message) collapsed, cut at
-    :data:`MAX_REASON` characters with ``…``."""
+def one_line(reason: object, method: str = "") -> str:
+    """A reason as one line: whitespace (newlines of a multi-line message) collapsed, a leading
+    ``<method>: `` dropped (the line names the method already), cut at :data:`MAX_REASON` characters with ``…``."""
     text = re.sub(r"\s+", " ", str(reason or "no reason recorded")).strip()
+    text = text[len(method) + 2:] if method and text.startswith(f"{method}: ") else text
     return text if len(text) <= MAX_REASON else text[:MAX_REASON - 1].rstrip() + "…"
 
 
@@ -33,7 +34,7 @@ def not_run_lines(rs: RunSet) -> list[str]:
     bad = methods[[(d, m) not in ok for d, m in zip(methods["dataset"], methods["method"])]]
     groups: dict[tuple[str, str, str], dict[str, list[str]]] = {}
     for r in bad.itertuples():
-        entry = groups.setdefault((r.method, r.status, one_line(r.reason)), {"datasets": [], "runs": []})
+        entry = groups.setdefault((r.method, r.status, one_line(r.reason, r.base_method)), {"datasets": [], "runs": []})
         entry["datasets"].append(r.dataset)
         entry["runs"].append(r.run_id)
     lines = []

@@ -26,7 +26,9 @@ import pandas as pd
 
 from vprbench.report.tables.common import Table, fmt_cell
 from vprbench.scoring.metrics import QueryOutcome, bootstrap_auc
-from vprbench.store.consistency import outcome_of, read_predictions
+from vprbench.report.recorded import recorded_dataset
+from vprbench.store.consistency import outcome_of
+from vprbench.store.run_format import PREDICTION_COLUMNS
 from vprbench.store.protocol import protocol_of
 from vprbench.store.run_reader import Run, RunSet
 
@@ -81,27 +83,40 @@ def cell_curve(outcome: QueryOutcome, offset: np.ndarray, nearest: np.ndarray, s
     return np.array(aucs), np.array(r1), np.array(n_pos)
 
 
-def _geometry(run: Run, dataset: str, kind: str, ref: str, query: str, memo: dict):
-    """``(ref_positions, query_positions)`` of the test frames (``None`` for aligned ground truth), or a reason."""
+def _geometry(rs: RunSet, run: Run, dataset: str, kind: str, ref: str, query: str):
+    """``((ref_positions, query_positions), "")`` of the test frames, ``(None, "")`` for aligned ground
+    truth, or ``(None, why)`` where the dataset cannot be opened."""
     if kind == "aligned":
-        return None, None
-    key = (run.run_id, dataset)
-    if key not in memo:
-        from vprbench.report.examples import open_recorded_dataset  # opens datasets only where positions are needed
-
-        memo[key] = open_recorded_dataset(run, dataset)
-    ds, why = memo[key]
+        return None, ""
+    ds, why = recorded_dataset(rs, run, dataset)
     if ds is None:
         return None, why
     return tuple(np.asarray(ds.positions(c), dtype=np.float64)[ds.indices(c, "test")].reshape(
         len(ds.indices(c, "test")), -1) for c in (ref, query)), ""
 
 
+def _predictions(path) -> pd.DataFrame:
+    """A cell's ``predictions/`` file, numbers only: the reader checked every one of the run's files as
+    it loaded the run (:func:`~vprbench.store.consistency.check_auc_against_predictions`)."""
+    return pd.read_csv(path, usecols=lambda c: c in PREDICTION_COLUMNS, dtype={"matcher": str},
+                       na_values=[""], keep_default_na=False)
+
+
+def nearest_distance(ref: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """``(Q,)`` distance from each query position to its nearest reference (``(N, D)`` positions;
+    along a route, ``D = 1``, by a sorted search, else by a k-d tree)."""
+    if ref.shape[1] == 1:
+        line = np.sort(ref[:, 0])
+        at = np.clip(np.searchsorted(line, query[:, 0]), 1, len(line) - 1) if len(line) > 1 else np.zeros(len(query), int)
+        return np.minimum(np.abs(line[at] - query[:, 0]), np.abs(line[np.maximum(at - 1, 0)] - query[:, 0]))
+    from scipy.spatial import cKDTree  # here: SciPy loads only for 2-D/3-D positions
+
+    return cKDTree(ref).query(query)[0]
+
+
 def tolerance_data(rs: RunSet) -> tuple[pd.DataFrame, list[str]]:
     """Every cell's curve as rows of :data:`COLUMNS`, and notes (datasets without one, and why)."""
-    from scipy.spatial import cKDTree  # here: SciPy loads only where a report draws these curves
-
-    rows, notes, memo = [], [], {}
+    rows, notes = [], []
     cells = rs.metrics[rs.metrics["status"] == "ok"].drop_duplicates(
         ["run_id", "dataset", "base_method", "seed", "ref_condition", "query_condition"])
     for r in cells.itertuples():
@@ -111,14 +126,15 @@ def tolerance_data(rs: RunSet) -> tuple[pd.DataFrame, list[str]]:
         if kind not in ("aligned", "positions", "utm") or own is None:
             continue
         path = run.predictions_path(r.dataset, r.base_method, r.ref_condition, r.query_condition, r.seed)
-        geometry = _geometry(run, r.dataset, kind, r.ref_condition, r.query_condition, memo)
+        geometry = _geometry(rs, run, r.dataset, kind, r.ref_condition, r.query_condition)
         if geometry[1]:
             notes.append(f"No tolerance curve on {r.dataset} (run {r.run_id}): {geometry[1]}.")
             continue
         if not path.is_file():
             continue
-        frame = read_predictions(path)
+        frame = _predictions(path)
         steps = tolerances(float(own), unit)
+        nearest_all = None if kind == "aligned" else nearest_distance(*geometry[0])
         for matcher in dict.fromkeys(frame["matcher"]):
             outcome = outcome_of(frame, matcher)
             q = np.sort(frame.loc[frame["matcher"] == matcher, "query"].to_numpy(dtype=np.int64))
@@ -128,7 +144,7 @@ def tolerance_data(rs: RunSet) -> tuple[pd.DataFrame, list[str]]:
             else:
                 ref_pos, query_pos = geometry[0]
                 offset = np.linalg.norm(ref_pos[best] - query_pos[q], axis=1)
-                nearest = cKDTree(ref_pos).query(query_pos[q])[0]
+                nearest = nearest_all[q]
             auc, r1, n_pos = cell_curve(outcome, offset, nearest, steps, float(own), str(entry.get("recall_over")))
             rows.append(pd.DataFrame({
                 "dataset": r.dataset, "method": r.method, "matcher": matcher, "ref_condition": r.ref_condition,
@@ -138,6 +154,20 @@ def tolerance_data(rs: RunSet) -> tuple[pd.DataFrame, list[str]]:
     return data, list(dict.fromkeys(notes))
 
 
+#: Most tolerances per dataset the page's table shows (the CSV has them all).
+SHOWN = 5
+
+
+def _shown_steps(data: pd.DataFrame) -> set[tuple[str, float]]:
+    """``(dataset, tolerance)`` of the table's columns: :data:`SHOWN` tolerances spread from 0 to the run's own."""
+    out = set()
+    for dataset, steps in data.groupby("dataset", sort=False)["tolerance"]:
+        steps = np.unique(steps.to_numpy())
+        pick = np.unique(np.round(np.linspace(0, len(steps) - 1, min(SHOWN, len(steps)))).astype(int))
+        out |= {(dataset, float(t)) for t in steps[pick]}
+    return out
+
+
 def tolerance_table(rs: RunSet) -> Table | None:
     """``tables/tolerance.csv`` (every cell and tolerance) shown as mean AUC / R@1 over condition pairs
     per method × matcher (rows) and tolerance (columns); ``None`` where no dataset has a curve."""
@@ -145,18 +175,19 @@ def tolerance_table(rs: RunSet) -> Table | None:
     if data.empty and not notes:
         return None
     mean = data.groupby(["dataset", "matcher", "method", "tolerance", "tolerance_unit"], sort=False)[["auc", "r_at_1"]].mean()
-    columns = list(dict.fromkeys(f"{d} {t:g} {u}" for d, t, u in zip(data["dataset"], data["tolerance"],
-                                                                       data["tolerance_unit"])))
+    shown = _shown_steps(data)
+    mean = mean[[(d, t) in shown for d, _, _, t, _ in mean.index]]
+    columns = list(dict.fromkeys(f"{d} {t:g} {u}" for (d, _, _, t, u) in mean.index))
     index = list(dict.fromkeys(f"{rs.labels.get(m, m)} — {rs.matcher_title(k)}" for m, k in zip(data["method"], data["matcher"])))
     display = pd.DataFrame("", index=index, columns=columns, dtype=object)
     for (d, k, m, t, u), v in mean.iterrows():
         display.at[f"{rs.labels.get(m, m)} — {rs.matcher_title(k)}", f"{d} {t:g} {u}"] = (
             f"{fmt_cell(v.auc, 0, 1, False)} / {fmt_cell(v.r_at_1, 0, 1, False)}")
     best = pd.DataFrame(False, index=display.index, columns=display.columns)
-    notes = ["AUC / R@1 at each tolerance (mean over condition pairs), from the stored predictions; the last "
-             "column of a dataset is the run's own tolerance, where the values are metrics.csv's. AUC at t: the PR "
+    notes = ["AUC / R@1 at tolerances from 0 to the run's own (mean over condition pairs; every tolerance, cell and "
+             "pair in tables/tolerance.csv), from the stored predictions; the last column of a dataset is the run's own tolerance, where the values are metrics.csv's. AUC at t: the PR "
              "curve under the ground truth at t (its recall over the queries with a true match within t). R@1 at t: "
              "queries whose best reference is within t, over the run's own denominator at its own tolerance "
              "(recall_over), so it never falls as t grows. Aligned and position ground truth only (no soft "
-             "references); every cell and pair in tables/tolerance.csv.", *notes]
+             "references).", *notes]
     return Table("tolerance", "AUC / R@1 against the ground-truth tolerance", display, best, data[COLUMNS], notes)
