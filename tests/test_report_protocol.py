@@ -176,3 +176,15 @@ def test_position_curve_is_the_ground_truth_builders_and_keeps_the_runs_denomina
     assert r1[-1] == pytest.approx(recall_at_1(best, own, "matchable"), abs=1e-15)
     assert np.all(np.diff(r1) >= 0)
     assert n_pos[0] < n_pos[-1]  # the matchable queries do grow: a denominator that followed them could fall
+
+
+def test_a_method_that_failed_after_some_pairs_keeps_its_values_and_its_reason_is_said_once(tmp_path):
+    run = write_fake_run(tmp_path, methods=(FakeMethod("seqslam-sad"), FakeMethod("bigan", learned=True)))
+    methods = pd.read_csv(run / "methods.csv", dtype={"reason": object})
+    methods.loc[methods["method"] == "bigan", ["status", "reason"]] = ["failed", "RuntimeError: NaN in epoch 3"]
+    methods.to_csv(run / "methods.csv", index=False)
+    generate([str(run)], results=tmp_path, figures=False, examples=0)
+    md = (run / "report.md").read_text()
+    assert md.count("NaN in epoch 3") == 1 and "- bigan — failed: RuntimeError: NaN in epoch 3" in md.splitlines()
+    table1 = md[md.index("## Mean AUC"):].split("\n\n")[1]
+    assert "\n| bigan | " in table1 and "| bigan | failed" not in table1  # the pairs it scored still count

@@ -1,7 +1,7 @@
 """What did not run, said once: one line per method that was skipped (e.g. no weights on this
 machine) or failed on a dataset in every run, for the report's last section. The tables show only
 what ran (:func:`~vprbench.report.tables.common.methods_in`), so this is the one place these
-methods and their reasons appear.
+reasons appear.
 """
 from __future__ import annotations
 
@@ -24,13 +24,14 @@ def one_line(reason: object, method: str = "") -> str:
 
 def not_run_lines(rs: RunSet) -> list[str]:
     """``<method> — <status>[ on <datasets>][ in run(s) <ids>]: <reason>``, one per method and reason,
-    for every (dataset, method) with no ``ok`` row in any run; ``on …`` only where the method ran on
-    some other dataset of the report, ``in run(s) …`` only where several runs are reported."""
+    for every (dataset, method) with no ``ok`` row of ``methods.csv`` in any run (a method that failed
+    after scoring some pairs keeps those values in the tables, its other cells read ``failed``, and
+    its reason is here); ``on …`` only where the method is listed for some datasets of the report and
+    not others, ``in run(s) …`` only where several runs are reported."""
     methods = rs.methods
     if methods.empty:
         return []
     ok = set(zip(methods.loc[methods["status"] == "ok", "dataset"], methods.loc[methods["status"] == "ok", "method"]))
-    ok |= set(zip(rs.metrics["dataset"], rs.metrics["method"]))
     bad = methods[[(d, m) not in ok for d, m in zip(methods["dataset"], methods["method"])]]
     groups: dict[tuple[str, str, str], dict[str, list[str]]] = {}
     for r in bad.itertuples():
