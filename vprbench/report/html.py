@@ -29,6 +29,7 @@ ul.notes { font-size: .9em; color: #555; margin-top: 0; }
 figure { margin: 1.5em 0; } figure img { max-width: 100%; height: auto; }
 figcaption { font-size: .9em; color: #444; }
 pre { background: #f6f6f6; padding: .8em; overflow-x: auto; font-size: 12px; }
+#protocol td { text-align: left; }
 .warn { background: #fff3cd; border: 1px solid #e0c36c; padding: .6em 1em; }
 """
 
