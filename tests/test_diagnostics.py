@@ -79,7 +79,29 @@ def test_mdfl_and_bigan_record_their_diagnostics():
     assert d["swap_image"].dtype == np.uint8 and d["swap_image"].shape[0] > 6 * 64
     brep = BiGAN({"epochs": 1, "batch_size": 32, "latent_dim": 8, "width": 8, "d_hidden": 32,
                   "validation_share": 0.3}, seed=0).fit(train)
-    assert "val_auc" in brep.log[-1] and 0 <= brep.diagnostics["probe_condition_from_z"] <= 1
+    assert "val_auc" in brep.log[-1] and "probe_condition_from_z" not in brep.diagnostics  # quick: no probe
+    assert brep.diagnostics["validation"]["auc_seqslam"] == brep.log[-1]["val_auc"]
+    full = BiGAN({"profile": "standard", "epochs": 1, "batch_size": 32, "latent_dim": 8, "width": 8, "d_hidden": 32,
+                  "validation_share": 0.3}, seed=0).fit(train)
+    assert 0 <= full.diagnostics["probe_condition_from_z"] <= 1 and full.diagnostics["probe_chance"] == 0.5
     assert brep.diagnostics["reconstruction_image"].dtype == np.uint8
     assert brep.diagnostics["validation"]["profile_choice"]["chosen_by"] == (
         "experiments/learned-schedules/README.md#bigan-quick")
+
+
+@pytest.mark.parametrize("profile,retrievals,probes", [("quick", 3, 0), ("standard", 4, 1)])
+def test_bigans_quick_diagnostic_work_is_bounded(profile, retrievals, probes, monkeypatch):
+    """BiGAN, 3 epochs scored every 2 (``diagnostics_every``; the last always): under ``quick`` one
+    retrieval on the slice's raw pixels and one per scored epoch (2, 3), the final record reusing
+    the last, no probe; ``standard`` (every epoch scored) adds the probe."""
+    from vprbench.methods.bigan import BiGAN
+
+    calls = {"retrieval_auc": 0, "linear_probe": 0}
+    for name in calls:
+        original = getattr(diag, name)
+        monkeypatch.setattr(diag, name, lambda *a, _f=original, _n=name, **k: calls.__setitem__(_n, calls[_n] + 1) or _f(*a, **k))
+    train = _train(80, n_cond=2, size=64)
+    every = 2 if profile == "quick" else 1
+    BiGAN({"profile": profile, "epochs": 3, "batch_size": 32, "latent_dim": 8, "width": 8, "d_hidden": 32,
+           "validation_share": 0.3, "diagnostics_every": every}, seed=0).fit(train)
+    assert calls == {"retrieval_auc": retrievals, "linear_probe": probes}

@@ -167,8 +167,34 @@ def test_diagnostics_record_validation_probe_and_choice():
     assert val["profile"] == "quick" and val["profile_choice"] == profile_choice("quick") and val["choices"] == CHOICES
     assert val["profile_choice"]["schedule"] == PROFILES["quick"]
     assert assert_recorded(val) == 2  # the profile's and the defaults' experiments/ sections name these values
-    assert 0 <= report.diagnostics["probe_condition_from_z"] <= 1 and report.diagnostics["probe_chance"] == 0.5
-    assert "val_auc" in m.training_log[0]
+    assert "probe_condition_from_z" not in report.diagnostics  # quick: no probe (PROBE)
+    assert "val_auc" in m.training_log[0] and val["auc_seqslam"] == m.training_log[-1]["val_auc"]
+    full = PlaceCNNMethod({**TINY, "profile": "standard", "validation_share": 0.15, "max_batches": 2}, seed=0).fit(train)
+    assert 0 <= full.diagnostics["probe_condition_from_z"] <= 1 and full.diagnostics["probe_chance"] == 0.5
+    assert full.diagnostics["validation"]["auc_seqslam"] == val["auc_seqslam"]  # the same weights, the same score
+
+
+@pytest.mark.parametrize("profile,retrievals,probes,described", [("quick", 2, 0, 1), ("standard", 4, 1, 3)])
+def test_the_quick_profiles_diagnostic_work_is_bounded(profile, retrievals, probes, described, monkeypatch):
+    """Under ``quick`` (the default run's) the diagnostics of a 3-epoch fit are one retrieval on the
+    validation slice's raw pixels and one on its descriptors (the last epoch's, reused by the final
+    record), no probe, and each validation frame described once; ``standard`` keeps the per-epoch
+    curve and the probe (the slice described after every epoch, the probe frames once more)."""
+    from vprbench.plugins import diagnostics as diag
+
+    calls = {"retrieval_auc": 0, "linear_probe": 0}
+    for name in calls:
+        original = getattr(diag, name)
+        monkeypatch.setattr(diag, name, lambda *a, _f=original, _n=name, **k: calls.__setitem__(_n, calls[_n] + 1) or _f(*a, **k))
+    frames_described = []
+    describe = PlaceCNNMethod.describe
+    monkeypatch.setattr(PlaceCNNMethod, "describe", lambda self, f: frames_described.append(len(f)) or describe(self, f))
+    train = route_train_set(n_places=200)
+    PlaceCNNMethod({**TINY, "profile": profile, "validation_share": 0.15, "epochs": 3, "max_batches": 2}, seed=0).fit(train)
+    n_val = 2 * 30  # 30 validation places under two conditions
+    assert calls == {"retrieval_auc": retrievals, "linear_probe": probes}
+    assert frames_described.count(n_val) == described
+    assert sum(frames_described) == described * n_val + probes * 2 * 170
 
 
 def test_refusals_are_one_line():

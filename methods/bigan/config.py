@@ -43,6 +43,13 @@ CHOSEN_BY: dict[str, str] = {
 }
 SCHEDULE = ("epochs", "batch_size", "max_train_frames", "diagnostics_every")
 
+#: Whether a profile ends its fit with the linear probe of the condition from ``E(x)``
+#: (``probe_condition_from_z``: 5-fold cross-validated logistic regression on up to 2000 fitting
+#: frames, which also describes them). ``quick``, the default run's, skips it (with scikit-learn's
+#: import it was most of the fit's diagnostics there: docs/speed.md); ``standard``/``paper`` keep
+#: the full record. Not a parameter: the probe draws no random number training uses.
+PROBE: dict[str, bool] = {"quick": False, "standard": True, "paper": True}
+
 
 def recorded_choices(profile: str) -> dict[str, Any]:
     """What ``run.json`` and the checkpoint record about the defaults: the profile's schedule and

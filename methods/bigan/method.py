@@ -55,7 +55,7 @@ from vprbench.plugins.method_registry import register_method
 from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolve_device
 from vprbench.plugins.epoch_loop import MeanMeter, fused_if_supported, minibatches
 
-from .config import BiGANConfig, recorded_choices, resolve
+from .config import PROBE, BiGANConfig, recorded_choices, resolve
 from .model import build_networks, sample_prior
 from .objective import alternating_step
 
@@ -127,6 +127,7 @@ class BiGAN(LearnedTorchMethod):
         probe_x, probe_z, probe_pick = self._probe(frames)
         probe_var = float(((probe_x - probe_x.mean(0)) ** 2).mean())  # MSE of predicting the mean image
         baselines = diag.reconstruction_baselines(probe_x.cpu().numpy(), labels[probe_pick])
+        scored: dict[int, dict[str, float]] = {}  # epoch → the validation slice's scores after it
 
         def epoch_fn(epoch: int, generator: torch.Generator) -> dict[str, float]:
             meter = MeanMeter()
@@ -142,25 +143,29 @@ class BiGAN(LearnedTorchMethod):
             if (epoch + 1) % cfg["diagnostics_every"] == 0 or epoch + 1 == cfg["epochs"]:
                 row.update({**self._health(probe_x, probe_z, probe_var), **baselines})  # eval mode: no side effects
                 if len(val):
-                    row["val_auc"] = val.score(self.describe(val.frames), self.metric)["seqslam"]
+                    scored[epoch] = val.score(self.describe(val.frames), self.metric)
+                    row["val_auc"] = scored[epoch]["seqslam"]
             return row
 
         report = self.run_epochs(train, workdir, modules=nets, optimizers={"d": opt_d, "eg": opt_eg},
                                  epochs=cfg["epochs"], epoch_fn=epoch_fn)
-        report.diagnostics = self._final_diagnostics(frames, labels, val)
+        report.diagnostics = self._final_diagnostics(frames, labels, val, scored.get(cfg["epochs"] - 1))
         return report
 
-    def _final_diagnostics(self, frames: np.ndarray, labels: np.ndarray, val: diag.ValidationSlice) -> dict[str, Any]:
-        """End of training: a linear probe of the condition from ``E(x)`` (CV on the fitting
-        frames), retrieval on the validation slice against raw pixels, a reconstruction figure."""
-        pick = np.random.default_rng(self.seed).choice(len(frames), min(2000, len(frames)), replace=False)
-        out: dict[str, Any] = {
-            "probe_condition_from_z": diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed),
-            "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
-            "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
-                                     profile=self.cfg["profile"],
-                                     profile_choice=recorded_choices(self.cfg["profile"])["profile"]),
-        }
+    def _final_diagnostics(self, frames: np.ndarray, labels: np.ndarray, val: diag.ValidationSlice,
+                           last_scores: dict[str, float] | None = None) -> dict[str, Any]:
+        """End of training: retrieval on the validation slice against raw pixels (``last_scores``:
+        the last epoch's scores of the same weights, when this fit computed them), a reconstruction
+        figure and, where the profile asks for it (:data:`~.config.PROBE`), a linear probe of the
+        condition from ``E(x)`` (CV on the fitting frames)."""
+        out: dict[str, Any] = {}
+        if PROBE[self.cfg["profile"]]:
+            pick = np.random.default_rng(self.seed).choice(len(frames), min(2000, len(frames)), replace=False)
+            out["probe_condition_from_z"] = diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed)
+            out["probe_chance"] = float(np.bincount(labels[pick]).max() / len(pick))
+        described = self.describe(val.frames) if len(val) and not last_scores else None
+        out["validation"] = val.record(described, self.metric, scores=last_scores, profile=self.cfg["profile"],
+                                       profile_choice=recorded_choices(self.cfg["profile"])["profile"])
         shown = val.frames if len(val) else frames
         nets = self._require_nets()
         enc, gen = nets["encoder"].eval(), nets["generator"].eval()

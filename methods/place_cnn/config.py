@@ -30,6 +30,14 @@ PROFILES: dict[str, dict[str, Any]] = {
 #: so the schedule changes no weight: it is not a parameter and not in the fingerprint.
 VALIDATE_EVERY_EPOCH: dict[str, bool] = {"quick": False, "standard": True, "paper": True}
 
+#: Whether a profile ends its fit with the linear probe of the condition from the descriptor
+#: (``probe_condition_from_z``: 5-fold cross-validated logistic regression on up to 2000 fitting
+#: frames, which also describes them). ``quick`` records the validation slice's scores only: the
+#: probe (and scikit-learn's import) cost more than its whole fit took in the default run
+#: (docs/speed.md); ``standard``/``paper`` keep the full record. The probe draws no random number
+#: training uses, so this changes no weight either.
+PROBE: dict[str, bool] = {"quick": False, "standard": True, "paper": True}
+
 #: Where each choice was measured (the experiment's README: command, machine, date, every candidate),
 #: as a repository path with the section's anchor.
 CHOSEN_BY: dict[str, str] = {

@@ -14,8 +14,9 @@ Diagnostics, as for the other learned methods (training frames only): every epoc
 mined positive/negative pairs per batch, the share of frames still active (``active``; GSV-Cities'
 "b_acc" is ``1 − active``), the gradient norm, GeM's ``p`` and ``val_auc`` (SeqSLAM AUC on the
 validation slice, the last ``validation_share`` of the training places; every epoch under the
-``standard`` and ``paper`` profiles, the last one under ``quick``); at the end a linear probe
-of the condition from the descriptor and the validation record beside raw pixels.
+``standard`` and ``paper`` profiles, the last one under ``quick``); at the end the validation
+record beside raw pixels and (``standard``, ``paper``) a linear probe of the condition from the
+descriptor.
 
 Checkpoints carry tensors and plain types only (``torch.load(weights_only=True)`` reads them).
 """
@@ -36,7 +37,7 @@ from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolv
 from vprbench.plugins.epoch_loop import MeanMeter
 
 from ..place_loss import PlaceBatchSampler, PlaceLoss, require_places
-from .config import CHOICES, VALIDATE_EVERY_EPOCH, PlaceCNNConfig, profile_choice
+from .config import CHOICES, PROBE, VALIDATE_EVERY_EPOCH, PlaceCNNConfig, profile_choice
 from .model import PlaceCNN
 
 NAME = "cnn-gem"
@@ -106,6 +107,7 @@ class PlaceCNNMethod(LearnedTorchMethod):
         opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         device = resolve_device(self.device)
         pixels = torch.from_numpy(np.ascontiguousarray(frames[fit_idx])).to(device)  # uint8, converted per batch
+        scored: dict[int, dict[str, float]] = {}  # epoch → the validation slice's scores after it
 
         def epoch_fn(epoch: int, gen: torch.Generator) -> dict[str, float]:
             meter = MeanMeter()
@@ -128,28 +130,33 @@ class PlaceCNNMethod(LearnedTorchMethod):
             if cfg.head == "gem":
                 row["gem_p"] = float(net.head.p.detach())
             if len(val) and (VALIDATE_EVERY_EPOCH[cfg.profile] or epoch == cfg.epochs - 1):
-                row["val_auc"] = val.score(self.describe(val.frames), self.metric)["seqslam"]
+                scored[epoch] = val.score(self.describe(val.frames), self.metric)
+                row["val_auc"] = scored[epoch]["seqslam"]
             net.train()
             return row
 
         report = self.run_epochs(train, workdir, modules={"net": net}, optimizers={"opt": opt},
                                  epochs=cfg.epochs, epoch_fn=epoch_fn)
         net.eval()
-        report.diagnostics = self._final_diagnostics(frames[fit_idx], labels[fit_idx], val)
+        report.diagnostics = self._final_diagnostics(frames[fit_idx], labels[fit_idx], val, scored.get(cfg.epochs - 1))
         return report
 
-    def _final_diagnostics(self, frames: np.ndarray, labels: np.ndarray, val: diag.ValidationSlice) -> dict[str, Any]:
-        """A linear probe of the condition from the descriptor (CV on the fitting frames) and the
-        validation record (the slice's AUC beside raw pixels, the profile and what chose it)."""
+    def _final_diagnostics(self, frames: np.ndarray, labels: np.ndarray, val: diag.ValidationSlice,
+                           last_scores: dict[str, float] | None = None) -> dict[str, Any]:
+        """The validation record (the slice's AUC beside raw pixels, the profile and what chose it;
+        ``last_scores``: the last epoch's scores of the same weights, when this fit computed them)
+        and, where the profile asks for it (:data:`~.config.PROBE`), a linear probe of the
+        condition from the descriptor (CV on the fitting frames)."""
         cfg = self.config
-        pick = np.random.default_rng(self.seed).choice(len(frames), min(2000, len(frames)), replace=False)
-        return {
-            "probe_condition_from_z": diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed),
-            "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
-            "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
-                                     profile=cfg.profile, profile_choice=profile_choice(cfg.profile),
-                                     choices=dict(CHOICES)),
-        }
+        out: dict[str, Any] = {}
+        if PROBE[cfg.profile]:
+            pick = np.random.default_rng(self.seed).choice(len(frames), min(2000, len(frames)), replace=False)
+            out["probe_condition_from_z"] = diag.linear_probe(self.describe(frames[pick]), labels[pick], seed=self.seed)
+            out["probe_chance"] = float(np.bincount(labels[pick]).max() / len(pick))
+        described = self.describe(val.frames) if len(val) and not last_scores else None
+        out["validation"] = val.record(described, self.metric, scores=last_scores, profile=cfg.profile,
+                                       profile_choice=profile_choice(cfg.profile), choices=dict(CHOICES))
+        return out
 
     # -------------------------------------------------------------------------------- describe
     def describe(self, frames: np.ndarray) -> np.ndarray:

@@ -188,12 +188,17 @@ class ValidationSlice:
         """Retrieval AUC of ``descriptors`` of :attr:`frames` (``{}`` if the slice is empty)."""
         return retrieval_auc(descriptors, self.labels, self.places, metric) if len(self) else {}
 
-    def record(self, descriptors: np.ndarray | None, metric: str, **extra: Any) -> dict[str, Any]:
-        """What ``run.json``/``training/*.json`` records: the slice's size and both scores."""
+    def record(self, descriptors: np.ndarray | None, metric: str, *, scores: dict[str, float] | None = None,
+               **extra: Any) -> dict[str, Any]:
+        """What ``run.json``/``training/*.json`` records: the slice's size and both scores.
+
+        ``scores``: :meth:`score` of the final descriptors where the caller has it already (the
+        last epoch's), so the slice is neither described nor scored again; else ``descriptors``
+        (``(V, D)`` of :attr:`frames`, or None: no scores) are scored here."""
         out: dict[str, Any] = {"share": self.share, "frames": int(len(self)),
                                "places": int(len(np.unique(self.places))), "fit_frames": int(len(self.fit_idx)), **extra}
-        if len(self) and descriptors is not None:
-            mine = self.score(descriptors, metric)
+        if len(self) and (scores or descriptors is not None):
+            mine = scores or self.score(descriptors, metric)
             out.update({"auc_seqslam": mine["seqslam"], "auc_single": mine["single"],
                         "pixels_auc_seqslam": self.pixels["seqslam"], "pixels_auc_single": self.pixels["single"]})
         return out
