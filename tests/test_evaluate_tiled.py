@@ -120,3 +120,34 @@ def test_overflowing_distances_fail_the_method_on_both_paths(tmp_path, monkeypat
     assert meth.reason.startswith("method 'test-huge': the l2 distances between 'a' and 'b' have ")
     assert meth.reason.endswith(" NaN/inf values; check its descriptors")
     assert not (summary.path / "metrics.csv").exists() or len(pd.read_csv(summary.path / "metrics.csv")) == 0
+
+
+@pytest.mark.parametrize("metric,memory_mb", [("l1", None), ("l2", None), ("cosine", None), ("l1", 1.0)])
+def test_the_ranking_takes_seqslams_distances_and_gives_the_dense_bytes(metric, memory_mb, monkeypatch):
+    """Over 2500 queries (three blocks of 1024) the tiled cell computes every distance once: the
+    single-image ranking takes its neighbours from SeqSLAM's first pass (before: each query's
+    distances twice, 5000 columns); under a 1 MiB budget (chunks of 8 queries, not the ranking's
+    blocks) the ranking computes its own. The numbers are the dense cell's in every case."""
+    import vprbench.scoring.distances as dist_mod
+    from vprbench.scoring.settings import CellSettings
+
+    rng = np.random.default_rng(2)
+    places = rng.normal(size=(2500, 16)).astype(np.float32)
+    ref = (places + 0.4 * rng.normal(size=places.shape)).astype(np.float32)[:200]
+    query = (places + 0.4 * rng.normal(size=places.shape)).astype(np.float32)
+    gt = GroundTruth.from_positions(np.arange(200.0), np.arange(2500.0) % 200, radius=1.5)
+    dense, dense_curves = evaluate_cell(pairwise_distances(ref, query, metric), gt)
+    columns = []
+    original = dist_mod.pairwise_distances
+    monkeypatch.setattr(dist_mod, "pairwise_distances",
+                        lambda r, q, m, *a, **k: columns.append(len(q)) or original(r, q, m, *a, **k))
+    info: dict = {}
+    tiled, tiled_curves = evaluate_cell_from_descriptors(ref, query, metric, gt,
+                                                         CellSettings(SeqSLAMConfig(), memory_mb=memory_mb), info=info)
+    assert pd.DataFrame(dense).equals(pd.DataFrame(tiled))
+    for m in dense_curves:
+        np.testing.assert_array_equal(dense_curves[m].precision, tiled_curves[m].precision)
+    if memory_mb is None:
+        assert sum(columns) == 2500 and info["ranking_blocks_shared"] == 3 and info["recomputed_chunks"] == 0
+    else:
+        assert info["chunk"] < 1024 and info["ranking_blocks_shared"] == 0

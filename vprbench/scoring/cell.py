@@ -102,7 +102,8 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
     on the CPU from their windows' distance blocks (after one more pass for the enhancement's
     shift), so on a GPU their confidences may differ from the dense path's by float rounding."""
     from vprbench.scoring.distances import pairwise_distances
-    from vprbench.scoring.knn import single_image_from_descriptors
+    from vprbench.scoring.knn import (BlockNeighbours, neighbours_needed, single_image_from_descriptors,
+                                      single_image_from_neighbours)
     from vprbench.scoring.seqslam_tiled import seqslam_from_descriptors
 
     ns = recall_ns(settings.recall_at)
@@ -113,21 +114,27 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
     skip = {**{s.name: (f"matcher {s.name!r} needs a dense difference matrix, and this cell has {shape[0]}×{shape[1]} "
                         f"entries (more than {TILED_CELLS:,}); score it on fewer frames or leave the plugin out")
                for s in specs if s.name not in ("seqslam", "single") and s.transform is None}, **(skip or {})}
-    with timer("single"):
-        single, ranked = single_image_from_descriptors(ref, query, metric, settings.single_confidence,
-                                                       settings.matcher.r_window, ranks=ns[-1], backend="dense",
-                                                       exclude=gt.soft if masking else None)
-        if masking:
-            single = unscore_masked(single, gt)
+    # SeqSLAM's first pass computes D in the ranking's own blocks: the single-image neighbours are
+    # taken from them as they pass (BlockNeighbours), so no distance is computed twice for it.
+    exclude = gt.soft if masking else None
+    neighbours = BlockNeighbours(len(ref), len(query), neighbours_needed(settings.single_confidence,
+                                                                         settings.matcher.r_window, ns[-1], exclude))
     with timer("seqslam"):
-        results = {"seqslam": (_skipped(shape) if "seqslam" in skip else
-                               seqslam_from_descriptors(ref, query, metric, settings.matcher, device=settings.device,
-                                                        memory_mb=settings.memory_mb, info=info)),
-                   "single": single}
+        seq = (_skipped(shape) if "seqslam" in skip else
+               seqslam_from_descriptors(ref, query, metric, settings.matcher, device=settings.device,
+                                        memory_mb=settings.memory_mb, info=info, tap=neighbours.add))
         if masking and "seqslam" not in skip:
             columns = streamed_enhanced(lambda a, b: pairwise_distances(ref, query[a:b], metric), len(ref),
                                         len(query), settings.matcher)
-            results["seqslam"] = remask_seqslam(results["seqslam"], gt, settings.matcher, columns, len(ref))
+            seq = remask_seqslam(seq, gt, settings.matcher, columns, len(ref))
+    with timer("single"):
+        single, ranked = single_image_from_neighbours(*neighbours.result(ref, query, metric), settings.single_confidence,
+                                                      settings.matcher.r_window, ranks=ns[-1], exclude=exclude)
+        if masking:
+            single = unscore_masked(single, gt)
+    if info is not None:
+        info["ranking_blocks_shared"] = neighbours.shared
+    results = {"seqslam": seq, "single": single}
     for spec in specs:  # sequence descriptors: nearest neighbours in blocks, like single-image matching
         if spec.transform is not None and spec.name not in skip:
             with timer(_stage_of(spec)):

@@ -72,6 +72,15 @@ def nearest(ref: np.ndarray, query: np.ndarray, metric: str, k: int, *, backend:
     return _dense_nearest(ref, query, metric, k, block)
 
 
+def neighbours_needed(confidence: str, r_window: int, ranks: int, exclude: list[np.ndarray] | None = None) -> int:
+    """How many nearest references :func:`single_image_from_neighbours` needs per query."""
+    if confidence not in ("distance", "ratio"):
+        raise ValueError(f"unknown single-image confidence {confidence!r}; use 'distance' or 'ratio'")
+    rw = int(r_window) // 2
+    extra = max((len(e) for e in exclude), default=0) if exclude is not None else 0
+    return max(ranks, 2 * rw + 2 if confidence == "ratio" else 1) + extra
+
+
 def single_image_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, confidence: str = "distance",
                                   r_window: int = 10, *, ranks: int = 5, backend: str = "auto",
                                   exclude: list[np.ndarray] | None = None) -> tuple[MatchResult, np.ndarray]:
@@ -85,12 +94,18 @@ def single_image_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: st
         ``(MatchResult, ranked)``: the single-image result (as ``single_image(D, confidence,
         r_window)``) and ``ranked``, ``(N_query, ranks)`` indices (as ``top_k(D, ranks)``).
     """
-    if confidence not in ("distance", "ratio"):
-        raise ValueError(f"unknown single-image confidence {confidence!r}; use 'distance' or 'ratio'")
+    need = neighbours_needed(confidence, r_window, ranks, exclude)
+    idx, dist = nearest(ref, query, metric, need, backend=backend)
+    return single_image_from_neighbours(idx, dist, confidence, r_window, ranks=ranks, exclude=exclude)
+
+
+def single_image_from_neighbours(idx: np.ndarray, dist: np.ndarray, confidence: str = "distance", r_window: int = 10,
+                                 *, ranks: int = 5, exclude: list[np.ndarray] | None = None
+                                 ) -> tuple[MatchResult, np.ndarray]:
+    """:func:`single_image_from_descriptors` from its neighbours ``(idx, dist)``, ``(N_query, k)``
+    nearest first (``k`` at least :func:`neighbours_needed`, as :func:`nearest` returns them)."""
     rw = int(r_window) // 2
     extra = max((len(e) for e in exclude), default=0) if exclude is not None else 0
-    need = max(ranks, 2 * rw + 2 if confidence == "ratio" else 1) + extra
-    idx, dist = nearest(ref, query, metric, need, backend=backend)
     if extra:  # excluded references move to the end, at +inf; the rest keep (distance, index) order
         for q, e in enumerate(exclude):
             if len(e):
@@ -109,9 +124,51 @@ def single_image_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: st
     return MatchResult(best, 1.0 - np.clip(ratio, 0.0, 1.0)), ranked
 
 
+class BlockNeighbours:
+    """The dense fallback of :func:`nearest` one block of :data:`BLOCK` queries at a time, from
+    blocks of ``D`` handed in by whoever computes them (the tiled SeqSLAM's first pass computes
+    the same blocks: the ranking then needs no distance of its own).
+
+    ``add(a, b, D)`` takes ``D[:, a:b]`` ``(N_ref, b - a)``; only the blocks
+    ``[a, min(a + BLOCK, N_query))`` with ``a`` a multiple of :data:`BLOCK` are used (the blocks
+    whose distances are the dense path's bytes for every metric), once each. :meth:`result`
+    computes what no ``add`` gave and returns ``(idx, dist)`` as :func:`nearest` with
+    ``backend="dense"`` does, byte for byte.
+    """
+
+    def __init__(self, n_ref: int, n_query: int, k: int) -> None:
+        self.n_query, self.k = int(n_query), min(int(k), int(n_ref))
+        self.idx = np.empty((self.n_query, self.k), np.int64)
+        self.dist = np.empty((self.n_query, self.k), np.float32)
+        self.done: set[int] = set()
+        self.shared = 0  # blocks taken from add()
+
+    def add(self, a: int, b: int, D: np.ndarray) -> None:
+        if a % BLOCK or b != min(a + BLOCK, self.n_query) or a in self.done or not isinstance(D, np.ndarray):
+            return
+        self._block(a, D)
+        self.shared += 1
+
+    def _block(self, a: int, D: np.ndarray) -> None:
+        got = top_k(D, self.k)  # (n, k)
+        self.idx[a : a + len(got)] = got
+        self.dist[a : a + len(got)] = np.take_along_axis(D, got.T, axis=0).T
+        self.done.add(a)
+
+    def result(self, ref: np.ndarray, query: np.ndarray, metric: str) -> tuple[np.ndarray, np.ndarray]:
+        from vprbench.scoring.distances import pairwise_distances
+
+        for a in range(0, self.n_query, BLOCK):
+            if a not in self.done:
+                self._block(a, pairwise_distances(ref, query[a : a + BLOCK], metric))
+        return self.idx, self.dist
+
+
 def _dense_nearest(ref, query, metric, k, block):
     from vprbench.scoring.distances import pairwise_distances
 
+    if block == BLOCK:
+        return BlockNeighbours(len(ref), len(query), k).result(ref, query, metric)
     idx = np.empty((len(query), k), np.int64)
     dist = np.empty((len(query), k), np.float32)
     for a in range(0, len(query), block):

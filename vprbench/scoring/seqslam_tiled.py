@@ -41,7 +41,8 @@ from vprbench.scoring.tiled_plan import CHUNK, DEFAULT_MEMORY_MB, estimate_bytes
 
 def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, config: SeqSLAMConfig | None = None, *,
                              device: Any = "cpu", backend: str = "auto", memory_mb: float | None = None,
-                             chunk: int | None = None, info: dict | None = None) -> MatchResult:
+                             chunk: int | None = None, info: dict | None = None,
+                             tap: Callable[[int, int, np.ndarray], None] | None = None) -> MatchResult:
     """SeqSLAM on the distances between descriptors, in bounded memory.
 
     Args:
@@ -54,6 +55,10 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
         chunk: queries per chunk, overriding the budget (1024 reproduces the dense path's bytes).
         info: if given, filled with the chunk, kept and recomputed chunks, search block, the budget
             and where it came from, the memory estimate and phase seconds.
+        tap: NumPy backend only: called as ``tap(a, b, D)`` with every block ``D[:, a:b]``
+            ``(N_ref, b - a)`` float32 as it is computed, before SeqSLAM uses it (it must not write
+            to it): the single-image ranking takes its neighbours from the same distances
+            (:class:`~vprbench.scoring.knn.BlockNeighbours`) instead of computing them again.
 
     Returns:
         Equal to ``seqslam(pairwise_distances(ref, query, metric), config)`` (bit for bit on CPU
@@ -86,7 +91,10 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
              "bytes": estimate_bytes(len(ref), config, int(chunk), block, metric)}
     if backend == "numpy":
         def columns(a: int, b: int) -> np.ndarray:
-            return pairwise_distances(ref, query[a:b], metric)
+            d = pairwise_distances(ref, query[a:b], metric)
+            if tap is not None:
+                tap(a, b, d)
+            return d
         run_device = None
     else:
         r = torch.from_numpy(np.ascontiguousarray(ref, dtype=np.float32)).to(dev)
