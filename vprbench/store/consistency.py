@@ -21,6 +21,7 @@
 from __future__ import annotations
 
 import json
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -37,14 +38,41 @@ AUC_TOLERANCE = 1e-6
 FLAG_COLUMNS = ("correct", "has_match", "soft")
 
 
+#: Rows of checked ``predictions/`` files :func:`read_predictions` keeps for the next caller (the
+#: report reads each cell's file for the AUC check and once per matcher for its intervals).
+KEPT_ROWS = 2_000_000
+_read: "OrderedDict[tuple[str, int, int], pd.DataFrame]" = OrderedDict()
+
+
 def read_predictions(path: Path) -> pd.DataFrame:
     """One cell's ``predictions/…csv``, checked: the columns of :data:`PREDICTION_COLUMNS` (``soft``
     may be absent), ``query`` a whole number ≥ 0, ``best_ref`` a whole number ≥ -1 (-1: unscored),
     ``confidence`` a number or empty, the flags 0 or 1.
 
+    A file read before, unchanged since (the same path, size and modification time), is not
+    parsed and checked again: the caller gets a copy of the frame read then (up to
+    :data:`KEPT_ROWS` rows are kept, the least recently read dropped first).
+
     Raises:
         RunFolderError: the file cannot be read or a value is wrong (naming the file, row and column).
     """
+    try:
+        st = Path(path).stat()
+        key = (str(Path(path).absolute()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = None
+    if key is not None and key in _read:
+        _read.move_to_end(key)
+        return _read[key].copy()
+    frame = _read_checked(Path(path))
+    if key is not None and len(frame) <= KEPT_ROWS:
+        _read[key] = frame.copy()
+        while sum(len(f) for f in _read.values()) > KEPT_ROWS:
+            _read.popitem(last=False)
+    return frame
+
+
+def _read_checked(path: Path) -> pd.DataFrame:
     fix = "the file was edited or damaged — rerun the run into a new folder"
     try:
         frame = pd.read_csv(path, dtype=str, keep_default_na=False)
