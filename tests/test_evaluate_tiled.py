@@ -151,3 +151,11 @@ def test_the_ranking_takes_seqslams_distances_and_gives_the_dense_bytes(metric, 
         assert sum(columns) == 2500 and info["ranking_blocks_shared"] == 3 and info["recomputed_chunks"] == 0
     else:
         assert info["chunk"] < 1024 and info["ranking_blocks_shared"] == 0
+
+
+def test_the_jobs_workers_share_the_default_budget():
+    """Each tiled cell is told how many processes score cells at once: the local executor's
+    ``--jobs`` workers (sharing the machine's default budget), one for Ray."""
+    assert tasks_mod._scoring_workers(build_config(None, [], jobs=2)) == 2
+    assert tasks_mod._scoring_workers(build_config(None, [], jobs=3, executor="ray")) == 1
+    assert tasks_mod._scoring_workers(build_config(None, [], jobs=1)) == 1

@@ -204,16 +204,24 @@ def test_cuda_agrees_with_cpu(metric):
     np.testing.assert_allclose(got.confidence, want.confidence, rtol=0, atol=1e-5, equal_nan=True)
 
 
-def test_the_default_budget_comes_from_the_machine_and_keeps_a_full_route(tmp_path):
-    from vprbench.scoring.tiled_plan import DEFAULT_MEMORY_MB, machine_memory_mb
+def test_the_default_budget_comes_from_the_machine_within_a_cap_shared_by_the_workers(tmp_path):
+    """Half the available memory, at most 2 GiB for all the cells scored at once: the --jobs
+    workers share it (before: each worker took half of what it found available, 10 GiB here), and
+    at least 1 GiB per cell."""
+    from vprbench.scoring.tiled_plan import DEFAULT_CAP_MB, DEFAULT_MEMORY_MB, machine_memory_mb
 
     meminfo = tmp_path / "meminfo"
     meminfo.write_text("MemTotal:       25165824 kB\nMemAvailable:   20971520 kB\n")  # 24 GiB, 20 GiB available
     budget, why = machine_memory_mb(str(meminfo))
-    assert budget == 10 * 1024 and "50% of the 20.0 GiB available" in why
+    assert budget == DEFAULT_CAP_MB == 2048 and "50% of the 20.0 GiB available, at most 2048 MiB" in why
+    budget2, why2 = machine_memory_mb(str(meminfo), workers=2)
+    assert budget2 == 1024 and "shared by 2 workers" in why2
+    assert machine_memory_mb(str(meminfo), workers=8)[0] == DEFAULT_MEMORY_MB  # the floor per cell
+    meminfo.write_text("MemAvailable:   3145728 kB\n")  # 3 GiB available: half of it, under the cap
+    assert machine_memory_mb(str(meminfo))[0] == 1536
     p = plan(20000, SeqSLAMConfig(), memory_mb=budget, metric="l1", n_query=20000)
-    assert p["chunk"] == 1024 and p["keep"] == 20  # every chunk kept: nothing computed twice
-    assert plan(20000, SeqSLAMConfig(), memory_mb=DEFAULT_MEMORY_MB, metric="l1", n_query=20000)["keep"] < 20
+    assert p["chunk"] == 1024 and 10 <= p["keep"] < 20 and p["bytes"] <= budget * 2**20
+    assert plan(20000, SeqSLAMConfig(), memory_mb=DEFAULT_MEMORY_MB, metric="l1", n_query=20000)["keep"] < p["keep"]
     meminfo.write_text("MemAvailable:   1048576 kB\n")  # 1 GiB available: the floor
     assert machine_memory_mb(str(meminfo))[0] == DEFAULT_MEMORY_MB
     info = {}

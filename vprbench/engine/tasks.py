@@ -282,7 +282,7 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     notes: list[str] = []
     t0 = time.perf_counter()
     settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.dataset.recall_over,
-                            cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb,
+                            cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb, workers=_scoring_workers(cfg),
                             matchers=tuple(cfg.matchers) or None, matcher_configs=matcher_configs(cfg))
     with recording("metrics") as clock:
         if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
@@ -304,6 +304,14 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
             rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=stage,
                                          descriptors=(r, q, metric))
     return CellResult(ref, query, rows, curves, predictions, time.perf_counter() - t0, len(q), notes, clock.table())
+
+
+def _scoring_workers(cfg: RunConfig) -> int:
+    """How many processes of this machine may score cells at once: the local executor's ``--jobs``
+    workers (they share the tiled matcher's default budget); 1 for Ray, whose tasks own a node."""
+    from vprbench.engine.executors import run_jobs
+
+    return run_jobs(cfg) if cfg.executor == "local" else 1
 
 
 #: Query rows of one block of :func:`_non_finite_distances` (bounded memory on full routes).

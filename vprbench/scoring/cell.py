@@ -122,7 +122,8 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
     with timer("seqslam"):
         seq = (_skipped(shape) if "seqslam" in skip else
                seqslam_from_descriptors(ref, query, metric, settings.matcher, device=settings.device,
-                                        memory_mb=settings.memory_mb, info=info, tap=neighbours.add))
+                                        memory_mb=settings.memory_mb, info=info, tap=neighbours.add,
+                                        workers=settings.workers))
         if masking and "seqslam" not in skip:
             columns = streamed_enhanced(lambda a, b: pairwise_distances(ref, query[a:b], metric), len(ref),
                                         len(query), settings.matcher)

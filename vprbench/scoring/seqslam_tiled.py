@@ -16,7 +16,7 @@ only a few ``N_ref × chunk`` buffers beyond the descriptors:
 
 So ``D`` and its enhancement are computed twice, except the ``keep`` chunks the memory budget
 holds (``plan``: at least one, which costs no extra peak; all of them where the budget allows —
-by default half the machine's available memory, :func:`~.tiled_plan.machine_memory_mb`). The default chunk
+by default half the machine's available memory within a cap, :func:`~.tiled_plan.machine_memory_mb`). The default chunk
 is 1024 queries, :func:`~vprbench.scoring.distances.pairwise_distances`' own block, because a matrix
 product's rounding depends on its shape: the same blocks give the dense path's bytes (a smaller
 chunk still does for ``l1``; for ``l2``/``cosine`` it changes distances at float32 rounding).
@@ -42,7 +42,7 @@ from vprbench.scoring.tiled_plan import CHUNK, DEFAULT_MEMORY_MB, estimate_bytes
 def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, config: SeqSLAMConfig | None = None, *,
                              device: Any = "cpu", backend: str = "auto", memory_mb: float | None = None,
                              chunk: int | None = None, info: dict | None = None,
-                             tap: Callable[[int, int, np.ndarray], None] | None = None) -> MatchResult:
+                             tap: Callable[[int, int, np.ndarray], None] | None = None, workers: int = 1) -> MatchResult:
     """SeqSLAM on the distances between descriptors, in bounded memory.
 
     Args:
@@ -51,7 +51,8 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
         device: where torch runs (``"cpu"``, ``"cuda"``, ``"cuda:1"``, a ``torch.device``).
         backend: ``"numpy"`` (CPU only), ``"torch"``, or ``"auto"`` — NumPy on CPU, torch elsewhere.
         memory_mb: budget for the buffers (MiB, an estimate: :func:`estimate_bytes`); picks the chunk
-            and how many chunks pass 1 keeps for pass 2. None: :func:`machine_memory_mb`.
+            and how many chunks pass 1 keeps for pass 2. None: :func:`machine_memory_mb`, shared
+            by ``workers`` processes scoring cells at once.
         chunk: queries per chunk, overriding the budget (1024 reproduces the dense path's bytes).
         info: if given, filled with the chunk, kept and recomputed chunks, search block, the budget
             and where it came from, the memory estimate and phase seconds.
@@ -83,7 +84,7 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
         raise ValueError(f"backend='numpy' runs on the CPU, not on {dev}; use backend='torch'")
     memory_from = "given"
     if memory_mb is None:
-        memory_mb, memory_from = machine_memory_mb()
+        memory_mb, memory_from = machine_memory_mb(workers=workers)
     p = plan(len(ref), config, memory_mb=memory_mb, metric=metric, torch_device=backend == "torch", n_query=len(query))
     if chunk is not None:
         block = max(chunk, config.block_size) if backend == "torch" else config.block_size

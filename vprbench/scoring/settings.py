@@ -33,6 +33,8 @@ class CellSettings:
         soft_ground_truth: what a best match on a soft-only reference means (``mask``, ``hard``,
             ``skip``; :mod:`vprbench.scoring.soft_ground_truth`).
         memory_mb: extra memory (MB) a tiled cell may use (None: from the machine).
+        workers: processes scoring cells at once (``--jobs``): they share the budget taken from
+            the machine where ``memory_mb`` is None.
         device: where tiled SeqSLAM runs (``cpu``, ``cuda``).
         matchers: the matchers a cell is scored with (``--matchers``), or None: every registered
             default one (``seqslam``, ``single`` and plugins').
@@ -49,6 +51,7 @@ class CellSettings:
     recall_over: str = "matchable"
     soft_ground_truth: str = "mask"
     memory_mb: float | None = None
+    workers: int = 1
     device: str = "cpu"
     matchers: tuple[str, ...] | None = None
     matcher_configs: tuple[tuple[str, Any], ...] = ()

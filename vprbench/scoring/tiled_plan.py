@@ -6,8 +6,8 @@ chunk of ``D`` with the contrast's float64 column block, and the search's ``8·(
 It grows with N_ref and never with N_query: 30000 references at chunk 1024 need about 0.65 GB;
 :func:`plan` spends what is left of 80% of ``memory_mb`` on kept chunks (``keep``), never more.
 Every chunk kept is one chunk of ``D`` and its contrast that pass 2 need not compute again; the
-default budget (:func:`machine_memory_mb`) is half the memory the machine has available, so on a
-machine with memory to spare a whole cell's chunks are kept and nothing is computed twice.
+default budget (:func:`machine_memory_mb`) is half the memory the machine has available, at most
+2 GiB for all the cells scored at once (``--jobs`` workers share it), at least 1 GiB per cell.
 
 A torch device (``device="cuda"``) runs the same steps with torch: distances, enhancement and
 search stay on the device and only per-query results come back. Torch on CPU equals the NumPy path
@@ -35,6 +35,9 @@ DEFAULT_MEMORY_MB = 1024  # the budget's floor, and the whole budget where avail
 MACHINE_FRACTION = 0.5  # of the memory available when a cell starts
 
 
+DEFAULT_CAP_MB = 2048  # the most the cells scored at once take by default, all together
+
+
 # N_ref × chunk float32 buffers alive while one chunk of D is computed (the result included).
 DIST_BUFFERS = {"l1": 3, "l2": 4, "cosine": 3, None: 1}
 
@@ -52,13 +55,16 @@ def distance_buffers(metric: str | None) -> int:
 CONTRAST_BLOCK = 64  # columns per float64 block in local_contrast (its default)
 
 
-def machine_memory_mb(meminfo: str = "/proc/meminfo") -> tuple[float, str]:
+def machine_memory_mb(meminfo: str = "/proc/meminfo", workers: int = 1) -> tuple[float, str]:
     """The default budget of the tiled matcher, in MiB, and a phrase saying where it came from.
 
     Half of the memory available now (``MemAvailable`` in ``/proc/meminfo``; elsewhere the free
-    physical pages), and never below :data:`DEFAULT_MEMORY_MB`, which is also the budget where the
-    available memory cannot be read.
+    physical pages), at most :data:`DEFAULT_CAP_MB`, shared by the ``workers`` processes that score
+    cells at once (``--jobs``), and never below :data:`DEFAULT_MEMORY_MB` per cell, which is also
+    the budget where the available memory cannot be read. Above the cap, a kept chunk saves one
+    distance block's recomputation, a few percent of a cell's time, for ``4·N_ref·1024`` bytes.
     """
+    workers = max(int(workers), 1)
     avail = None
     try:
         with open(meminfo) as fh:
@@ -73,8 +79,10 @@ def machine_memory_mb(meminfo: str = "/proc/meminfo") -> tuple[float, str]:
             avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
         except (ValueError, OSError, AttributeError):
             return float(DEFAULT_MEMORY_MB), f"{DEFAULT_MEMORY_MB} MiB: this machine's available memory is unknown"
-    budget = max(float(DEFAULT_MEMORY_MB), MACHINE_FRACTION * avail / 2**20)
-    return budget, f"{MACHINE_FRACTION:.0%} of the {avail / 2**30:.1f} GiB available, at least {DEFAULT_MEMORY_MB} MiB"
+    budget = max(float(DEFAULT_MEMORY_MB), min(MACHINE_FRACTION * avail / 2**20, DEFAULT_CAP_MB) / workers)
+    shared = f", shared by {workers} workers" if workers > 1 else ""
+    return budget, (f"{MACHINE_FRACTION:.0%} of the {avail / 2**30:.1f} GiB available, at most {DEFAULT_CAP_MB} MiB"
+                    f"{shared}, at least {DEFAULT_MEMORY_MB} MiB")
 
 
 def estimate_bytes(n_ref: int, config: SeqSLAMConfig, chunk: int, search_block: int, metric: str | None = None) -> int:
