@@ -15,7 +15,7 @@ TOML layout (every key optional)::
 
     [matcher]                                  # SeqSLAM parameters
     ds = 10
-    memory_mb = 4096                           # tiled matcher's budget (unset: half the available memory)
+    memory_mb = 4096                           # tiled matcher's budget (unset: half the available memory, at most 2 GiB)
 
     [metrics]                                  # what metrics.csv reports
     recall_at = [1, 5, 10, 20]                 # recall@N columns (1 and 5 always)

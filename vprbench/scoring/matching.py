@@ -73,7 +73,7 @@ class SeqSLAMConfig:
     r_window: int = param(10, ge=0, le=2 * MAX_FRAMES, doc="starts within ±r_window/2 of the best are not second best")
     block_size: int = param(256, ge=1, le=MAX_FRAMES, doc="queries processed at once (memory bound)")
     enhance: bool = True
-    memory_mb: int | None = param(None, ge=1, le=2**24, doc="tiled matcher's memory budget in MiB (unset: half the available)")
+    memory_mb: int | None = param(None, ge=1, le=2**24, doc="tiled matcher's memory budget in MiB per cell (unset: half the available, at most 2 GiB shared by the --jobs workers)")
 
     def __post_init__(self) -> None:
         from vprbench.errors import ConfigError

@@ -120,4 +120,4 @@ def plan(n_ref: int, config: SeqSLAMConfig | None = None, *, memory_mb: float = 
     need = estimate_bytes(n_ref, config, 8, 8, metric) / 2**20
     raise ConfigError(f"matcher.memory_mb={memory_mb:g} is too small for SeqSLAM over {n_ref} references: the tiled "
                       f"search needs about {need:.0f} MiB even 8 queries at a time; raise it "
-                      f"(--set matcher.memory_mb={math.ceil(need) + 1}) or leave it unset (half the available memory)")
+                      f"(--set matcher.memory_mb={math.ceil(need) + 1}) or leave it unset (from the machine)")
