@@ -16,7 +16,7 @@ only a few ``N_ref × chunk`` buffers beyond the descriptors:
 
 So ``D`` and its enhancement are computed twice, except the ``keep`` chunks the memory budget
 holds (``plan``: at least one, which costs no extra peak; all of them where the budget allows —
-by default half the machine's available memory, :func:`~.tiled_plan.machine_memory_mb`). The default chunk
+by default half the machine's available memory within a cap, :func:`~.tiled_plan.machine_memory_mb`). The default chunk
 is 1024 queries, :func:`~vprbench.scoring.distances.pairwise_distances`' own block, because a matrix
 product's rounding depends on its shape: the same blocks give the dense path's bytes (a smaller
 chunk still does for ``l1``; for ``l2``/``cosine`` it changes distances at float32 rounding).
@@ -41,7 +41,8 @@ from vprbench.scoring.tiled_plan import CHUNK, DEFAULT_MEMORY_MB, estimate_bytes
 
 def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, config: SeqSLAMConfig | None = None, *,
                              device: Any = "cpu", backend: str = "auto", memory_mb: float | None = None,
-                             chunk: int | None = None, info: dict | None = None) -> MatchResult:
+                             chunk: int | None = None, info: dict | None = None,
+                             tap: Callable[[int, int, np.ndarray], None] | None = None, workers: int = 1) -> MatchResult:
     """SeqSLAM on the distances between descriptors, in bounded memory.
 
     Args:
@@ -50,10 +51,15 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
         device: where torch runs (``"cpu"``, ``"cuda"``, ``"cuda:1"``, a ``torch.device``).
         backend: ``"numpy"`` (CPU only), ``"torch"``, or ``"auto"`` — NumPy on CPU, torch elsewhere.
         memory_mb: budget for the buffers (MiB, an estimate: :func:`estimate_bytes`); picks the chunk
-            and how many chunks pass 1 keeps for pass 2. None: :func:`machine_memory_mb`.
+            and how many chunks pass 1 keeps for pass 2. None: :func:`machine_memory_mb`, shared
+            by ``workers`` processes scoring cells at once.
         chunk: queries per chunk, overriding the budget (1024 reproduces the dense path's bytes).
         info: if given, filled with the chunk, kept and recomputed chunks, search block, the budget
             and where it came from, the memory estimate and phase seconds.
+        tap: NumPy backend only: called as ``tap(a, b, D)`` with every block ``D[:, a:b]``
+            ``(N_ref, b - a)`` float32 as it is computed, before SeqSLAM uses it (it must not write
+            to it): the single-image ranking takes its neighbours from the same distances
+            (:class:`~vprbench.scoring.knn.BlockNeighbours`) instead of computing them again.
 
     Returns:
         Equal to ``seqslam(pairwise_distances(ref, query, metric), config)`` (bit for bit on CPU
@@ -78,7 +84,7 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
         raise ValueError(f"backend='numpy' runs on the CPU, not on {dev}; use backend='torch'")
     memory_from = "given"
     if memory_mb is None:
-        memory_mb, memory_from = machine_memory_mb()
+        memory_mb, memory_from = machine_memory_mb(workers=workers)
     p = plan(len(ref), config, memory_mb=memory_mb, metric=metric, torch_device=backend == "torch", n_query=len(query))
     if chunk is not None:
         block = max(chunk, config.block_size) if backend == "torch" else config.block_size
@@ -86,7 +92,10 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
              "bytes": estimate_bytes(len(ref), config, int(chunk), block, metric)}
     if backend == "numpy":
         def columns(a: int, b: int) -> np.ndarray:
-            return pairwise_distances(ref, query[a:b], metric)
+            d = pairwise_distances(ref, query[a:b], metric)
+            if tap is not None:
+                tap(a, b, d)
+            return d
         run_device = None
     else:
         r = torch.from_numpy(np.ascontiguousarray(ref, dtype=np.float32)).to(dev)
