@@ -30,6 +30,9 @@ FOUNDATION = {"vprbench.errors", "vprbench.params", "vprbench.progress", "vprben
 TOP = {"vprbench", "vprbench.cli", "vprbench.api", "vprbench.testing"}
 #: What the built-in methods and datasets may import from the core (the plugin author's view).
 BUILTINS_MAY_IMPORT = {"foundation", "scoring", "store", "plugins"}
+#: What the report may import: it reads run files only (docs/architecture.md invariant 6), so neither
+#: the registries that open datasets and build methods nor the engine that runs them.
+REPORT_MAY_IMPORT = {"foundation", "scoring", "store", "report"}
 
 
 def room(module: str) -> str | None:
@@ -118,6 +121,8 @@ def violations(root: Path) -> list[str]:
             dst = room(target)
             if src == "builtins":
                 ok = dst in BUILTINS_MAY_IMPORT or target.split(".")[1] == module.split(".")[1]
+            elif src == "report":
+                ok = dst in REPORT_MAY_IMPORT
             else:
                 ok = RANKS[dst] <= RANKS[src]
             if not ok:
@@ -144,6 +149,23 @@ def test_a_lower_room_importing_a_higher_one_is_caught(tmp_path):
     assert len(found) == 2, found
     assert "vprbench.scoring.metrics (scoring) imports vprbench.engine.runner (engine)" in found[0] + found[1]
     assert any("vprbench.methods.seqslam_sad (builtins)" in f for f in found)
+
+
+def test_a_report_module_that_opens_datasets_is_caught(tmp_path):
+    """The report reads run files only: an import of the dataset registry (even inside a function)
+    or of a built-in dataset is reported."""
+    for sub in ("vprbench", "methods", "datasets"):
+        for path in (ROOT / sub).rglob("*.py"):
+            dst = tmp_path / path.relative_to(ROOT)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            dst.write_text(path.read_text())
+    examples = tmp_path / "vprbench" / "report" / "examples.py"
+    examples.write_text(examples.read_text() + "\ndef _open():\n    from vprbench.plugins.dataset_registry import "
+                        "get_dataset\n    import vprbench.datasets.base\n")
+    found = violations(tmp_path)
+    assert len(found) == 2, found
+    assert "vprbench.report.examples (report) imports vprbench.plugins.dataset_registry (plugins)" in found[0]
+    assert "vprbench.report.examples (report) imports vprbench.datasets.base (builtins)" in found[1]
 
 
 def test_type_checking_imports_do_not_count(tmp_path):

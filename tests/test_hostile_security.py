@@ -68,7 +68,7 @@ def test_vpr_bench_ground_truth_that_runs_code_is_refused_in_run_report_and_expo
                  "--set", "matcher.ds=4"]) == 2
     err = capsys.readouterr().err.strip()
     assert "ground_truth_new.npy" in err and "posix.system" in err and len(err.splitlines()) == 1
-    main(["report", "clean", "--results", str(out), "--examples", "2"])  # figures reopen the dataset
+    main(["report", "clean", "--results", str(out), "--examples", "2"])  # figures read the thumbnails the run stored
     main(["export", "clean", "--results", str(out)])  # so does export
     assert not marker.exists()
     assert files_under(tmp_path) - files_under(out) == before  # nothing written outside the results

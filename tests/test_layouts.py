@@ -160,13 +160,14 @@ def test_both_layouts_run_and_report_end_to_end(tmp_path, restore_registry, caps
     assert {"examples_pitts.png", "examples_stlucia.png"} <= figures  # one figure per dataset, every cell in it
     assert "Examples: pitts" in (run / "report.md").read_text()
 
-    # the dataset moved away: the report still works and says in one line why the examples are missing
+    # the dataset moved away: the report reads the run's thumbnails, so the examples are still drawn, the same
+    drawn = (run / "figures" / "examples_stlucia.png").read_bytes()
     shutil.move(str(tut), str(tmp_path / "elsewhere"))
     capsys.readouterr()
     assert main(["report", "r", "--results", str(out), "--figure-format", "png"]) == 0
     printed = capsys.readouterr().out
-    assert "example figures for stlucia (r) skipped: cannot open" in printed
-    assert "examples_stlucia.png" not in {p.name for p in (run / "figures").iterdir()}
+    assert "example figures" not in printed
+    assert (run / "figures" / "examples_stlucia.png").read_bytes() == drawn
     assert "examples_pitts.png" in {p.name for p in (run / "figures").iterdir()}
 
 

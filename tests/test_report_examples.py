@@ -61,3 +61,64 @@ def test_one_example_figure_per_dataset_as_png_unless_pdf_is_asked_for(tmp_path,
     assert main(["report", "r", "--results", str(out), "--figure-format", "png,pdf"]) == 0
     figures = {p.name for p in (out / "r" / "figures").iterdir()}
     assert {"examples_synthetic-seasons.png", "examples_synthetic-seasons.pdf"} <= figures
+
+
+def test_a_run_folder_without_its_dataset_keeps_its_example_figure(tmp_path, monkeypatch, capsys):
+    """The run stores the thumbnails its example figures show (``examples/``); the report reads only
+    them: a run folder copied to a machine without the dataset draws the same figure."""
+    import shutil
+
+    from layout_fixtures import gt_matrix_layout
+    from vprbench.cli import main
+    from vprbench.datasets import get_dataset
+    from vprbench.store.run_format import predictions_path, thumbnail_path
+    from vprbench.store.thumbnails import THUMB, read_thumbnails
+
+    monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
+    data = gt_matrix_layout(tmp_path / "stlucia")
+    out = tmp_path / "results"
+    assert main(["run", "--methods", "seqslam-sad", "--datasets", str(data), "--out", str(out), "--run-id", "r",
+                 "--set", "matcher.ds=4"]) == 0
+    # the thumbnails are the dataset's frames at THUMB size, for exactly the frames the figure shows
+    ds = get_dataset(str(data))
+    ref, query = ds.condition_pairs(False)[0]
+    pred = pd.read_csv(predictions_path(out / "r", ds.name, "seqslam-sad", ref, query))
+    shown = {query: set(), ref: set()}
+    for _, rows in pred.groupby("matcher"):
+        picked = pick_examples(rows)
+        assert len(picked) > 0
+        shown[query] |= set(picked["query"])
+        shown[ref] |= set(picked["best_ref"])
+    for condition, idx in shown.items():
+        idx = np.array(sorted(idx))
+        assert np.array_equal(read_thumbnails(out / "r", ds.name, condition, idx), ds.test_frames_at(condition, idx, THUMB))
+    stored = {p.relative_to(out / "r" / "examples" / ds.name).as_posix()
+              for p in (out / "r" / "examples" / ds.name).rglob("*.png")}
+    assert stored == {f"{c}/{i}.png" for c, idx in shown.items() for i in idx}
+    assert thumbnail_path(out / "r", ds.name, query, 3) == out / "r" / "examples" / ds.name / query / "3.png"
+
+    assert main(["report", "r", "--results", str(out), "--figure-format", "png"]) == 0
+    drawn = (out / "r" / "figures" / f"examples_{ds.name}.png").read_bytes()
+    # another machine: the run folder elsewhere, no dataset, no cache
+    moved = tmp_path / "other" / "results"
+    shutil.copytree(out, moved)
+    shutil.rmtree(data)
+    shutil.rmtree(tmp_path / "cache")
+    shutil.rmtree(moved / "r" / "figures")
+    capsys.readouterr()
+    assert main(["report", "r", "--results", str(moved), "--figure-format", "png"]) == 0
+    assert "example figures" not in capsys.readouterr().out
+    assert (moved / "r" / "figures" / f"examples_{ds.name}.png").read_bytes() == drawn
+
+    # a folder without its thumbnails (written before runs stored them): one line says so, the rest is drawn
+    shutil.rmtree(moved / "r" / "examples")
+    (moved / "r" / "figures" / f"examples_{ds.name}.png").unlink()
+    assert main(["report", "r", "--results", str(moved), "--figure-format", "png"]) == 0
+    assert (f"example figures for {ds.name} (r) skipped: the run folder lacks its thumbnails (examples/; "
+            "runs store them since 2026-12: rerun to get them)") in capsys.readouterr().out
+    assert not (moved / "r" / "figures" / f"examples_{ds.name}.png").exists()
+    assert (moved / "r" / "figures" / f"pr_{ds.name}_seqslam.png").exists()
+    # more examples than a run stores: capped, and said
+    assert main(["report", "r", "--results", str(out), "--figure-format", "png", "--examples", "20"]) == 0
+    assert ("example figures show at most 8 queries per cell and matcher (the thumbnails a run stores), not 20"
+            in capsys.readouterr().out)

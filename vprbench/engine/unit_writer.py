@@ -1,5 +1,5 @@
 """What the runner writes for each unit's stage results: ``run.json``, ``methods.csv``, the
-cells' rows, curves and predictions, the training log, and the run-log lines.
+cells' rows, curves, predictions and example thumbnails, the training log, and the run-log lines.
 
 The runner (:mod:`vprbench.engine.runner`) hands each result here in run order; nothing here
 computes a number. A cell's predictions are written before its rows, and its rows are appended
@@ -142,6 +142,7 @@ class Writer:
                    "inputs_fingerprint": u.inputs_fp}
             gt = self.truth(ds, cell.ref, cell.query)
             self.folder.write_predictions(ds.name, name, cell.ref, cell.query, cell.predictions, gt, seed)
+            self.folder.write_examples(ds.name, name, cell.ref, cell.query, ds.test_frames_at, seed)
             self.folder.add_cell([{**row, "matcher": m, **vals} for m, vals in cell.rows.items()], cell.curves,
                                  ds.name, name, cell.ref, cell.query, seed)
             for note in cell.notes:

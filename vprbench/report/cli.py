@@ -91,7 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="matchers to draw PR/AUC figures for (default: seqslam, as the paper)")
     parser.add_argument("--examples", type=_count, default=8, metavar="N",
                         help="example queries per cell in the qualitative figures (most confident false "
-                             "positives first; default 8, 0: none); needs the run's dataset at hand")
+                             "positives first; default 8, the most a run stores thumbnails of; 0: none)")
     parser.add_argument("--against", type=_method_list, default=("seqslam-sad",), metavar="METHOD[,METHOD…]",
                         help="paired-difference tables of every method minus each of these (default seqslam-sad; "
                              "e.g. seqslam-sad,mdfl); variants are always paired with their base method")

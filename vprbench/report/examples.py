@@ -2,10 +2,10 @@
 of example queries with the reference each matcher chose — the most confident false positives first,
 then the most confident correct matches — so a reader sees the failure modes behind a number.
 
-Reads the cell's ``predictions/…csv`` (:func:`vprbench.store.run_format.predictions_path`) and the frames
-themselves, through the dataset spec and parameters recorded in ``run.json`` (only the few frames
-shown are decoded, as thumbnails). A dataset that cannot be opened at report time (moved, not on
-this machine, or changed since the run) gets one note line instead of its figures.
+Reads the cell's ``predictions/…csv`` (:func:`vprbench.store.run_format.predictions_path`) and the
+thumbnails the run stored of the frames shown (``examples/``, :mod:`vprbench.store.thumbnails`): run
+files only, so a run folder moved to a machine without its datasets keeps its figures. A dataset whose
+thumbnails are missing (a run folder written before runs stored them) gets one note line instead.
 
 Colours: green border = correct, red = wrong, grey = a "don't care" (soft ground-truth) match; a
 query without any true match says so, since every match of it is a false positive.
@@ -23,66 +23,13 @@ import pandas as pd
 from vprbench.store.run_format import PREDICTION_COLUMNS, predictions_path, safe_name
 from vprbench.report.figures.common import DPI, Figure
 from vprbench.store.run_reader import Run, RunSet
+from vprbench.store.thumbnails import N_EXAMPLES, THUMB, pick_examples, read_thumbnails
 
-#: Thumbnail size (W, H) in pixels, examples per strip, and border width.
-THUMB = (96, 64)
-N_EXAMPLES = 8
+__all__ = ["all_example_figures", "dataset_example_figure", "pick_examples"]
+
+#: Border width in pixels, and its colours.
 BORDER = 4
 COLORS = {"correct": (44, 160, 44), "wrong": (214, 39, 40), "soft": (150, 150, 150)}
-ROOTED_PRESETS = ("nordland", "gtav")
-
-
-def pick_examples(pred: pd.DataFrame, n: int = N_EXAMPLES) -> pd.DataFrame:
-    """Up to ``n`` scored queries of one matcher: false positives by confidence (highest first), then
-    correct matches by confidence; "don't care" matches are left out (they are neither)."""
-    scored = pred[(pred["best_ref"] >= 0) & pred["confidence"].notna() & (pred["soft"] == 0)]
-    order = scored.sort_values("confidence", ascending=False, kind="stable")
-    wrong, right = order[order["correct"] == 0], order[order["correct"] == 1]
-    return pd.concat([wrong, right]).head(n)
-
-
-def open_recorded_dataset(run: Run, name: str) -> tuple[Any | None, str]:
-    """The dataset ``name`` of ``run``, opened from the spec and parameters in ``run.json``, and
-    ``""`` — or ``None`` and why it cannot be opened (or differs from the run's frames)."""
-    from vprbench.plugins.dataset_registry import dataset_kind, get_dataset
-    from vprbench.errors import VprbenchError
-
-    config = run.record.get("config") or {}
-    recorded = (run.record.get("datasets") or {}).get(name) or {}
-    for spec in config.get("datasets") or []:
-        params = dict((config.get("dataset_config") or {}).get(spec) or {})
-        if spec in ROOTED_PRESETS and config.get("data_root") and "root" not in params:
-            params["root"] = config["data_root"]
-        try:
-            dataset_kind(spec)
-            ds = get_dataset(spec, **params)
-        except (VprbenchError, OSError) as exc:
-            if Path(spec).name == name or spec == name or params.get("name") == name:
-                return None, f"cannot open {spec} ({str(exc).splitlines()[0][:160]})"
-            continue
-        if ds.name != name:
-            continue
-        if recorded.get("fingerprint") and ds.fingerprint() != recorded["fingerprint"]:
-            return None, f"its frames or ground truth at {spec} changed since the run"
-        return ds, ""
-    return None, "run.json names no dataset spec that opens as it"
-
-
-class Thumbnails:
-    """Test frames of one dataset as thumbnails, each decoded once per report (cells share queries)."""
-
-    def __init__(self, ds: Any) -> None:
-        self.ds = ds
-        self._memo: dict[tuple[str, int], np.ndarray] = {}
-
-    def get(self, condition: str, local: np.ndarray) -> np.ndarray:
-        """``(N, H, W, 3)`` uint8 thumbnails of test frames ``local`` of ``condition``."""
-        local = [int(i) for i in local]
-        todo = sorted({i for i in local if (condition, i) not in self._memo})
-        if todo:
-            for i, img in zip(todo, self.ds.test_frames_at(condition, np.array(todo), THUMB)):
-                self._memo[(condition, i)] = img
-        return np.stack([self._memo[(condition, i)] for i in local])
 
 
 def _bordered(img: np.ndarray, color: tuple[int, int, int] | None) -> np.ndarray:
@@ -110,19 +57,24 @@ def _cell_blocks(run: Run, dataset: str, method: str, ref: str, query: str, matc
     return blocks
 
 
-def dataset_example_figure(thumbs: Thumbnails, run: Run, dataset: str, cells: list[dict[str, Any]], out: Path,
-                           formats: tuple[str, ...], name_suffix: str = "", n: int = N_EXAMPLES) -> Figure | None:
+def dataset_example_figure(run: Run, dataset: str, cells: list[dict[str, Any]], out: Path, formats: tuple[str, ...],
+                           name_suffix: str = "", n: int = N_EXAMPLES) -> Figure | None | str:
     """Every cell of one dataset in one figure: per cell (method × condition pair) and matcher, a
     heading, a row of queries and below it the reference each was matched to (a learned method:
     the model of its first seed). One figure per dataset, not one per cell: a page to scroll, and
-    one drawing and one file instead of dozens."""
-    blocks = []  # (heading, matcher, picked, ref, query)
+    one drawing and one file instead of dozens. ``None``: nothing to show; a string: why the
+    figure cannot be drawn (thumbnails missing from the run folder)."""
+    blocks = []  # (heading, picked, query thumbnails, reference thumbnails)
     for cell in cells:
         for matcher, picked in _cell_blocks(run, dataset, cell["method"], cell["ref"], cell["query"],
                                             cell["matchers"], n, cell["seed"]):
             heading = (f"{cell['label']} | {cell['pair']} ({cell['ref']} -> {cell['query']}) | "
                        f"{run.matcher_title(matcher)}")
-            blocks.append((heading, picked, cell["ref"], cell["query"]))
+            queries = read_thumbnails(run.path, dataset, cell["query"], picked["query"].to_numpy())
+            refs = read_thumbnails(run.path, dataset, cell["ref"], picked["best_ref"].to_numpy())
+            if queries is None or refs is None:
+                return "the run folder lacks its thumbnails (examples/; runs store them since 2026-12: rerun to get them)"
+            blocks.append((heading, picked, queries, refs))
     if not blocks:
         return None
     w, h = THUMB[0] + 2 * BORDER, THUMB[1] + 2 * BORDER
@@ -131,9 +83,7 @@ def dataset_example_figure(thumbs: Thumbnails, run: Run, dataset: str, cells: li
     canvas = np.full((top_margin + len(blocks) * block_h, n * w, 3), 255, np.uint8)
     title = f"Examples: {dataset}"
     _text(canvas, title, canvas.shape[1] / 2, 6, (0, 0, 0), 0.45, center=True)
-    for b, (heading, picked, ref, query) in enumerate(blocks):
-        queries = thumbs.get(query, picked["query"].to_numpy())
-        refs = thumbs.get(ref, picked["best_ref"].to_numpy())
+    for b, (heading, picked, queries, refs) in enumerate(blocks):
         top = top_margin + b * block_h + head
         _text(canvas, heading, 3, top - head + 3, (0, 0, 0), 0.38)
         for k, row in enumerate(picked.itertuples()):
@@ -193,19 +143,19 @@ def _save_picture(canvas: np.ndarray, out: Path, name: str, formats: tuple[str, 
 def all_example_figures(rs: RunSet, out: Path, matchers: list[str], formats: tuple[str, ...],
                         n: int = N_EXAMPLES) -> tuple[list[Figure], list[str]]:
     """Every cell's example strip (runs with predictions files only) and the notes on datasets
-    whose frames could not be opened (one line each)."""
+    whose thumbnails the run folder lacks (one line each). At most :data:`N_EXAMPLES` queries per
+    cell and matcher: the thumbnails a run stores."""
     figures, notes = [], []
+    if n > N_EXAMPLES:
+        notes.append(f"example figures show at most {N_EXAMPLES} queries per cell and matcher (the thumbnails a run "
+                     f"stores), not {n}")
+        n = N_EXAMPLES
     several = len(rs.runs) > 1
     for run in rs.runs:
         metrics = run.metrics
         if metrics.empty or not (run.path / "predictions").is_dir():
             continue
         for dataset in dict.fromkeys(metrics["dataset"]):
-            ds, why = open_recorded_dataset(run, dataset)
-            if ds is None:
-                notes.append(f"example figures for {dataset} ({run.run_id}) skipped: {why}")
-                continue
-            thumbs = Thumbnails(ds)
             rows = metrics[metrics["dataset"] == dataset]
             picked = rows[["method", "method_label", "seed", "ref_condition", "query_condition", "pair"]].drop_duplicates(
                 ["method", "ref_condition", "query_condition"])  # one seed per learned method: its first
@@ -217,8 +167,10 @@ def all_example_figures(rs: RunSet, out: Path, matchers: list[str], formats: tup
                 cells.append({"method": cell.method, "label": cell.method_label, "ref": cell.ref_condition,
                               "query": cell.query_condition, "pair": cell.pair, "matchers": usable,
                               "seed": str(cell.seed)})
-            fig = dataset_example_figure(thumbs, run, dataset, cells, out, formats,
+            fig = dataset_example_figure(run, dataset, cells, out, formats,
                                          f"_{safe_name(run.run_id)}" if several else "", n)
-            if fig is not None:
+            if isinstance(fig, str):
+                notes.append(f"example figures for {dataset} ({run.run_id}) skipped: {fig}")
+            elif fig is not None:
                 figures.append(fig)
     return figures, notes

@@ -164,6 +164,12 @@ def predictions_path(run: Path, dataset: str, method: str, ref: str, query: str,
             / f"{safe_name(ref)}__{safe_name(query)}.csv")
 
 
+def thumbnail_path(run: Path, dataset: str, condition: str, index: int) -> Path:
+    """``examples/<dataset>/<condition>/<index>.png``: one test frame as the report's example figures
+    show it (:mod:`vprbench.store.thumbnails`)."""
+    return Path(run) / "examples" / safe_name(dataset) / safe_name(condition) / f"{int(index)}.png"
+
+
 def pair_file_names(ref: str, query: str) -> list[str]:
     """The files one (reference, query) cell writes in its method's folders: a PR curve per
     matcher under ``pr/`` and its predictions under ``predictions/`` (the two folders' names are

@@ -25,7 +25,8 @@ from vprbench.store.atomic import atomic_write_text as _atomic_write_text
 from vprbench.store.run_record import read_run_record
 from vprbench.store.run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
                                        PREDICTION_COLUMNS, RUN_JSON, diagnostics_path, pr_path, predictions_path,
-                                       training_path, written_metric_columns)
+                                       thumbnail_path, training_path, written_metric_columns)
+from vprbench.store.thumbnails import example_frames, write_thumbnails
 
 
 def _json_number(value: Any) -> Any:
@@ -184,6 +185,17 @@ class RunFolder:
         path = self._own(predictions_path(self.path, dataset, method, ref, query, seed), "predictions")
         _atomic_write_text(path, frame.to_csv(index=False))
         return path
+
+    def write_examples(self, dataset: str, method: str, ref: str, query: str, frames_at: Any, seed: str = "") -> int:
+        """The thumbnails the report's example figure of this cell shows, read off its predictions file
+        (:func:`~vprbench.store.thumbnails.example_frames`); ``frames_at(condition, indices, size)``
+        gives frames the folder lacks (:func:`~vprbench.store.thumbnails.write_thumbnails`)."""
+        pred = pd.read_csv(predictions_path(self.path, dataset, method, ref, query, seed))
+        written = 0
+        for condition, indices in example_frames(pred, ref, query).items():
+            self._own(thumbnail_path(self.path, dataset, condition, 0), "examples")
+            written += write_thumbnails(self.path, dataset, condition, indices, frames_at)
+        return written
 
     # ------------------------------------------------------------------------------- methods
     def method_row(self, dataset: str, method: str, seed: str = "") -> dict[str, Any] | None:
