@@ -1,9 +1,10 @@
 """Dataset loaders and presets (imported as ``vprbench.datasets``).
 
 ``get_dataset(name_or_path, **params)`` returns a :class:`Dataset`; ``list_datasets()`` the names.
-The registry itself is core (:mod:`vprbench.plugins.dataset_registry`): it names the modules here as
-strings, so nothing in this package registers on import and nothing is imported until needed
-(``import vprbench.datasets.configs`` stays free of OpenCV).
+The registry itself is core (:mod:`vprbench.plugins.dataset_registry`): it names the named kinds'
+modules as strings; each folder layout's module registers itself with ``@register_layout`` on its
+opener, and the registry imports those modules when a folder is first recognised — nothing here is
+imported until needed (``import vprbench.datasets.configs`` stays free of OpenCV).
 """
 from __future__ import annotations
 

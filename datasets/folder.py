@@ -23,6 +23,7 @@ from natsort import natsort_keygen, ns
 
 from vprbench.errors import ConfigError, DatasetError
 from vprbench.params import build
+from vprbench.plugins.dataset_registry import register_layout
 from vprbench.store.atomic import sha256_bytes
 
 from .base import ImageFileDataset, SplitSpec, content_digests
@@ -376,6 +377,9 @@ def looks_like_folder(path: Path) -> bool:
     return Path(path).is_dir()
 
 
-def open_folder(spec: str, config) -> FolderDataset:
+@register_layout("folder", recognise=looks_like_folder, config=FolderConfig,  # the fallback: tried last
+                 doc="one sub-folder of images per condition, frames in natural name order", layout="<condition>/<images>",
+                 priority=1000)
+def open_folder(spec: str, config: FolderConfig) -> FolderDataset:
     """The :class:`FolderDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.FolderConfig`."""
     return FolderDataset(spec, **vars(config))

@@ -15,9 +15,11 @@ from typing import Any
 import numpy as np
 
 from vprbench.errors import DatasetError
+from vprbench.plugins.dataset_registry import register_layout
 from vprbench.store.object_arrays import UnsafeDataError, load_npy
 
 from .base import ImageFileDataset, SplitSpec, content_digests
+from .configs import VprBenchConfig
 from .folder import list_images
 from .name_alignment import note_text_order
 from vprbench.scoring.ground_truth import GroundTruth
@@ -137,6 +139,8 @@ def _whole(value: Any) -> int | None:
     return int(number)
 
 
-def open_vpr_bench(spec: str, config) -> VprBenchDataset:
+@register_layout("vpr-bench", recognise=looks_like_vpr_bench, config=VprBenchConfig, doc="VPR-Bench format (Zaffar et al. 2021)",
+                 layout="query/ ref/ ground_truth_new.npy", priority=100)
+def open_vpr_bench(spec: str, config: VprBenchConfig) -> VprBenchDataset:
     """The :class:`VprBenchDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.VprBenchConfig`."""
     return VprBenchDataset(spec, **vars(config))

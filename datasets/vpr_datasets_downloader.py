@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from vprbench.errors import DatasetError
+from vprbench.plugins.dataset_registry import register_layout
 from vprbench.scoring.ground_truth import GroundTruth
 
 from .base import ImageFileDataset, Split, SplitSpec, content_digests
@@ -211,6 +212,10 @@ class UtmLayoutDataset(ImageFileDataset):
         return out
 
 
+@register_layout("vpr-datasets-downloader", recognise=looks_like_utm_layout, config=UtmLayoutConfig,
+                 doc="VPR-datasets-downloader (Pitts30k, MSLS, Tokyo 24/7, SF-XL, SVOX…): UTM within 25 m; SeqSLAM only "
+                     "if ordered", layout="images/test/database/ images/test/queries*/ @east@north@…@.jpg [images/train/]",
+                 priority=200)
 def open_utm_layout(spec: str, config: UtmLayoutConfig) -> UtmLayoutDataset:
     """The :class:`UtmLayoutDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.UtmLayoutConfig`."""
     return UtmLayoutDataset(spec, **vars(config))

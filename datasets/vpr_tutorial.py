@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from vprbench.errors import DatasetError
+from vprbench.plugins.dataset_registry import register_layout
 from vprbench.scoring.ground_truth import GroundTruth
 
 from .base import ImageFileDataset, SplitSpec, content_digests
@@ -221,6 +222,9 @@ def _as_bool_matrix(m: np.ndarray, label: str, path: Path, n_r: int, n_q: int, c
     return m
 
 
+@register_layout("vpr-tutorial", recognise=looks_like_gt_matrix, config=GtMatrixConfig,
+                 doc="VPR_Tutorial GThard/GTsoft (Schubert et al. 2023); soft matches are never false positives",
+                 layout="<database>/ <query>/ GT.npz or GThard.npy [GTsoft.npy]", priority=300)
 def open_gt_matrix(spec: str, config: GtMatrixConfig) -> GtMatrixDataset:
     """The :class:`GtMatrixDataset` at ``spec`` with a :class:`~vprbench.datasets.configs.GtMatrixConfig`."""
     return GtMatrixDataset(spec, **vars(config))

@@ -1,5 +1,6 @@
 """Dataset layouts people already have on disk: VPR-datasets-downloader (UTM names) and VPR_Tutorial
 (GThard/GTsoft matrices), from small generated fixtures, down to `vprbench run` and `vprbench report`."""
+import dataclasses
 import math
 import shutil
 from pathlib import Path
@@ -124,6 +125,50 @@ def test_list_shows_every_kind_with_its_layout(capsys):
     for kind in ("vpr-datasets-downloader", "vpr-tutorial", "vpr-bench", "folder", "nordland", "synthetic-seasons"):
         line = next(l for l in out.splitlines() if l.startswith("  ") and kind in l)  # noqa: E741
         assert "layout" in line, line
+
+
+# ------------------------------------------------------------------------ the built-in layouts
+BUILTIN_ORDER = [("vpr-bench", 100), ("vpr-datasets-downloader", 200), ("vpr-tutorial", 300), ("folder", 1000)]
+
+
+def test_built_in_layouts_declare_themselves_in_their_own_modules_in_the_same_order():
+    """Each built-in layout's module holds its recogniser, its opener and its ``@register_layout``; the
+    registry holds none of them, and the order folders are recognised in is what it was."""
+    import ast
+    import inspect
+
+    from vprbench.plugins import dataset_registry
+
+    builtin = [lay for lay in dataset_registry.layouts() if lay.kind.factory.__module__.startswith("vprbench.datasets.")]
+    assert [(lay.kind.name, lay.priority) for lay in builtin] == BUILTIN_ORDER
+    for lay in builtin:
+        assert callable(lay.recognise) and lay.recognise.__module__ == lay.kind.factory.__module__
+        assert dataclasses.is_dataclass(lay.kind.config)
+    declared = dataset_registry.declared_builtin_layouts()  # what `vprbench list` reads without importing them
+    assert sorted((d["name"], d["priority"]) for d in declared) == sorted(BUILTIN_ORDER)
+    assert {d["name"]: d["doc"] for d in declared} == {lay.kind.name: lay.kind.doc for lay in builtin}
+    tree = ast.parse(inspect.getsource(dataset_registry))
+    calls = [n for n in tree.body if isinstance(n, ast.Expr) and isinstance(n.value, ast.Call)]
+    assert calls == []  # the registry registers nothing itself: only the mechanism
+    assert "open_vpr_bench" not in inspect.getsource(dataset_registry)
+
+
+def test_every_built_in_layout_opens_its_fixture(tmp_path):
+    from test_hostile_security import vpr_bench_folder
+    from test_runner import make_route
+    from vprbench.plugins.dataset_registry import dataset_kind
+
+    folders = {"vpr-bench": vpr_bench_folder(tmp_path / "vprb"), "vpr-datasets-downloader": utm_layout(tmp_path / "utm"),
+               "vpr-tutorial": gt_matrix_layout(tmp_path / "tut"), "folder": make_route(tmp_path / "route", n=12) or tmp_path / "route"}
+    opened = {}
+    for name, folder in folders.items():
+        assert dataset_kind(str(folder)).name == name
+        ds = get_dataset(str(folder))
+        opened[name] = (type(ds).__name__, ds.conditions, ds.n_frames(ds.conditions[0]))
+    assert opened == {"vpr-bench": ("VprBenchDataset", ["ref", "query"], 24),
+                      "vpr-datasets-downloader": ("UtmLayoutDataset", ["database", "queries"], 20),
+                      "vpr-tutorial": ("GtMatrixDataset", ["100909_0845", "180809_1545"], 24),
+                      "folder": ("FolderDataset", ["dawn", "dusk", "noon"], 12)}
 
 
 # -------------------------------------------------------------------------- end to end: run + report

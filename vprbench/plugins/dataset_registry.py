@@ -1,10 +1,13 @@
 """The dataset registry: dataset kinds by name, or a folder path, with typed parameters.
 
-Built-in kinds are listed here as strings (module paths), so the core never imports
-``vprbench.datasets`` until a dataset is opened, and the dataset modules never import the
-registry that lists them (no import circle). A third-party kind registers with
-:func:`register_dataset` (chosen by name) or :func:`register_layout` (a folder recognised by its
-layout; ``--plugin FILE.py`` or the ``vprbench.layouts`` entry-point group). Every kind declares a config dataclass (:mod:`vprbench.datasets.configs`)
+Built-in named kinds are listed here as strings (module paths), so the core never imports
+``vprbench.datasets`` until a dataset is opened. A folder layout declares itself in its own module
+with :func:`register_layout` (its recogniser, its opener, its parameters), the built-ins
+(``vprbench.datasets.vpr_bench`` …) exactly as a third party's (``--plugin FILE.py`` or the
+``vprbench.layouts`` entry-point group); the built-in layout modules are imported when a folder is
+first recognised, and ``vprbench list`` reads their declarations without importing them
+(:func:`declared_builtin_layouts`: OpenCV stays unloaded). A third-party kind chosen by name
+registers with :func:`register_dataset`. Every kind declares a config dataclass (:mod:`vprbench.datasets.configs`)
 whose typed fields are the parameters it takes; :func:`get_dataset` checks the parameters against
 it (unknown key, wrong type, out of range: one line) and then calls the kind's factory as
 ``factory(source, config)`` with ``source`` the registered name or the folder path.
@@ -101,20 +104,32 @@ FALLBACK_LAYOUT = "folder"
 #: ``priority`` a layout gets unless it says: after the built-in specific layouts (100–300),
 #: before the fallback ``folder`` (1000).
 DEFAULT_PRIORITY = 500
+#: The package whose modules hold the built-in layouts, each registering itself with
+#: :func:`register_layout` (imported on first use: :func:`_load_builtin_layouts`).
+BUILTIN_PACKAGE = "vprbench.datasets"
+_builtins_loaded = False
 
 
-def register_layout(name: str, *, recognise: str | Callable[[Path], bool], open: str | Callable[..., Any],
-                    config: str | type, doc: str = "", layout: str = "", priority: int = DEFAULT_PRIORITY) -> DatasetKind:
+def register_layout(name: str, *, recognise: str | Callable[[Path], bool], open: str | Callable[..., Any] | None = None,
+                    config: str | type, doc: str = "", layout: str = "", priority: int = DEFAULT_PRIORITY) -> Any:
     """Register a folder layout: folders ``recognise(path)`` accepts open as
     ``open(path, config) -> Dataset``, ``config`` the layout's parameter dataclass (its typed fields
     are the ``dataset.*`` keys it takes, checked by :func:`get_dataset`). ``doc``: one line for
     ``vprbench datasets``/``list``; ``layout``: what the folder holds, e.g. ``"images/ gt.csv"``.
-    Callables may be given as ``"module:function"`` (imported when first used).
+    Callables may be given as ``"module:function"`` (imported when first used). Without ``open``,
+    a decorator of the opener (which it returns unchanged), as the built-in layouts use it;
+    with ``open``, the layout's :class:`DatasetKind`.
 
     Raises:
         DatasetError: the name is not a word, or another definition holds it (a built-in's included);
             ``priority`` is not an integer; ``config`` is not a dataclass.
     """
+    if open is None:
+        def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+            register_layout(name, recognise=recognise, open=fn, config=config, doc=doc, layout=layout, priority=priority)
+            return fn
+
+        return decorate
     where = getattr(open, "__module__", None) or str(open).partition(":")[0]
     if not isinstance(name, str) or not name.strip() or any(c in name for c in "/\\[],: ") or name.startswith("."):
         raise DatasetError(f"{where}: layout name {name!r} cannot be used; give a word such as 'my-layout'")
@@ -126,6 +141,8 @@ def register_layout(name: str, *, recognise: str | Callable[[Path], bool], open:
         if not (callable(fn) or (isinstance(fn, str) and ":" in fn)):
             raise DatasetError(f"layout {name!r}: {what} must be a function or 'module:function', not {fn!r}")
     kind = DatasetKind(name, open, config, doc or (getattr(open, "__doc__", None) or "").strip().split("\n")[0], layout)
+    if not where.startswith(f"{BUILTIN_PACKAGE}."):
+        _load_builtin_layouts()  # a plugin's layout is checked against the built-ins' names
     held = _LAYOUTS.get(name)
     if held is not None and _where(held.kind.factory) != _where(open):
         raise DatasetError(f"layout {name!r} is registered twice: by {_where(held.kind.factory)} and by {_where(open)}; "
@@ -140,27 +157,49 @@ def _where(fn: Any) -> str:
 
 def layouts() -> list[Layout]:
     """The registered layouts in the order they are tried (``priority``, then name)."""
+    return sorted(registered_layouts().values(), key=lambda l: (l.priority, l.kind.name))
+
+
+def registered_layouts() -> dict[str, Layout]:
+    """Every layout registered now by name: the built-ins, the entry points', the plugins'."""
+    _load_builtin_layouts()
     _load_layout_plugins()
-    return sorted(_LAYOUTS.values(), key=lambda l: (l.priority, l.kind.name))
+    return _LAYOUTS
 
 
-# The built-in layouts: specific ones first, the generic one-sub-folder-per-condition last.
-register_layout("vpr-bench", recognise=f"{_D}.vpr_bench:looks_like_vpr_bench", open=f"{_D}.vpr_bench:open_vpr_bench",
-                config=f"{_D}.configs:VprBenchConfig", doc="VPR-Bench format (Zaffar et al. 2021)",
-                layout="query/ ref/ ground_truth_new.npy", priority=100)
-register_layout("vpr-datasets-downloader", recognise=f"{_D}.vpr_datasets_downloader:looks_like_utm_layout",
-                open=f"{_D}.vpr_datasets_downloader:open_utm_layout", config=f"{_D}.configs:UtmLayoutConfig",
-                doc="VPR-datasets-downloader (Pitts30k, MSLS, Tokyo 24/7, SF-XL, SVOX…): UTM within 25 m; SeqSLAM only "
-                    "if ordered", layout="images/test/database/ images/test/queries*/ @east@north@…@.jpg [images/train/]",
-                priority=200)
-register_layout("vpr-tutorial", recognise=f"{_D}.vpr_tutorial:looks_like_gt_matrix", open=f"{_D}.vpr_tutorial:open_gt_matrix",
-                config=f"{_D}.configs:GtMatrixConfig",
-                doc="VPR_Tutorial GThard/GTsoft (Schubert et al. 2023); soft matches are never false positives",
-                layout="<database>/ <query>/ GT.npz or GThard.npy [GTsoft.npy]", priority=300)
-register_layout(FALLBACK_LAYOUT, recognise=f"{_D}.folder:looks_like_folder", open=f"{_D}.folder:open_folder",
-                config=f"{_D}.configs:FolderConfig",
-                doc="one sub-folder of images per condition, frames in natural name order", layout="<condition>/<images>",
-                priority=1000)
+def _load_builtin_layouts() -> None:
+    """Import each module of :data:`BUILTIN_PACKAGE` that declares a layout, once: it registers itself."""
+    global _builtins_loaded
+    if not _builtins_loaded:
+        _builtins_loaded = True
+        for module in sorted({d["module"] for d in declared_builtin_layouts()}):
+            importlib.import_module(module)
+
+
+def declared_builtin_layouts() -> list[dict[str, Any]]:
+    """The built-in layouts as their modules declare them, read with :mod:`ast` (nothing imported):
+    per ``@register_layout(name, …)`` of a module of :data:`BUILTIN_PACKAGE`, its literal ``name``,
+    ``doc`` (else the opener's first docstring line), ``layout``, ``priority`` and the ``module``."""
+    import ast
+    import importlib.util
+
+    out = []
+    for folder in importlib.util.find_spec(BUILTIN_PACKAGE).submodule_search_locations or []:
+        for path in sorted(Path(folder).glob("*.py")):
+            text = path.read_text(encoding="utf-8")
+            if "@register_layout(" not in text:
+                continue
+            for node in ast.parse(text, filename=str(path)).body:
+                for deco in getattr(node, "decorator_list", []):
+                    if isinstance(deco, ast.Call) and getattr(deco.func, "id", None) == "register_layout":
+                        keys = {k.arg: k.value for k in deco.keywords}
+                        doc = ast.get_docstring(node) or ""
+                        out.append({"name": ast.literal_eval(deco.args[0]), "module": f"{BUILTIN_PACKAGE}.{path.stem}",
+                                    "doc": ast.literal_eval(keys["doc"]) if "doc" in keys else doc.strip().split("\n")[0],
+                                    "layout": ast.literal_eval(keys["layout"]) if "layout" in keys else "",
+                                    "priority": ast.literal_eval(keys["priority"]) if "priority" in keys
+                                    else DEFAULT_PRIORITY})
+    return out
 
 
 def _load_layout_plugins() -> None:
@@ -178,8 +217,12 @@ def register_dataset(name: str, factory: Callable[..., Any], config: type, doc: 
 def list_datasets() -> dict[str, str]:
     """Registered dataset names and folder layouts → one-line descriptions."""
     out = {name: kind.doc + (f"; layout {kind.layout}" if kind.layout else "") for name, kind in sorted(named_kinds().items())}
-    for lay in layouts():
-        out[f"<folder: {lay.kind.name}>"] = f"{lay.kind.doc}; layout {lay.kind.layout}"
+    _load_layout_plugins()
+    shown = {d["name"]: d for d in declared_builtin_layouts()}  # the built-ins, without importing them
+    shown.update({n: {"name": n, "doc": lay.kind.doc, "layout": lay.kind.layout, "priority": lay.priority}
+                  for n, lay in _LAYOUTS.items()})
+    for d in sorted(shown.values(), key=lambda d: (d["priority"], d["name"])):
+        out[f"<folder: {d['name']}>"] = f"{d['doc']}; layout {d['layout']}"
     return out
 
 
@@ -187,7 +230,7 @@ def _kind_of_folder(path: Path) -> DatasetKind:
     for lay in layouts():
         if lay.recognises(path):
             return lay.kind
-    return _LAYOUTS[FALLBACK_LAYOUT].kind
+    return registered_layouts()[FALLBACK_LAYOUT].kind
 
 
 def dataset_kind(spec: str) -> DatasetKind:

@@ -22,8 +22,9 @@ _ERRORS: dict[str, str] = {}
 def registered(kind: str) -> set[str]:
     """Names (metric columns, matcher names, layout names) registered now of one kind."""
     if kind == "layout":
-        from vprbench.plugins.dataset_registry import _LAYOUTS
+        from vprbench.plugins.dataset_registry import _LAYOUTS, _load_builtin_layouts
 
+        _load_builtin_layouts()  # the built-ins first, so that only what a plugin adds is new
         return set(_LAYOUTS)
     from vprbench.scoring import registry
 

@@ -322,7 +322,7 @@ def snapshot() -> dict[str, Any]:
     ensure_loaded()
     return {"registry": dict(_REGISTRY), "sources": dict(_SOURCES), "errors": dict(_PLUGIN_ERRORS),
             "entry_points_loaded": _ENTRY_POINTS_LOADED, "scoring": scoring_registry.snapshot(),
-            "layouts": dict(dataset_registry._LAYOUTS)}
+            "layouts": dict(dataset_registry.registered_layouts())}
 
 
 def restore(state: dict[str, Any]) -> None:
