@@ -72,11 +72,9 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
     from vprbench.store.descriptor_files import write_descriptors
     from vprbench.engine.describing import describe_dataset
     from vprbench.engine.fitting import ensure_fitted
-    from vprbench.scoring.knn import nearest
     from vprbench.engine.preflight import make_method, prepare_run
     from vprbench.progress import say
     from vprbench.store.run_reader import load_run
-    from vprbench.engine.resume import cell_inputs, inputs_fingerprint
     from vprbench.store.run_format import method_folder, method_key
     from vprbench.plugins.containment import kept_process_state
     from vprbench.store.cache import anchor_cache_root
@@ -99,14 +97,7 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
             key = method_key(ds.name, name, seed)
             method = make_method(name, cfg, int(seed) if seed else None)
             name = method_folder(name, seed)  # one file per trained model: <method>@seed<k>
-            stored = (record.get("inputs") or {}).get(key)
-            now = cell_inputs(ds, method)
-            if stored is not None and inputs_fingerprint(stored) != inputs_fingerprint(now):
-                what = [part for part in ("dataset", "method", "runtime") if stored.get(part) != now.get(part)]
-                raise RunFolderError(
-                    f"run {loaded.path}: the {' and '.join(what)} of {key} changed since the run (its "
-                    f"{', '.join(what)} fingerprint differs), so its descriptors cannot be exported as the run's; "
-                    "run `vprbench run` again with this code and data and export that run")
+            now = _unchanged_inputs(loaded.path, key, (record.get("inputs") or {}).get(key), ds, method)
             with kept_process_state(f"method {name!r} (export)"):  # a chdir of its code ends with it
                 method.prepare()
                 fit = ensure_fitted(method, ds)
@@ -121,21 +112,48 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
             path = write_descriptors(descriptor_path(folder, ds.name, name), names, matrix, attrs)
             summary.descriptor_files.append(path)
             for ref, query in pairs:
-                r, q = described.descriptors[ref], described.descriptors[query]
-                idx, dist = nearest(r, q, method.metric, top_k, backend="dense")
-                gt = ds.ground_truth(ref, query)
-                correct = np.stack([np.isin(idx[i], gt.matches[i]) for i in range(len(q))]) if len(q) else idx > 0
-                ref_names, query_names = np.array(ds.image_names(ref, "test")), ds.image_names(query, "test")
-                frame = pd.DataFrame({
-                    "query": np.repeat(query_names, idx.shape[1]),
-                    "rank": np.tile(np.arange(1, idx.shape[1] + 1), len(q)),
-                    "reference": ref_names[idx.ravel()],
-                    "distance": dist.ravel().astype(np.float64),
-                    "correct": correct.ravel(),
-                }, columns=PREDICTION_COLUMNS)
                 p = prediction_path(folder, ds.name, name, ref, query)
-                atomic_write_text(p, frame.to_csv(index=False, float_format="%.9g"))
+                atomic_write_text(p, _top_k(ds, ref, query, described.descriptors, method.metric, top_k))
                 summary.prediction_files.append(p)
             say(f"[{ds.name}] {name}: {len(names)} descriptors → {path}"
                 + (" (recomputed: not in the cache)" if key in summary.recomputed else ""))
     return summary
+
+
+def _unchanged_inputs(run: Path, key: str, stored: dict[str, Any] | None, ds: Any, method: Any) -> dict[str, Any]:
+    """The inputs of ``key`` now (dataset, method, runtime fingerprints), after checking them
+    against those the run recorded (``stored``).
+
+    Raises:
+        RunFolderError: one changed since the run, so its descriptors would not be the run's.
+    """
+    from vprbench.engine.resume import cell_inputs, inputs_fingerprint
+
+    now = cell_inputs(ds, method)
+    if stored is not None and inputs_fingerprint(stored) != inputs_fingerprint(now):
+        what = [part for part in ("dataset", "method", "runtime") if stored.get(part) != now.get(part)]
+        raise RunFolderError(
+            f"run {run}: the {' and '.join(what)} of {key} changed since the run (its "
+            f"{', '.join(what)} fingerprint differs), so its descriptors cannot be exported as the run's; "
+            "run `vprbench run` again with this code and data and export that run")
+    return now
+
+
+def _top_k(ds: Any, ref: str, query: str, descriptors: dict[str, np.ndarray], metric: str, top_k: int) -> str:
+    """The ``predictions/…csv`` text of one pair: per query its ``top_k`` nearest references by
+    ``metric`` (single-image ranking), columns :data:`PREDICTION_COLUMNS`."""
+    from vprbench.scoring.knn import nearest
+
+    r, q = descriptors[ref], descriptors[query]
+    idx, dist = nearest(r, q, metric, top_k, backend="dense")
+    gt = ds.ground_truth(ref, query)
+    correct = np.stack([np.isin(idx[i], gt.matches[i]) for i in range(len(q))]) if len(q) else idx > 0
+    ref_names, query_names = np.array(ds.image_names(ref, "test")), ds.image_names(query, "test")
+    frame = pd.DataFrame({
+        "query": np.repeat(query_names, idx.shape[1]),
+        "rank": np.tile(np.arange(1, idx.shape[1] + 1), len(q)),
+        "reference": ref_names[idx.ravel()],
+        "distance": dist.ravel().astype(np.float64),
+        "correct": correct.ravel(),
+    }, columns=PREDICTION_COLUMNS)
+    return frame.to_csv(index=False, float_format="%.9g")

@@ -34,13 +34,13 @@ import torch
 from vprbench.store.cache import anchor_cache_root, fingerprint
 from vprbench.engine.config import EXECUTION_KEYS, RunConfig
 from vprbench.engine.executors import make_executor, run_jobs
-from vprbench.engine.frame_plan import frame_needs
 from vprbench.scoring.soft_ground_truth import has_soft
 from vprbench.engine.preflight import MethodCache, Prepared, load_datasets, prepare, prepare_run
 from vprbench.progress import logging_to, say
 from vprbench.store.path_names import check_run_id
 from vprbench.store.provenance import git_commit, machine, source_info, versions
 from vprbench.plugins.containment import kept_process_state, watching_interrupts
+from vprbench.plugins.method import Method
 from vprbench.engine.resume import cell_inputs, open_run_folder
 from vprbench.store.run_format import RUN_LOG, method_key, scoring_record
 from vprbench.engine.tasks import TaskContext, TaskFailure
@@ -191,6 +191,21 @@ def _open_units(cfg: RunConfig, prep: Prepared, plan: list[tuple[str, str]], wri
                 ds.cache_frames(wanted)
             writer.timings.add(first, clock.table())
     return units
+
+
+def frame_needs(method: Method, dataset: "Dataset") -> list[tuple[str, tuple[int, int], str]]:
+    """``(split, (W, H), color)`` of the frames ``method`` will read from ``dataset``, for the frames
+    stage to decode each image once per split for every size: the test split, and the training split
+    where it fits on frames (learned, or a ``fit`` of its own). Methods that cannot run here (missing
+    weights) and methods that read no frames want none, so no frame is made for nothing."""
+    if not method.reads_frames or type(method).availability():
+        return []
+    size, color = tuple(method.input_size), method.color
+    needs = [("test", size, color)]
+    fits = method.learned or type(method).fit is not Method.fit
+    if fits and dataset.has_train():
+        needs.insert(0, ("train", size, color))
+    return needs
 
 
 def _score_unit(executor: Any, writer: Writer, u: UnitState, described: Any) -> None:

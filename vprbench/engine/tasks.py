@@ -79,10 +79,6 @@ class Unit:
     method: str
     seed: str = ""
 
-    @property
-    def seed_arg(self) -> int | None:
-        return int(self.seed) if self.seed else None
-
 
 @dataclass
 class TaskFailure:

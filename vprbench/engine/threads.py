@@ -28,8 +28,6 @@ import os
 import sys
 from typing import Any
 
-#: Torch intra-op threads of a run unless ``--threads`` says otherwise.
-DEFAULT_THREADS = 1
 #: What an idle OpenMP thread does by default under the ``vprbench`` command.
 WAIT_POLICY = "PASSIVE"
 

@@ -4,14 +4,14 @@ A run records per ``metrics.csv`` row which denominator its recall@N values have
 ``matchable``, the queries with a true match; ``all``, every query — absent in runs that kept the
 default, read as ``matchable``). Every table and figure with R@N says which one it shows, and runs
 whose rows of one dataset divide by different denominators are never averaged (docs/architecture.md
-invariant 3): the merge refuses them (:mod:`vprbench.store.recall_denominator`).
+invariant 3): the merge refuses them (:func:`vprbench.store.run_tables.recall_over_differences`).
 """
 from __future__ import annotations
 
 from typing import Iterable
 
 
-from vprbench.store.recall_denominator import DEFAULT, filled, values_of  # noqa: F401 (re-exported)
+from vprbench.store.run_tables import DEFAULT, filled, values_of  # noqa: F401 (re-exported)
 from vprbench.store.run_format import recall_n
 
 #: What each denominator means, in the words of the tables' notes.

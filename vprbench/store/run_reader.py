@@ -22,7 +22,7 @@ from vprbench.scoring.pairs import pair_labels
 from vprbench.store import run_format as fmt
 from vprbench.store.consistency import (check_auc_against_predictions, repeated_cells, soft_mode_differences,
                                         soft_notes, without_cells)
-from vprbench.store.recall_denominator import recall_over_differences
+from vprbench.store.run_tables import recall_over_differences
 from vprbench.store.run_format import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLUMNS, REQUIRED_FILES
 from vprbench.store.run_record import parse_run_record
 from vprbench.store.run_tables import read_table

@@ -14,6 +14,13 @@ what the column can hold (:func:`check_values`):
 * ``methods.csv`` times (``ms_per_image``, ``fit_seconds``, ``match_ms_per_query``): finite, ≥ 0;
   sizes and counts (``bytes_per_descriptor``, ``descriptor_dim``, ``n_described``, ``timed_frames``,
   ``threads``, ``batch_size``): whole numbers ≥ 0.
+
+And recall@N's recorded denominator: per ``metrics.csv`` row, ``recall_over`` (``matchable``, the
+queries with a true match; ``all``, every query — absent in runs that kept the default, read as
+``matchable``: :func:`filled`). Runs whose rows of one dataset divide by different denominators are
+never averaged (docs/architecture.md invariant 3): :func:`recall_over_differences` names them for
+:func:`~vprbench.store.run_reader.merge_runs` to refuse; the report's labels are in
+:mod:`vprbench.report.recall_labels`.
 """
 from __future__ import annotations
 
@@ -23,7 +30,8 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import RunFolderError
-from vprbench.store.run_format import COUNT_COLUMNS, CURVE_COLUMNS, METRICS, NUMERIC_COLUMNS, recall_n
+from vprbench.store.run_format import (COUNT_COLUMNS, CURVE_COLUMNS, METRICS, NUMERIC_COLUMNS, OPTIONAL_METRIC_COLUMNS,
+                                       recall_n)
 
 FIX = "the file was edited or damaged — rerun the run into a new folder"
 #: Metric columns of ``metrics.csv`` (``r_at_<N>`` columns are found by name).
@@ -174,3 +182,36 @@ def read_training_log(path: Path) -> pd.DataFrame:
     if log.empty:
         raise RunFolderError(f"{path} holds no epoch; {FIX}")
     return log
+
+
+# ------------------------------------------------------------------ recall@N's denominator
+DEFAULT = OPTIONAL_METRIC_COLUMNS["recall_over"]
+
+
+def filled(rows: pd.DataFrame) -> pd.Series:
+    """``rows``' ``recall_over``, the default where a row (or the whole frame) records none."""
+    if "recall_over" not in rows.columns:
+        return pd.Series(DEFAULT, index=rows.index, dtype=object)
+    return rows["recall_over"].replace("", DEFAULT).fillna(DEFAULT).astype(str)
+
+
+def values_of(rows: pd.DataFrame) -> list[str]:
+    """The denominators of ``rows`` in order of first appearance (``[default]`` for no rows, so a
+    dataset whose methods all failed still gets its columns)."""
+    return list(dict.fromkeys(filled(rows))) or [DEFAULT]
+
+
+def recall_over_differences(runs) -> list[str]:
+    """``recall_over on <dataset>: <run>=<value>, …`` for every dataset whose rows divide recall@N
+    differently in different runs (``runs``: :class:`~vprbench.store.run_reader.Run` objects)."""
+    per: dict[str, dict[str, list[str]]] = {}
+    for run in runs:
+        if run.metrics.empty:
+            continue
+        for dataset, rows in run.metrics.groupby("dataset", sort=False):
+            per.setdefault(dataset, {})[run.run_id] = values_of(rows)
+    out = []
+    for dataset, by_run in per.items():
+        if len({v for values in by_run.values() for v in values}) > 1:
+            out.append(f"recall_over on {dataset}: " + ", ".join(f"{rid}={'/'.join(v)}" for rid, v in by_run.items()))
+    return out

@@ -155,11 +155,6 @@ class RunFolder:
         frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
         _atomic_write_text(self.path / METHODS_CSV, frame.to_csv(index=False, float_format="%.6g"))
 
-    def write_tables(self) -> None:
-        """Rewrite metrics.csv and methods.csv from the rows held (after reordering them)."""
-        self._write_metrics()
-        self._write_methods()
-
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve,
                     seed: str = "") -> Path:
         path = self._own(pr_path(self.path, dataset, method, ref, query, matcher, seed), "pr")
