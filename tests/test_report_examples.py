@@ -122,3 +122,32 @@ def test_a_run_folder_without_its_dataset_keeps_its_example_figure(tmp_path, mon
     assert main(["report", "r", "--results", str(out), "--figure-format", "png", "--examples", "20"]) == 0
     assert ("example figures show at most 8 queries per cell and matcher (the thumbnails a run stores), not 20"
             in capsys.readouterr().out)
+
+
+def test_a_damaged_thumbnail_is_not_used(tmp_path):
+    """``read_thumbnails`` gives ``None`` (the report then skips the figure with one note line) for a
+    missing file, bytes that are no PNG, a PNG of another size, and a file too large to be one."""
+    import cv2
+
+    from vprbench.store.run_format import thumbnail_path
+    from vprbench.store.thumbnails import MAX_BYTES, THUMB, read_thumbnails, write_thumbnails
+
+    frames = np.random.default_rng(0).integers(0, 255, (3, THUMB[1], THUMB[0], 3), dtype=np.uint8)
+    asked = []
+
+    def frames_at(condition, idx, size):
+        asked.append((condition, list(idx), size))
+        return frames[idx]
+
+    assert write_thumbnails(tmp_path, "d", "c", [0, 2], frames_at) == 2
+    assert write_thumbnails(tmp_path, "d", "c", [0, 1, 2], frames_at) == 1  # only the one it lacks
+    assert asked == [("c", [0, 2], THUMB), ("c", [1], THUMB)]
+    assert np.array_equal(read_thumbnails(tmp_path, "d", "c", np.array([2, 0, 1])), frames[[2, 0, 1]])
+    assert read_thumbnails(tmp_path, "d", "c", np.array([3])) is None  # missing
+    path = thumbnail_path(tmp_path, "d", "c", 1)
+    path.write_bytes(b"not a png")
+    assert read_thumbnails(tmp_path, "d", "c", np.array([1])) is None
+    path.write_bytes(cv2.imencode(".png", np.zeros((10, 10, 3), np.uint8))[1].tobytes())
+    assert read_thumbnails(tmp_path, "d", "c", np.array([1])) is None
+    path.write_bytes(b"\0" * (MAX_BYTES + 1))
+    assert read_thumbnails(tmp_path, "d", "c", np.array([0, 1])) is None
