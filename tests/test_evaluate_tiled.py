@@ -8,7 +8,7 @@ import vprbench.engine.runner as runner_mod
 import vprbench.engine.tasks as tasks_mod
 from vprbench.engine.config import build_config
 from vprbench.scoring.distances import pairwise_distances
-from vprbench.scoring.cell import evaluate_cell, evaluate_cell_from_descriptors
+from vprbench.scoring.cell_scoring import evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig
 

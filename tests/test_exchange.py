@@ -17,7 +17,7 @@ from vprbench.cli import main
 from vprbench.engine.config import build_config
 from vprbench.errors import ConfigError, MethodError
 from vprbench.scoring.settings import CellSettings
-from vprbench.scoring.cell import evaluate_cell
+from vprbench.scoring.cell_scoring import evaluate_cell
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig
 

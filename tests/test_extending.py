@@ -156,7 +156,7 @@ def test_a_bad_registration_is_one_line_naming_the_plugin(tmp_path, sandbox, sou
 
 def test_a_plugin_metric_or_matcher_with_bad_output_is_refused_by_name(sandbox):
     import vprbench
-    from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.cell_scoring import evaluate_cell
     from vprbench.scoring.ground_truth import GroundTruth
 
     D = np.random.default_rng(0).random((8, 8)).astype(np.float32)
@@ -172,7 +172,7 @@ def test_a_plugin_metric_or_matcher_with_bad_output_is_refused_by_name(sandbox):
 
 def test_a_plugin_matcher_is_refused_on_a_cell_too_large_for_a_dense_matrix(sandbox, monkeypatch):
     import vprbench
-    from vprbench.scoring import cell as cell_mod
+    from vprbench.scoring import cell_scoring as cell_mod
     from vprbench.scoring.ground_truth import GroundTruth
 
     vprbench.register_matcher("nn", title="nn")(lambda D, config: vprbench.MatchResult(D.argmin(0), -D.min(0)))
@@ -187,7 +187,7 @@ def test_soft_ground_truth_masks_a_plugin_matcher_as_single_image_matching(sandb
     """Under metrics.soft_ground_truth=mask a plugin matcher sees D with soft-only references at
     +inf, like single-image matching: its output equals single-image matching's."""
     import vprbench
-    from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.cell_scoring import evaluate_cell
     from vprbench.scoring.ground_truth import GroundTruth
     from vprbench.scoring.settings import CellSettings
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from vprbench.scoring.settings import CellSettings
-from vprbench.scoring.cell import evaluate_cell, evaluate_cell_from_descriptors
+from vprbench.scoring.cell_scoring import evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig, seqslam, single_image, top_k
 

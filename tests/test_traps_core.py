@@ -124,7 +124,7 @@ def test_a_cell_without_true_matches_is_na_not_zero(tmp_path, temp_methods):
 
 
 def test_evaluate_cell_marks_a_matcher_that_scored_nothing():
-    from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.cell_scoring import evaluate_cell
     from vprbench.scoring.settings import CellSettings
 
     D = np.random.default_rng(0).random((12, 12)).astype(np.float32)

@@ -1,6 +1,6 @@
 """Scoring from Python (notebooks): descriptors or a difference matrix in, PR curves and metrics out.
 
-:func:`score` runs the benchmark's own matchers and metrics (:func:`vprbench.scoring.cell.evaluate_cell`),
+:func:`score` runs the benchmark's own matchers and metrics (:func:`vprbench.scoring.cell_scoring.evaluate_cell`),
 so its numbers are the ones ``vprbench run`` writes to ``metrics.csv`` for the same descriptors
 and settings.
 """
@@ -70,7 +70,7 @@ def score(ref: np.ndarray | None = None, query: np.ndarray | None = None,
     Raises:
         ConfigError: inputs missing, of the wrong shape, or not matching the ground truth.
     """
-    from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.cell_scoring import evaluate_cell
     from vprbench.scoring.settings import CellSettings
 
     if (D is None) == (ref is None or query is None):

@@ -55,7 +55,7 @@ def _workload(name: str):
         frames = rng.integers(0, 256, (32, 224, 224, 3), dtype=np.uint8)
         return lambda: method.describe(frames)
     if name == "tiled":  # a cell above TILED_CELLS: single-image k-NN and SeqSLAM from descriptors
-        from vprbench.scoring.cell import TILED_CELLS, evaluate_cell_from_descriptors
+        from vprbench.scoring.cell_scoring import TILED_CELLS, evaluate_cell_from_descriptors
         from vprbench.scoring.ground_truth import GroundTruth
         from vprbench.scoring.matching import SeqSLAMConfig
 

@@ -83,11 +83,14 @@ def main(argv: list[str] | None = None) -> dict:
 
     root = os.path.dirname(os.path.abspath(vprbench.__file__))
     if os.path.isdir(os.path.join(root, "scoring")):  # the layout in rooms
-        from vprbench.scoring.cell import evaluate_cell, evaluate_cell_from_descriptors
+        import importlib
+
+        renamed = os.path.isfile(os.path.join(root, "scoring", "cell_scoring.py"))  # scoring/cell.py before
+        used = importlib.import_module("vprbench.scoring.cell_scoring" if renamed else "vprbench.scoring.cell")
+        evaluate_cell, evaluate_cell_from_descriptors = used.evaluate_cell, used.evaluate_cell_from_descriptors
         from vprbench.scoring.distances import pairwise_distances
         from vprbench.scoring.ground_truth import GroundTruth
         from vprbench.scoring.matching import SeqSLAMConfig
-        from vprbench.scoring import cell as used
     else:  # the flat layout before it
         from vprbench.distances import pairwise_distances
         from vprbench.evaluate import evaluate_cell, evaluate_cell_from_descriptors

@@ -27,7 +27,7 @@ import torch
 from vprbench.engine.config import _split as method_list  # the --methods list of vprbench run (commas inside [] kept)
 from vprbench.engine.config import split_variant
 from vprbench.scoring.distances import pairwise_distances
-from vprbench.scoring.cell import evaluate_cell
+from vprbench.scoring.cell_scoring import evaluate_cell
 from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig

@@ -222,7 +222,7 @@ def check_matcher_windows(cfg: RunConfig, datasets: list["Dataset"]) -> None:
 def _check_budget(cfg: RunConfig, ds: "Dataset", n_ref: int, n_query: int) -> None:
     """A cell scored in tiles must fit ``matcher.memory_mb`` (if set) at its smallest chunk, with
     the distance buffers of the hungriest metric: refuse now, not after training."""
-    from vprbench.scoring.cell import TILED_CELLS
+    from vprbench.scoring.cell_scoring import TILED_CELLS
     from vprbench.scoring.tiled_plan import DIST_BUFFERS, plan
 
     if cfg.matcher.memory_mb is None or n_ref * n_query <= TILED_CELLS:

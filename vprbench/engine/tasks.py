@@ -33,7 +33,7 @@ from vprbench.engine.config import RunConfig, matcher_configs
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import MethodError, MethodUnavailable, VprbenchError
 from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
-from vprbench.scoring.cell import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
+from vprbench.scoring.cell_scoring import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult
 from vprbench.scoring.settings import CellSettings

@@ -2,7 +2,7 @@
 
 The run's options (``matcher.*``, ``single_confidence``, ``metrics.recall_at``, the dataset's
 ``metrics.recall_over`` and ``metrics.soft_ground_truth``) are resolved by the engine into one
-:class:`CellSettings`; :func:`vprbench.scoring.cell.evaluate_cell` and every matcher and metric
+:class:`CellSettings`; :func:`vprbench.scoring.cell_scoring.evaluate_cell` and every matcher and metric
 read them from it, never as loose arguments.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any, Callable, ContextManager
 
 from vprbench.errors import ConfigError
 from vprbench.scoring.matching import SeqSLAMConfig
-from vprbench.scoring.measures import DEFAULT_RECALL_AT
+from vprbench.scoring.metric_columns import DEFAULT_RECALL_AT
 from vprbench.scoring.metrics import RECALL_OVER
 from vprbench.scoring.soft_ground_truth import SOFT_MODES
 
@@ -84,7 +84,7 @@ class CellSettings:
 
 
 def no_timer(name: str) -> ContextManager[Any]:
-    """The default timer of :func:`~vprbench.scoring.cell.evaluate_cell`: times nothing."""
+    """The default timer of :func:`~vprbench.scoring.cell_scoring.evaluate_cell`: times nothing."""
     return nullcontext()
 
 

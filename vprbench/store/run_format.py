@@ -17,7 +17,7 @@ from vprbench.errors import RunFolderError
 from vprbench.scoring.registry import matcher_specs, metric_specs, plugin_metric_columns
 from vprbench.stages import STAGES
 from vprbench.store.path_names import safe_name  # noqa: F401 (re-exported: the file-name form of a name)
-from vprbench.scoring.measures import (DEFAULT_RECALL_AT, MATCHER_TITLES, MATCHERS, METRIC_LABELS,  # noqa: F401 (re-exported)
+from vprbench.scoring.metric_columns import (DEFAULT_RECALL_AT, MATCHER_TITLES, MATCHERS, METRIC_LABELS,  # noqa: F401 (re-exported)
                                        METRICS, MatcherSpec, MetricSpec, metric_label, recall_column, recall_n,
                                        recall_ns)
 

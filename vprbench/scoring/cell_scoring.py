@@ -2,7 +2,7 @@
 
 Every value in a matcher's row comes from that matcher: SeqSLAM gives one match per query, so its
 row has R@1 (its match is correct) and no R@N for N > 1; the single-image row ranks references, so
-it has R@N for every N of ``recall_at`` (always 1 and 5, :data:`~vprbench.scoring.measures.DEFAULT_RECALL_AT`).
+it has R@N for every N of ``recall_at`` (always 1 and 5, :data:`~vprbench.scoring.metric_columns.DEFAULT_RECALL_AT`).
 A row whose metrics cannot mean anything — the matcher scored no query, or no query has a
 true match — gets NaN values, status ``n/a`` and a reason, never a number such as 0.000.
 
@@ -20,7 +20,7 @@ import numpy as np
 from vprbench.errors import ConfigError
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult, top_k
-from vprbench.scoring.measures import recall_column, recall_ns
+from vprbench.scoring.metric_columns import recall_column, recall_ns
 from vprbench.scoring.metrics import PRCurve, pr_curve, recall_at_k
 from vprbench.scoring.registry import Cell, MatcherSpec, matcher_specs, metric_specs
 from vprbench.scoring.settings import CellSettings, Timer, no_timer
