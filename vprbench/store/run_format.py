@@ -17,7 +17,7 @@ from vprbench.errors import RunFolderError
 from vprbench.scoring.registry import matcher_specs, metric_specs, plugin_metric_columns
 from vprbench.stages import STAGES
 from vprbench.store.path_names import safe_name  # noqa: F401 (re-exported: the file-name form of a name)
-from vprbench.scoring.measures import (DEFAULT_RECALL_AT, MATCHER_TITLES, MATCHERS, METRIC_LABELS,  # noqa: F401 (re-exported)
+from vprbench.scoring.metric_columns import (DEFAULT_RECALL_AT, MATCHER_TITLES, MATCHERS, METRIC_LABELS,  # noqa: F401 (re-exported)
                                        METRICS, MatcherSpec, MetricSpec, metric_label, recall_column, recall_n,
                                        recall_ns)
 
@@ -162,6 +162,12 @@ def predictions_path(run: Path, dataset: str, method: str, ref: str, query: str,
     """``predictions/<dataset>/<method>[@seed<k>]/<ref>__<query>.csv`` (columns :data:`PREDICTION_COLUMNS`)."""
     return (Path(run) / "predictions" / safe_name(dataset) / method_folder(method, seed)
             / f"{safe_name(ref)}__{safe_name(query)}.csv")
+
+
+def thumbnail_path(run: Path, dataset: str, condition: str, index: int) -> Path:
+    """``examples/<dataset>/<condition>/<index>.png``: one test frame as the report's example figures
+    show it (:mod:`vprbench.store.thumbnails`)."""
+    return Path(run) / "examples" / safe_name(dataset) / safe_name(condition) / f"{int(index)}.png"
 
 
 def pair_file_names(ref: str, query: str) -> list[str]:
