@@ -204,7 +204,7 @@ def test_seqnet_on_unordered_frames_is_refused(tmp_path, capsys):
 
 def test_a_cell_without_learned_descriptors_gives_seqnet_an_na_row_with_the_reason():
     import vprbench.methods.seqnet  # noqa: F401 (registers the matchers, as the entry points do)
-    from vprbench.scoring.cell import evaluate_cell
+    from vprbench.scoring.cell_scoring import evaluate_cell
     from vprbench.scoring.ground_truth import GroundTruth
     from vprbench.scoring.settings import CellSettings
 

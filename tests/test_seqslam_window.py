@@ -16,7 +16,7 @@ from seqslam_oracle import oracle_contrast_enhance, oracle_seqslam
 from test_matcher_axis import route
 
 from vprbench.cli import main
-from vprbench.scoring.cell import evaluate_cell, evaluate_cell_from_descriptors
+from vprbench.scoring.cell_scoring import evaluate_cell, evaluate_cell_from_descriptors
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import SeqSLAMConfig, seqslam
