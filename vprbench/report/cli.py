@@ -19,6 +19,7 @@ from vprbench.store.run_reader import RunSet, load_runs
 from vprbench.report.paper import load_paper
 from vprbench.report.render import FORMATS, md_text, to_markdown, write_table
 from vprbench.report.tables import all_tables
+from vprbench.report.tables.grid import GRID_FIGURES, GRID_TABLES
 
 OUTPUT_FORMATS = (*FORMATS, "html")
 FIGURE_FORMATS = ("png", "pdf")
@@ -119,12 +120,19 @@ def _report_md(tables, figures, rs: RunSet, out: Path) -> str:
         if run.record.get("status") != "complete":
             lines += [f"> Run {md_text(run.run_id)} is {md_text(repr(run.record.get('status')))} (incomplete).", ""]
     lines += [f"> {md_text(n)}" for n in rs.notes] + ([""] if rs.notes else [])
-    for table in tables:
+    grid_figs = [f for f in figures if f.name in GRID_FIGURES]
+    for i, table in enumerate(tables):
         lines += [to_markdown(table, heading="##"), ""]
-    for fig in figures:
-        target = quote(fig.png.relative_to(out).as_posix())
-        lines += [f"## {md_text(fig.title)}", "", f"![{md_text(fig.title)}]({target})", "", md_text(fig.caption), ""]
+        if table.name in GRID_TABLES and not (i + 1 < len(tables) and tables[i + 1].name in GRID_TABLES):
+            lines += [line for fig in grid_figs for line in _md_figure(fig, out)]  # heat maps beside the grid
+    for fig in [f for f in figures if f not in grid_figs]:
+        lines += _md_figure(fig, out)
     return "\n".join(lines)
+
+
+def _md_figure(fig, out: Path) -> list[str]:
+    target = quote(fig.png.relative_to(out).as_posix())
+    return [f"## {md_text(fig.title)}", "", f"![{md_text(fig.title)}]({target})", "", md_text(fig.caption), ""]
 
 
 def _clear_previous(out: Path) -> None:

@@ -14,6 +14,7 @@ from vprbench.store.run_reader import RunSet
 from vprbench.report.render import to_html
 from vprbench.store.atomic import atomic_write_text
 from vprbench.report.tables import Table
+from vprbench.report.tables.grid import GRID_FIGURES, GRID_TABLES
 
 CSS = """
 body { font: 14px/1.45 system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em;
@@ -77,13 +78,15 @@ def write_html(rs: RunSet, tables: list[Table], figures: list[Figure], out: Path
     """Write ``out/report.html`` and return its path."""
     esc = html.escape
     table1 = [t for t in tables if t.name.startswith("table1_")]
-    others = [t for t in tables if t not in table1]
+    grid, grid_figs = [t for t in tables if t.name in GRID_TABLES], [f for f in figures if f.name in GRID_FIGURES]
+    others, figures = [t for t in tables if t not in table1 + grid], [f for f in figures if f not in grid_figs]
     warn = "".join(f"<p class=\"warn\">{esc(w)}</p>" for w in _warnings(rs))
     generated = datetime.now(timezone.utc).isoformat(timespec="seconds")
     body = [
         f"<h1>vprbench report — {esc(', '.join(rs.run_ids))}</h1>",
         f"<p>Generated {esc(generated)} from the files of the run folder(s) below; nothing was "
         "recomputed. Bold: best value per column.</p>", warn,
+        "<h2>Method × matcher grid</h2>" if grid else "", *map(to_html, grid), *map(_img, grid_figs),
         "<h2>Mean AUC (paper Table 1)</h2>", *map(to_html, table1),
         "<h2>Figures</h2>" if figures else "", *map(_img, figures),
         "<h2>Tables</h2>", *map(to_html, others),

@@ -26,8 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vprbench.scoring.metrics import bootstrap_auc
+from vprbench.scoring.metrics import bootstrap_auc, bootstrap_recall_at_1
 from vprbench.store.consistency import outcome_of
+from vprbench.store.recall_denominator import DEFAULT as RECALL_OVER_DEFAULT
 from vprbench.store.run_reader import RunSet
 
 #: Bootstrap draws per interval, and the seed of the query counts.
@@ -57,6 +58,9 @@ class Bootstrap:
         self.rs, self.matcher, self.draws = rs, matcher, draws
         self._weights: dict[tuple[str, str, int], np.ndarray] = {}
         self._cache: dict[tuple[str, str], np.ndarray | None] = {}
+        #: (dataset, method) → the R@1 draws beside the AUC's, and the (run_id, seed) of each replicate row.
+        self._recall: dict[tuple[str, str], np.ndarray] = {}
+        self.replicates: dict[tuple[str, str], list[tuple[str, str]]] = {}
         #: (dataset, method) → why it has no interval (a per-query file missing).
         self.unavailable: dict[tuple[str, str], str] = {}
 
@@ -68,21 +72,22 @@ class Bootstrap:
             self._weights[key] = rng.multinomial(n, np.full(n, 1.0 / n), size=self.draws)
         return self._weights[key]
 
-    def replicate_draws(self, dataset: str, method: str) -> np.ndarray | None:
-        """``(R, B)``: per replicate (run × seed), ``B`` draws of its mean AUC over pairs; ``None``
-        if a replicate lacks a per-query file (runs written before they existed) or an AUC is n/a."""
+    def replicate_draws(self, dataset: str, method: str, measure: str = "auc") -> np.ndarray | None:
+        """``(R, B)``: per replicate (run × seed, in the order of :attr:`replicates`), ``B`` draws of
+        its mean ``measure`` (``auc`` or ``r_at_1``) over pairs; ``None`` if a replicate lacks a
+        per-query file (runs written before they existed) or an AUC is n/a."""
         key = (dataset, method)
         if key in self._cache:
-            return self._cache[key]
+            return self._cache[key] if measure == "auc" or self._cache[key] is None else self._recall[key]
         m = self.rs.metrics
         rows = m[(m["dataset"] == dataset) & (m["method"] == method) & (m["matcher"] == self.matcher)]
         out = None
         if not rows.empty and (rows["status"] == "ok").all():
             sizes = m[(m["dataset"] == dataset) & (m["matcher"] == self.matcher)].groupby("pair")["n_queries"].first()
             shared = sizes.nunique() == 1
-            reps = []
-            for _, rep in rows.groupby(["run_id", "seed"], sort=False):
-                per_pair = []
+            reps, recalls = [], []
+            for rep_key, rep in rows.groupby(["run_id", "seed"], sort=False):
+                per_pair, per_pair_r1 = [], []
                 for r in rep.itertuples():
                     path = self.rs.run(r.run_id).predictions_path(dataset, r.base_method, r.ref_condition,
                                                                   r.query_condition, r.seed)
@@ -91,13 +96,20 @@ class Bootstrap:
                         self.unavailable[key] = (f"{path} is missing" if not path.is_file() else
                                                  f"{path} has no {self.matcher} rows")
                         self._cache[key] = None
+                        self.replicates.pop(key, None)
                         return None
                     w = self._counts(dataset, r.pair, len(outcome.best_ref), shared)
                     per_pair.append(bootstrap_auc(outcome, w))
+                    over = getattr(r, "recall_over", None)
+                    per_pair_r1.append(bootstrap_recall_at_1(outcome, w, over if isinstance(over, str) and over
+                                                             else RECALL_OVER_DEFAULT))
                 reps.append(np.mean(per_pair, axis=0))
+                recalls.append(np.mean(per_pair_r1, axis=0))
+                self.replicates.setdefault(key, []).append(tuple(rep_key))
             out = np.vstack(reps)
+            self._recall[key] = np.vstack(recalls)
         self._cache[key] = out
-        return out
+        return self.replicate_draws(dataset, method, measure)
 
     def _resample_replicates(self, draws: np.ndarray, salt: str) -> np.ndarray:
         """``(B,)`` draws of the mean over replicates, the replicates resampled in each draw."""
@@ -140,3 +152,38 @@ def bootstrap_for(rs: RunSet, matcher: str) -> Bootstrap:
     if key not in rs.derived:
         rs.derived[key] = Bootstrap(rs, matcher)
     return rs.derived[key]
+
+
+def measure_interval(rs: RunSet, dataset: str, method: str, matcher: str, estimate: float,
+                     measure: str = "auc") -> Interval | None:
+    """95 % interval of one method × matcher's mean ``measure`` (``auc``: the same interval as
+    :meth:`Bootstrap.mean_auc_interval`, draw for draw; ``r_at_1``: R@1 under the same query
+    counts and replicate picks)."""
+    boot = bootstrap_for(rs, matcher)
+    draws = boot.replicate_draws(dataset, method, measure)
+    if draws is None:
+        return None
+    samples = boot._resample_replicates(draws, f"{dataset}/{method}")
+    lo, hi = np.nanpercentile(samples, [50 * (1 - LEVEL), 50 * (1 + LEVEL)])
+    return Interval(float(estimate), float(lo), float(hi), len(draws))
+
+
+def matcher_difference(rs: RunSet, dataset: str, method: str, matcher: str, against: str, estimate: float,
+                       measure: str = "auc") -> Interval | None:
+    """``matcher − against`` on the same descriptors: the paired 95 % interval of the difference in
+    mean ``measure`` of one method. Paired twice over: both matchers see the same query counts in
+    every draw (they are seeded by dataset and pair, not matcher), and each replicate (run × seed)
+    is differenced with itself before the replicates are resampled. ``estimate``: the caller's
+    mean of the per-row differences. ``None`` where either side has no draws."""
+    a, b = bootstrap_for(rs, matcher), bootstrap_for(rs, against)
+    da, db = a.replicate_draws(dataset, method, measure), b.replicate_draws(dataset, method, measure)
+    if da is None or db is None:
+        return None
+    ka, kb = a.replicates[(dataset, method)], b.replicates[(dataset, method)]
+    common = [k for k in ka if k in set(kb)]
+    if not common:
+        return None
+    diff = da[[ka.index(k) for k in common]] - db[[kb.index(k) for k in common]]
+    samples = a._resample_replicates(diff, f"{dataset}/{method}/{matcher}-{against}")
+    lo, hi = np.nanpercentile(samples, [50 * (1 - LEVEL), 50 * (1 + LEVEL)])
+    return Interval(float(estimate), float(lo), float(hi), len(common))

@@ -243,3 +243,31 @@ def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
     area = np.sum(widths, axis=1)
     out[n_pos > 0] = area[n_pos > 0]
     return out
+
+
+def bootstrap_recall_at_1(outcome: QueryOutcome, weights: np.ndarray, over: str = "matchable") -> np.ndarray:
+    """:func:`recall_at_1` of ``outcome`` under each row of query ``weights`` (the resampling counts
+    of :func:`bootstrap_auc`): the weighted share of hits over the denominator ``over``.
+
+    Args:
+        outcome: the cell's per-query outcome (``Q`` queries); a hit is ``correct`` (a query matched
+            to a soft-only reference, or not scored, is a miss, as :func:`recall_at_1` counts it).
+        weights: ``(B, Q)`` non-negative counts.
+        over: ``matchable`` (the queries with a true match) or ``all`` (:data:`RECALL_OVER`).
+
+    Returns:
+        ``(B,)`` float64 recalls in [0, 1]; NaN for a resample with no query that has a true match.
+    """
+    if over not in RECALL_OVER:
+        raise ValueError(f"recall over {over!r}: use one of {', '.join(RECALL_OVER)}")
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != len(outcome.best_ref):
+        raise ValueError(f"weights must be (B, {len(outcome.best_ref)}), got {w.shape}")
+    has = outcome.has_match.astype(np.float64)
+    n_pos = w @ has
+    hits = w @ (outcome.correct & outcome.has_match).astype(np.float64)
+    denominator = n_pos if over == "matchable" else w.sum(axis=1)
+    out = np.full(len(w), np.nan)
+    ok = n_pos > 0
+    out[ok] = hits[ok] / denominator[ok]
+    return out

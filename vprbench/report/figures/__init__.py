@@ -1,5 +1,6 @@
 """The report's figures (matplotlib, Agg, no pyplot state), each saved as PNG and PDF.
 
+- ``grid_auc``, ``grid_r_at_1``: the method × matcher grid as heat maps (one panel per dataset).
 - ``pr_<dataset>_<matcher>``: PR curves, one panel per condition pair, one curve per method and
   run (paper Fig. 7).
 - ``auc_pairs_<dataset>_<matcher>``: AUC per condition pair, grouped bars per method, error bars
@@ -11,7 +12,7 @@
 - ``training_<dataset>_<method>``: every logged training term per epoch (learned methods).
 
 A method keeps one colour in every figure (:func:`method_colors`). One family per module:
-:mod:`.curves`, :mod:`.bars`, :mod:`.training`; the shared parts in :mod:`.common`.
+:mod:`.grid`, :mod:`.curves`, :mod:`.bars`, :mod:`.training`; the shared parts in :mod:`.common`.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from vprbench.store.run_reader import RunSet
 from vprbench.report.figures.bars import auc_bars_figure, speed_size_figure
 from vprbench.report.figures.common import DPI, KNOWN_COLORS, Figure, method_colors
 from vprbench.report.figures.curves import pr_figure, recall_figure
+from vprbench.report.figures.grid import grid_figures
 from vprbench.report.figures.training import diagnostic_image_figures, training_figure
 
 
@@ -31,7 +33,7 @@ def all_figures(rs: RunSet, out: Path, matchers: list[str], formats: tuple[str, 
     ``diagnostic_formats`` (default: ``formats``) for the training logs and images."""
     diagnostic_formats = diagnostic_formats or formats
     colors = method_colors(rs)
-    made = []
+    made = grid_figures(rs, out, formats)  # the method × matcher grid first
     for dataset in rs.dataset_order:
         for matcher in matchers:
             made.append(pr_figure(rs, dataset, matcher, out, colors, formats))
