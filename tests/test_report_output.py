@@ -67,7 +67,8 @@ def test_cli_prints_table1_and_lists_files(report_out):
                      "tables/retrieval_seqslam.md", "tables/cost.tex",
                      "figures/pr_gtav_seqslam.png", "figures/pr_gtav_seqslam.pdf",
                      "figures/auc_pairs_synthetic-seasons_seqslam.pdf",
-                     "figures/speed_size.png", "figures/training_mdfl.png"):
+                     "figures/speed_size.png", "figures/training_mdfl.png", "tables/grid.csv",
+                     "tables/grid_r_at_1.md", "figures/grid_auc.png", "figures/grid_r_at_1.pdf"):
         assert expected in names, expected
     # no training figure for methods that learn nothing, none for skipped ones
     assert not any("training_seqslam" in n or "vgg16" in n for n in names if "figures/" in n)
@@ -76,7 +77,7 @@ def test_cli_prints_table1_and_lists_files(report_out):
 def test_figures_are_real_images(report_out):
     run, _ = report_out
     pngs = sorted((run / "figures").glob("*.png"))
-    assert len(pngs) == 2 * 2 + 1 + 1  # PR + AUC bars per dataset, speed/size, mdfl training
+    assert len(pngs) == 2 + 2 * 2 + 1 + 1  # the grid's two heat maps, PR + AUC bars per dataset, speed/size, mdfl training
     for png in pngs:
         image = matplotlib.image.imread(png)
         assert image.shape[0] > 200 and image.shape[1] > 300, png

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.report.intervals import LEVEL, matcher_difference, measure_interval
-from vprbench.report.tables.common import Table
+from vprbench.report.tables.common import Table, methods_in, status_notes
 from vprbench.store.run_reader import RunSet
 
 #: The grid's measures (``metrics.csv`` columns) and their labels.
@@ -132,10 +132,11 @@ def grid_table(rs: RunSet, measure: str = "auc") -> Table | None:
     matchers = grid_matchers(rs)
     datasets = [d for d in rs.dataset_order if d in set(rows["dataset"])]
     several = len(datasets) > 1
-    keys = [(d, m) for d in datasets for m in rs.method_order
-            if ((rows["dataset"] == d) & (rows["method"] == m)).any()]
+    cells, status = status_notes(rs)  # skipped / failed methods: a row with their status, the reason in a note
+    keys = [(d, m) for d in datasets for m in methods_in(rs, [d])]
     index = pd.MultiIndex.from_tuples(keys, names=["dataset", "method"])
-    display = pd.DataFrame("not run", index=index, columns=matchers, dtype=object)
+    display = pd.DataFrame([[cells.get(k, "not run")] * len(matchers) for k in keys], index=index,
+                           columns=matchers, dtype=object)
     values = pd.DataFrame(np.nan, index=index, columns=matchers)
     for r in rows.itertuples():  # one per cell
         display.at[(r.dataset, r.method), r.matcher] = _cell_text(r)
@@ -148,7 +149,8 @@ def grid_table(rs: RunSet, measure: str = "auc") -> Table | None:
     labels = [f"{d}: {rs.labels.get(m, m)}" if several else rs.labels.get(m, m) for d, m in keys]
     display.index = best.index = labels
     label = GRID_MEASURES[measure]
-    notes = [f"Mean {label} over condition pairs (then over seeds/runs) of every method with every matcher of the run; "
+    notes = [status[k] for k in keys if k in status]
+    notes += [f"Mean {label} over condition pairs (then over seeds/runs) of every method with every matcher of the run; "
              f"[a, b]: the {LEVEL:.0%} bootstrap interval over queries (places, resampled jointly across the condition "
              "pairs) and seeds/runs, as in the method table.",
              f"Δ: the paired difference against SeqSLAM on the same descriptors (same method, seed, run, dataset and "
@@ -160,9 +162,9 @@ def grid_table(rs: RunSet, measure: str = "auc") -> Table | None:
                      "sequence): no Δ there.")
     lacking = rows[rows["mean"].notna() & rows["ci_low"].isna()]
     if not lacking.empty:
-        notes.append("No interval where a per-query file under predictions/ is missing or incomplete: "
-                     + ", ".join(dict.fromkeys(f"{rs.labels.get(m, m)} / {k} on {d}" for d, m, k in
-                                               zip(lacking["dataset"], lacking["method"], lacking["matcher"]))) + ".")
+        first = lacking.iloc[0]
+        notes.append(f"No interval for {len(lacking)} cell(s), e.g. {rs.labels.get(first.method, first.method)} / "
+                     f"{first.matcher} on {first.dataset}: a per-query file under predictions/ is missing or incomplete.")
     if (display == "n/a").any().any():
         notes.append("n/a: at least one condition pair has no defined value (see the method tables' notes).")
     data = frame if measure == "auc" else rows  # tables/grid.csv holds both measures
