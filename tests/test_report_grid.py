@@ -140,6 +140,7 @@ def test_grid_comes_first_with_its_heat_maps(grid_run):
     first = grid.data[(grid.data["measure"] == "auc") & (grid.data["matcher"] == "delta")]["mean"].iloc[0]
     assert cell.startswith(f"{first:.3f} [")
     assert "; Δ " in cell and "Δ" not in grid.display.iloc[0]["seqslam"]
+    assert " (n=2) [" in grid.display.loc["toy-learned", "seqslam"] and "(n=" not in cell  # seeds counted
 
 
 def test_a_run_with_the_default_matchers_gets_a_two_column_grid(tmp_path):

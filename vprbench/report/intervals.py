@@ -17,7 +17,10 @@ dataset (:func:`paired_difference`) uses the *same* query counts for both in eve
 replicates are resampled independently), and is "within noise" when its interval contains 0.
 
 Counts are drawn from a generator seeded by the dataset's name and :data:`SEED`, so a report is
-reproducible and every method of a dataset sees the same draws.
+reproducible and every method of a dataset sees the same draws — and so does every matcher, which
+makes :func:`matcher_difference` (one matcher against another on the same descriptors, the method ×
+matcher grid) a paired comparison too. The same draws give R@1's interval
+(:func:`~vprbench.scoring.metrics.bootstrap_recall_at_1`, :func:`measure_interval`).
 """
 from __future__ import annotations
 
@@ -51,7 +54,7 @@ class Interval:
 
 
 class Bootstrap:
-    """Draws of mean AUC per (dataset, method) for one matcher, computed once and reused
+    """Draws of mean AUC (and R@1) per (dataset, method) for one matcher, computed once and reused
     (:func:`bootstrap_for` keeps one per report and matcher)."""
 
     def __init__(self, rs: RunSet, matcher: str, draws: int = DRAWS) -> None:

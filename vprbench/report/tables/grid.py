@@ -113,7 +113,8 @@ def grid_frame(rs: RunSet) -> pd.DataFrame:
 def _cell_text(r) -> str:
     if not np.isfinite(r.mean):
         return "n/a"
-    text = f"{r.mean:.3f}" + (f" [{r.ci_low:.3f}, {r.ci_high:.3f}]" if np.isfinite(r.ci_low) else "")
+    text = f"{r.mean:.3f}" + (f" (n={r.n})" if r.n > 1 else "")  # n: seeds × runs
+    text += f" [{r.ci_low:.3f}, {r.ci_high:.3f}]" if np.isfinite(r.ci_low) else ""
     if np.isfinite(r.difference):
         text += f"; Δ {r.difference:+.3f}"
         if np.isfinite(r.diff_low):
@@ -123,7 +124,7 @@ def _cell_text(r) -> str:
 
 def grid_table(rs: RunSet, measure: str = "auc") -> Table | None:
     """One measure's grid: rows = methods (``dataset: method`` with several datasets), columns =
-    matchers, cells ``mean [a, b]; Δ d [a, b]`` (Δ against SeqSLAM; ``better``/``worse`` where the
+    matchers, cells ``mean (n=k) [a, b]; Δ d [a, b]`` (``n``: seeds × runs, where more than one) (Δ against SeqSLAM; ``better``/``worse`` where the
     paired interval excludes 0); bold = best matcher-column value within each dataset."""
     frame = grid_frame(rs)
     rows = frame[frame["measure"] == measure]
