@@ -123,13 +123,14 @@ def test_paired_interval_pairs_the_seeds_of_one_method():
 
 
 def test_grid_comes_first_with_its_heat_maps(grid_run):
+    """The protocol card, then the grid and its heat maps, then Table 1 (issue 26 item 6)."""
     folder, tables, written = grid_run
-    assert [t.name for t in tables[:2]] == ["grid", "grid_r_at_1"]
+    assert [t.name for t in tables[:3]] == ["protocol", "grid", "grid_r_at_1"]
     for name in ("grid_auc", "grid_r_at_1"):
         assert folder / "figures" / f"{name}.png" in written and (folder / "figures" / f"{name}.png").stat().st_size > 0
     page = (folder / "report.html").read_text()
     assert 'id="grid_auc"' in page and 'id="grid_r_at_1"' in page
-    assert page.index('id="grid"') < page.index('id="grid_auc"') < page.index('id="table1_auc_seqslam"')
+    assert page.index('<h2>Protocol</h2>') < page.index('id="grid"') < page.index('id="grid_auc"') < page.index('id="table1_auc_seqslam"')
     assert "<th>nn-distance</th>" in page  # the plugin matcher is a column
     md = (folder / "report.md").read_text()
     assert md.index("Method × matcher grid — mean AUC") < md.index("![Method × matcher grid — mean AUC]") \

@@ -31,7 +31,7 @@ import numpy as np
 
 from vprbench.scoring.metrics import bootstrap_auc, bootstrap_recall_at_1
 from vprbench.store.consistency import outcome_of
-from vprbench.store.recall_denominator import DEFAULT as RECALL_OVER_DEFAULT
+from vprbench.store.run_tables import DEFAULT as RECALL_OVER_DEFAULT
 from vprbench.store.run_reader import RunSet
 
 #: Bootstrap draws per interval, and the seed of the query counts.
