@@ -196,6 +196,10 @@ def configuration_page() -> str:
         parts += [f"### {', '.join(n if n.startswith('folder') else f'`{n}`' for n in names)} (`{cls.__name__}`)",
                   "", *HEADER, *key_rows(cls, "dataset."), ""]
     parts += ["## Methods (`[method.NAME]`; `--set NAME.KEY=…`, or `NAME[KEY=V,…]` for a variant)", ""]
+    from vprbench.plugins.method import MethodOptions
+
+    parts += ["### Every method, plugins too (`MethodOptions`: applied by the engine to its descriptors)", "",
+              *HEADER, *key_rows(MethodOptions, "NAME."), ""]
     for name in sorted(method_registry.BUILTINS):
         try:
             cls = method_registry.method_class(name).config_class

@@ -66,6 +66,28 @@ def test_inlp_on_a_condition_free_matrix_removes_nothing():
     np.testing.assert_allclose(proj.transform(X), X, rtol=1e-5, atol=1e-5)
 
 
+def test_a_wide_descriptor_gets_the_probe_of_its_full_space():
+    """D > N (EfficientNet-Lite0's 21,952-D map on a few hundred frames): the probe and INLP work
+    in the span of the training rows, and give what the full space gives."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import GroupKFold
+    from sklearn.preprocessing import StandardScaler
+
+    X, conds, places = route(n_places=60, dim=700, cond_scale=0.15, seed=3)  # 240 frames, 700-D
+    acc, _ = condition_probe(X, conds, places)
+    full = []
+    Z = StandardScaler().fit_transform(X.astype(np.float64))  # over every probed frame: no label used
+    for tr, te in GroupKFold(5).split(X, conds, place_groups(places)):
+        clf = LogisticRegression(max_iter=2000, random_state=0).fit(Z[tr], conds[tr])
+        full.append((clf.predict(Z[te]) == conds[te]).mean())
+    assert abs(acc - float(np.mean(full))) < 0.01 and 0.3 < acc
+    proj = NullspaceProjection().fit(X, conds, places)
+    assert proj.basis.shape == (proj.rank_removed, 700) and proj.rank_removed >= 3
+    np.testing.assert_allclose(proj.basis @ proj.basis.T, np.eye(proj.rank_removed), atol=1e-8)
+    after, chance = condition_probe(proj.transform(X), conds, places, seed=5)
+    assert after <= chance + 0.05
+
+
 def test_transform_before_fit_is_an_error():
     with pytest.raises(RuntimeError):
         NullspaceProjection().transform(np.zeros((2, 3)))

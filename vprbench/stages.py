@@ -30,6 +30,7 @@ STAGES: dict[str, str] = {
     "fit": "a method's fit(), less its frames and diagnostics",
     "diagnostics": "the training diagnostics on training frames (validation retrieval, linear probes)",
     "describe": "describe() on test frames, less their frames; descriptor cache reads and writes",
+    "condition": "the condition probe (and remove_condition) on training descriptors, their describe() included",
     "distances": "the difference matrix of a cell",
     "seqslam": "SeqSLAM on a cell (tiled cells: with their distances)",
     "single": "single-image matching and the top-N ranking of a cell (tiled cells: with their distances)",

@@ -50,12 +50,15 @@ class Described:
         return 1000.0 * self.seconds / self.timed_frames if self.timed_frames else float("nan")
 
 
-def descriptor_dir(method: Method, dataset, checkpoint_tag: str = "") -> Path:
+def descriptor_dir(method: Method, dataset, checkpoint_tag: str = "", *, raw: bool = False) -> Path:
+    """The cache folder of a unit's descriptors; ``raw``: of the method's own descriptors, before
+    the engine removes the condition from them (the same folder where it removes nothing)."""
     tag = f"-{checkpoint_tag}" if checkpoint_tag else ""
     if method.device_dependent:  # torch version, threads and device can change the float results
         tag += f"-{fingerprint(method.runtime_identity(), 8)}"
+    fp = method.fingerprint(exclude=("remove_condition",)) if raw else method.fingerprint()
     return (cache_root() / "descriptors" / f"{cache_component(dataset.name)}-{dataset.fingerprint()}"
-            / f"{cache_component(method.name)}-{method.fingerprint()}{tag}")
+            / f"{cache_component(method.name)}-{fp}{tag}")
 
 
 def _inputs(method: Method, dataset, condition: str, limit: int | None = None):
@@ -76,13 +79,15 @@ def _timed_describe(method: Method, frames) -> tuple[np.ndarray, float]:
     return desc, time.perf_counter() - t0
 
 
-def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True) -> Described:
-    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``, D > 0).
+def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True,
+                     raw: bool = False) -> Described:
+    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``, D > 0);
+    ``raw``: kept in the folder of the method's own descriptors (:func:`descriptor_dir`).
 
     Two runs describing the same entry at once take turns (a lock on the entry's folder): the
     second waits and reads what the first wrote.
     """
-    folder = descriptor_dir(method, dataset, checkpoint_tag)
+    folder = descriptor_dir(method, dataset, checkpoint_tag, raw=raw)
     if use_cache and cache_writable():
         with locked(folder):
             return _describe(method, dataset, folder, use_cache)

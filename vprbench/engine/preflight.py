@@ -19,7 +19,7 @@ from vprbench.engine.config import RunConfig, matcher_configs, split_variant
 from vprbench.plugins.dataset_registry import dataset_config, get_dataset
 from vprbench.errors import ConfigError, MethodError, VprbenchError
 from vprbench.plugins.containment import kept_process_state, stop_exception
-from vprbench.plugins.method import Method
+from vprbench.plugins.method import METHOD_OPTION_KEYS, Method, method_options
 from vprbench.scoring.matching import SeqSLAMConfig
 from vprbench.scoring.pairs import pair_labels
 from vprbench.store.path_names import check_unique, name_component
@@ -100,10 +100,12 @@ def make_method(name: str, cfg: RunConfig, seed: int | None = None) -> Method:
     A variant ``base[PARAM=VALUE,…]`` is ``base`` with ``cfg``'s parameters for ``base`` and then
     its own (typed and range-checked like ``--set``)."""
     base, own = split_variant(name)
-    params = {**(cfg.method_config.get(base) or {}), **own}
+    params, options = method_options({**(cfg.method_config.get(base) or {}), **own}, base)
     try:
         with kept_process_state(f"method {base!r} (construction)"):
-            return create_method(base, params or None, device=cfg.device, seed=cfg.seed if seed is None else int(seed))
+            method = create_method(base, params or None, device=cfg.device, seed=cfg.seed if seed is None else int(seed))
+        method.remove_condition = options.remove_condition  # applied by the engine (condition_stage)
+        return method
     except VprbenchError:
         raise
     except BaseException as exc:  # noqa: BLE001 - its constructor's own error, in one line
@@ -139,8 +141,8 @@ def method_label(name: str, method: Method) -> str:
     """The name tables show: the method's own label, and for a variant whose label does not
     already say how it differs (e.g. ``mdfl (−L_GAN)``), the label with its parameters."""
     base, own = split_variant(name)
-    if not own:
-        return method.label
+    if not own:  # the condition removed by --set NAME.remove_condition: said in the label as in a variant's
+        return method.label if method.remove_condition == "none" else f"{method.label} [remove_condition={method.remove_condition}]"
     plain = create_method(base, None).label if base != name else method.label
     if method.label != plain:
         return method.label
@@ -303,15 +305,33 @@ def prepare(cfg: RunConfig) -> Prepared:
     for n in dict.fromkeys([*names, *cfg.method_config]):  # bad values surface now, not mid-run
         method = methods.get(n)
         if n in cfg.method_config and dataclasses.is_dataclass(method.config):  # typed, as run.json records
-            cfg.method_config[n] = {k: getattr(method.config, k) for k in cfg.method_config[n]}
+            cfg.method_config[n] = {k: getattr(method if k in METHOD_OPTION_KEYS else method.config, k)
+                                    for k in cfg.method_config[n]}
     datasets = load_datasets(cfg)
     check_file_names(cfg, datasets, names)
     check_matcher_fits(cfg, datasets)
     check_matcher_windows(cfg, datasets)
     check_sequence_matchers(cfg, datasets)
+    check_condition_removal(names, methods, datasets)
     truths = pair_truths(cfg, datasets)
     check_ground_truth(cfg, datasets, truths)
     return Prepared(names, datasets, methods, truths)
+
+
+def check_condition_removal(names: list[str], methods: MethodCache, datasets: list["Dataset"]) -> None:
+    """``remove_condition`` is fitted on training frames of two or more conditions: refuse, before
+    work starts, a method that asks for it on a dataset without them."""
+    for name in names:
+        removal = methods.get(name).remove_condition
+        if removal == "none":
+            continue
+        for ds in datasets:
+            conditions = ds.train_conditions() if ds.has_train() else []
+            if len(conditions) < 2:
+                what = "no training frames" if not conditions else f"one training condition ({conditions[0]})"
+                raise ConfigError(f"method {name!r}: remove_condition={removal} is fitted on the training frames of two "
+                                  f"or more conditions, and dataset {ds.name!r} has {what}; give it a training split "
+                                  "(e.g. --set dataset.test_frames=1000) or leave remove_condition at none")
 
 
 def check_sequence_matchers(cfg: RunConfig, datasets: list["Dataset"]) -> None:

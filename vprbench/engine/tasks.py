@@ -142,6 +142,7 @@ class DescribeResult:
     fit: FitResult | None = None  # the fit the descriptors were made with (its own stages)
     files: dict[str, Path] = field(default_factory=dict)  # condition → descriptor file in the cache
     concurrent: bool = False  # ``stages`` ran in another process, beside this one
+    condition: dict[str, Any] = field(default_factory=dict)  # run.json diagnostics: the condition probe
 
 
 @dataclass
@@ -229,12 +230,19 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
     """Describe every condition's test frames with the fitted ``method`` (descriptor cache first)."""
     import torch
 
+    from vprbench.engine.condition_stage import probe_record, remove_condition
     from vprbench.engine.describing import degenerate_warnings, describe_dataset
 
+    tag, seed = fit.identity[:8], unit.seed_arg or 0
     with recording("describe") as clock:
-        described = describe_dataset(method, dataset, checkpoint_tag=fit.identity[:8])
+        described = describe_dataset(method, dataset, checkpoint_tag=tag, raw=True)
+        transform, condition = None, {}
+        if method.remove_condition == "inlp":  # applied by the engine to any method (docs/condition-invariance.md)
+            removal = remove_condition(method, dataset, described, checkpoint_tag=tag, seed=seed)
+            described, transform, condition = removal.described, removal.transform, {"inlp": removal.record}
         warnings = degenerate_warnings(described.descriptors, method.metric)
         extra = method.test_metrics(_FramesByCondition(dataset, method)) if method.reads_frames else {}
+        condition.update(probe_record(method, dataset, checkpoint_tag=tag, seed=seed, transform=transform))
     any_desc = next(iter(described.descriptors.values()))
     timing = {"ms_per_image": described.ms_per_image, "timed_frames": described.timed_frames,
               "device": str(method.device), "threads": torch.get_num_threads(),
@@ -245,7 +253,8 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
     run_timing = {"fit_seconds": fit.fit_seconds, "fit_from_cache": fit.from_cache,
                   "describe_seconds": described.seconds, "descriptors_from_cache": described.from_cache, **timing}
     return DescribeResult(described.descriptors, row, run_timing, warnings, list(described.from_cache),
-                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files))
+                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files),
+                          condition=condition)
 
 
 class _FramesByCondition(Mapping):

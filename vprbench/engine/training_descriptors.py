@@ -6,7 +6,8 @@ Computed only where something needs them — the condition probe of every method
 so they come from the same weights as its test descriptors.
 
 Cache: the unit's descriptor folder (:func:`~vprbench.engine.describing.descriptor_dir`, keyed like
-the test descriptors: dataset and method fingerprints, checkpoint, device) holds
+the test descriptors: dataset and method fingerprints, checkpoint, device; the method's own
+descriptors, before any ``remove_condition``) holds
 ``train/<condition>.npy`` (every training frame) or ``train-sample<n>/<condition>.npy`` (``n``
 evenly spaced training places per condition). A complete file (one finite row per frame) is the
 stage's output and is read, not recomputed; anything else is described again and written with
@@ -81,7 +82,8 @@ def training_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", m
 
     Returns:
         condition → ``(n_train, D)`` float32 in :attr:`TrainingDescriptors.descriptors` (with the
-        rows' places and frame indices). The test split is never read.
+        rows' places and frame indices): the method's own descriptors, before any condition is
+        removed from them. The test split is never read.
 
     Raises:
         DatasetError: the dataset has no training frames.
@@ -93,7 +95,7 @@ def training_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", m
     if not dataset.has_train():
         raise DatasetError(f"dataset {dataset.name!r} has no training frames; set test_frames/train_frames for it, "
                            "e.g. --set dataset.test_frames=1000")
-    folder = training_folder(descriptor_dir(method, dataset, checkpoint_tag), max_frames)
+    folder = training_folder(descriptor_dir(method, dataset, checkpoint_tag, raw=True), max_frames)
     if use_cache and cache_writable():
         with locked(folder):
             return _describe(method, dataset, folder, max_frames, use_cache)

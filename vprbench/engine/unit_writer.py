@@ -128,6 +128,8 @@ class Writer:
                 say(f"[{u.ds.name}] {u.tag}: WARNING — {w}")
             self.folder.set_method_row({**u.base, "status": "ok", "reason": "", **described.row})
             entry["warnings"] = described.warnings
+            if described.condition:  # the condition probe on training frames (docs/results-format.md)
+                entry.setdefault("diagnostics", {}).update(described.condition)
             self.record["timings"][u.key] = described.timing
             u.described = described
         self.write_record()

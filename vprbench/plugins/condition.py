@@ -43,38 +43,75 @@ def _sample(n: int, max_samples: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, max_samples, replace=False))
 
 
-def _classifier(seed: int):
+def _logistic(seed: int):
     from sklearn.linear_model import LogisticRegression
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
 
-    return make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000, random_state=seed))
+    return LogisticRegression(max_iter=2000, random_state=seed)
 
 
 def condition_probe(descriptors: np.ndarray, conditions: np.ndarray, places: np.ndarray, *, seed: int = 0,
                     folds: int = 5, max_samples: int = 4000) -> tuple[float, float]:
     """``(accuracy, chance)`` of a linear probe of the condition from ``(N, D)`` descriptors.
 
-    Standardised features, multinomial logistic regression, ``folds`` grouped folds by place block
-    (:func:`place_groups`): every score is on places the probe never saw. At most ``max_samples``
-    frames (a seeded draw). NaN accuracy with fewer than two conditions or fewer place blocks than
-    folds.
+    Features standardised over the probe's frames (their mean and scale: no label is used),
+    multinomial logistic regression, ``folds`` grouped folds by place block (:func:`place_groups`):
+    every score is on places the probe never saw. At most ``max_samples`` frames (a seeded draw).
+    NaN accuracy with fewer than two conditions or fewer place blocks than folds.
+
+    Descriptors wider than their frames (EfficientNet-Lite0's 21,952-D map on a few hundred
+    frames) are probed in coordinates of each fold's training rows' span, from one ``(N, N)``
+    Gram matrix: an L2-regularised linear classifier's weights lie in the span of its training
+    rows (the representer theorem), and orthonormal coordinates keep every inner product and
+    norm, so it is the same classifier, at a fraction of the cost.
     """
     from sklearn.model_selection import GroupKFold
 
-    X = np.asarray(descriptors, dtype=np.float64)
+    X = np.asarray(descriptors)
     y, g = np.asarray(conditions), place_groups(places)
     pick = _sample(len(X), max_samples, seed)
     X, y, g = X[pick], y[pick], g[pick]
     chance = chance_level(y)
     if len(np.unique(y)) < 2 or len(np.unique(g)) < folds:
         return float("nan"), chance
+    wide = X.shape[1] > X.shape[0]
+    # wide: standardised and multiplied in float32 (a third of the time; a probe's precision to spare)
+    Z = _standardise(X, np.float32 if wide else np.float64)
+    gram = (Z @ Z.T).astype(np.float64) if wide else None
     scores = []
     for train, test in GroupKFold(n_splits=folds).split(X, y, g):
         if len(np.unique(y[train])) < 2:
             continue
-        scores.append(float((_classifier(seed).fit(X[train], y[train]).predict(X[test]) == y[test]).mean()))
+        if gram is None:
+            Ztr, Zte = Z[train], Z[test]
+        else:
+            w, U = _gram_basis(gram[np.ix_(train, train)])
+            Ztr, Zte = U * np.sqrt(w), gram[np.ix_(test, train)] @ U / np.sqrt(w)
+        probe = _logistic(seed).fit(Ztr, y[train])
+        scores.append(float((probe.predict(Zte) == y[test]).mean()))
     return (float(np.mean(scores)) if scores else float("nan")), chance
+
+
+def _standardise(X: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """``(N, D)`` rows less their mean, over their scale (1 where a feature is constant), as ``dtype``
+    (the mean and scale summed in float64)."""
+    X = np.asarray(X, dtype=dtype)
+    mean = X.mean(axis=0, dtype=np.float64)
+    std = X.std(axis=0, dtype=np.float64)
+    return ((X - mean.astype(dtype)) / np.where(std > 0, std, 1.0).astype(dtype)).astype(dtype, copy=False)
+
+
+def _gram_basis(gram: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues ``(r,)`` and eigenvectors ``(n, r)`` of a Gram matrix ``Z Z^T``, the null ones left
+    out: ``(U^T Z) / sqrt(w)`` is an orthonormal basis of the rows' span."""
+    w, U = np.linalg.eigh(gram)
+    keep = w > tol * max(1.0, float(w.max(initial=0.0)))
+    return w[keep], U[:, keep]
+
+
+def _row_space(Z: np.ndarray) -> np.ndarray:
+    """An orthonormal basis ``(r, D)`` of the span of the rows of a wide ``(N, D)`` matrix, ``N < D``."""
+    w, U = _gram_basis(Z @ Z.T)
+    return (U.T @ Z) / np.sqrt(w)[:, None]
 
 
 def _orthonormal_rows(W: np.ndarray, tol: float = 1e-10) -> np.ndarray:
@@ -125,6 +162,11 @@ class NullspaceProjection:
         std = X.std(axis=0)
         self.scale = np.where(std > 0, std, 1.0)
         Z = (X - self.mean) / self.scale
+        # Wider than its frames: work in coordinates of the rows' span, where every classifier's
+        # directions lie (see condition_probe); the basis is mapped back to D dimensions at the end.
+        span = _row_space(Z) if Z.shape[1] > Z.shape[0] else None
+        if span is not None:
+            Z = Z @ span.T
         blocks = np.unique(g)
         held = np.isin(g, blocks[1::2])  # every other place block held out: disjoint places
         self.chance = chance_level(y[held])
@@ -143,7 +185,8 @@ class NullspaceProjection:
             if len(new) == len(basis):  # nothing new to remove
                 break
             basis = new
-        self.basis = basis
+        self.basis = basis @ span if span is not None and len(basis) else (
+            np.zeros((0, len(self.mean))) if span is not None else basis)
         return self
 
     @staticmethod

@@ -98,6 +98,32 @@ class FitReport:
 
 
 @dataclass
+class MethodOptions:
+    """What the engine does with any method's descriptors, given like its own parameters
+    (``effnet-lite0[remove_condition=inlp]``, ``--set effnet-lite0.remove_condition=inlp``, TOML
+    ``[method.effnet-lite0]``); every method, plugins too, takes them."""
+
+    #: Remove the condition from the descriptors before matching: ``none`` (default) or ``inlp``
+    #: (iterative nullspace projection fitted on the training split's descriptors, applied to the
+    #: test descriptors; docs/condition-invariance.md).
+    remove_condition: Literal["none", "inlp"] = "none"
+
+
+#: The keys of :class:`MethodOptions`: taken out of a method's parameters before it is built.
+METHOD_OPTION_KEYS = tuple(f.name for f in dataclasses.fields(MethodOptions))
+
+
+def method_options(params: dict[str, Any], owner: str) -> tuple[dict[str, Any], MethodOptions]:
+    """``params`` split into the method's own and the typed, checked :class:`MethodOptions`.
+
+    Raises:
+        ConfigError: an option's value is not one it takes (the message names it and the choices).
+    """
+    own = {k: v for k, v in params.items() if k not in METHOD_OPTION_KEYS}
+    return own, make_config(MethodOptions, {k: params[k] for k in METHOD_OPTION_KEYS if k in params}, owner)
+
+
+@dataclass
 class NoConfig:
     """Config of a method without parameters."""
 
@@ -133,6 +159,10 @@ class Method:
     #: ``False``: ``--methods all`` includes the method only where it is given parameters
     #: (``precomputed`` needs a file).
     in_all: ClassVar[bool] = True
+    #: What the engine removes from this method's descriptors before matching (``none`` or
+    #: ``inlp``; ``NAME[remove_condition=inlp]``): set by the run, not by the method; part of
+    #: :meth:`fingerprint` where not ``none``, never of :meth:`training_fingerprint`.
+    remove_condition: str = "none"
 
     def __init__(self, config: Any = None, *, device: str = "cpu", seed: int = 0) -> None:
         owner = self.name or type(self).__name__
@@ -248,6 +278,8 @@ class Method:
             "version": getattr(self, "version", 1),
             "code": code_identity(type(self)),
         }
+        if self.remove_condition != "none" and "remove_condition" not in exclude:  # the default keeps its key
+            payload["remove_condition"] = self.remove_condition
         blob = json.dumps(payload, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -257,7 +289,7 @@ class Method:
 
     def training_fingerprint(self) -> str:
         """Key of the checkpoint cache: everything that determines the learned weights."""
-        return self.fingerprint(exclude=self.describe_only_params)
+        return self.fingerprint(exclude=(*self.describe_only_params, "remove_condition"))
 
     def runtime_identity(self) -> dict[str, Any]:
         """What besides config and code can change this method's numbers: for torch methods

@@ -34,6 +34,8 @@ FIELDS = {
     "datasets.*.pairs.*.*": _TEXT, "datasets.*.conditions": _LIST, "datasets.*.fingerprint": _TEXT,
     "datasets.*.soft_ground_truth": _TEXT, "datasets.*.ground_truth": _OBJ, "datasets.*.recall_over": _TEXT,
     "methods": _OBJ, "methods.*": _OBJ, "methods.*.config": _OBJ, "methods.*.fingerprint": _TEXT,
+    "methods.*.diagnostics": _OBJ, "methods.*.diagnostics.condition_probe": _NUM,
+    "methods.*.diagnostics.condition_probe_chance": _NUM, "methods.*.diagnostics.condition_probe_reason": _TEXT,
     "methods.*.learned": _BOOL, "methods.*.label": _TEXT, "methods.*.status": _TEXT,
     "scoring": _OBJ, "scoring.matchers": _LIST, "scoring.matchers.*": _OBJ, "scoring.matchers.*.name": _TEXT,
     "scoring.matchers.*.title": _TEXT, "scoring.metrics": _LIST, "scoring.metrics.*": _OBJ,

@@ -8,6 +8,8 @@
   mean over condition pairs; one point per N in the run's ``metrics.recall_at`` (gmberton's
   benchmark plots).
 - ``speed_size``: ms per image against bytes per descriptor, one point per method.
+- ``condition_probe_vs_auc``: condition probe accuracy against mean AUC, one point per method × seed ×
+  dataset, chance marked.
 - ``training_<dataset>_<method>``: every logged training term per epoch (learned methods).
 
 A method keeps one colour in every figure (:func:`method_colors`). One family per module:
@@ -19,7 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from vprbench.store.run_reader import RunSet
-from vprbench.report.figures.bars import auc_bars_figure, speed_size_figure
+from vprbench.report.figures.bars import auc_bars_figure, probe_auc_figure, speed_size_figure
 from vprbench.report.figures.common import DPI, KNOWN_COLORS, Figure, method_colors
 from vprbench.report.figures.curves import pr_figure, recall_figure
 from vprbench.report.figures.training import diagnostic_image_figures, training_figure
@@ -39,6 +41,7 @@ def all_figures(rs: RunSet, out: Path, matchers: list[str], formats: tuple[str, 
         if "single" in matchers:
             made.append(recall_figure(rs, dataset, out, colors, formats))
     made.append(speed_size_figure(rs, out, colors, formats))
+    made.append(probe_auc_figure(rs, matchers[0] if matchers else "seqslam", out, colors, formats))
     learned = rs.methods[rs.methods["learned"].astype(str).str.lower().isin(["true", "1"])]
     for method in dict.fromkeys(learned["method"]):
         made.append(training_figure(rs, method, out, colors, diagnostic_formats))
@@ -47,4 +50,4 @@ def all_figures(rs: RunSet, out: Path, matchers: list[str], formats: tuple[str, 
 
 
 __all__ = ["DPI", "KNOWN_COLORS", "Figure", "all_figures", "auc_bars_figure", "diagnostic_image_figures", "method_colors",
-           "pr_figure", "recall_figure", "speed_size_figure", "training_figure"]
+           "pr_figure", "probe_auc_figure", "recall_figure", "speed_size_figure", "training_figure"]

@@ -95,3 +95,54 @@ def speed_size_figure(rs: RunSet, out: Path, colors: dict[str, str],
     caption = (f"One point per method: mean over datasets and runs of describe() time per image "
                f"(device: {device}) and stored bytes per descriptor. Lower-left is cheaper.")
     return Figure("speed_size", title, caption, save_figure(fig, out, "speed_size", formats))
+
+
+def probe_auc_figure(rs: RunSet, matcher: str, out: Path, colors: dict[str, str],
+                     formats: tuple[str, ...]) -> Figure | None:
+    """Condition probe accuracy (x) against mean AUC over condition pairs (y, ``matcher``), one
+    point per method × seed × dataset (× run), chance marked: does invariance predict recognition?"""
+    from vprbench.report.condition import condition_probes, seed_key
+
+    probes = condition_probes(rs).dropna(subset=["probe"])
+    rows = rs.metrics[rs.metrics["matcher"] == matcher]
+    if probes.empty or rows.empty:
+        return None
+    rows = rows.assign(seed_key=[seed_key(s) for s in rows["seed"]])
+    auc = rows.groupby(["run_id", "dataset", "method", "seed_key"], sort=False)["auc"].mean()
+    pts = probes.assign(auc=[auc.get((p.run_id, p.dataset, p.method, p.seed), np.nan) for p in probes.itertuples()])
+    pts = pts.dropna(subset=["auc"])
+    if pts.empty:
+        return None
+    methods = [m for m in rs.method_order if m in set(pts["method"])]
+    datasets = [d for d in rs.dataset_order if d in set(pts["dataset"])]
+    markers = dict(zip(datasets, "osD^vP*X<>"))
+    labels = [rs.labels.get(m, m) for m in methods] + (datasets if len(datasets) > 1 else [])
+    fig, (ax,) = panels(1, 1, panel=(4.2, 3.2), left=0.9, right=label_width(labels), top=0.35, bottom=0.55)
+    shown: set[str] = set()
+    for m in methods:
+        for d in datasets:
+            sel = pts[(pts["method"] == m) & (pts["dataset"] == d)]
+            if len(sel):
+                ax.scatter(sel["probe"], sel["auc"], s=45, color=colors[m], marker=markers.get(d, "o"),
+                           edgecolor="black", linewidth=0.5, zorder=3,
+                           label=None if m in shown else rs.labels.get(m, m))
+                shown.add(m)
+    for chance in sorted(set(pts["chance"].round(3))):
+        ax.axvline(chance, color="grey", linestyle="--", linewidth=1, zorder=1)
+    ax.text(min(pts["chance"]), 1.0, " chance", color="grey", fontsize=7, va="top")
+    if len(datasets) > 1:
+        for d in datasets:
+            ax.scatter([], [], marker=markers.get(d, "o"), color="white", edgecolor="black", label=d)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8, frameon=False)
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("condition probe accuracy (training frames)")
+    ax.set_ylabel(f"mean AUC over pairs ({matcher})")
+    ax.grid(alpha=0.3)
+    title = "Condition leakage against recognition"
+    ax.set_title(title, fontsize=10)
+    caption = (f"One point per method × seed × dataset: x, the accuracy of a fresh linear probe reading the condition "
+               f"from the method's descriptors of training frames (places it never saw; dashed: chance); y, the mean "
+               f"{rs.matcher_title(matcher)} AUC over condition pairs of the test split."
+               + (f" Markers: datasets ({', '.join(f'{markers[d]} {d}' for d in datasets)})." if len(datasets) > 1 else ""))
+    return Figure("condition_probe_vs_auc", title, caption, save_figure(fig, out, "condition_probe_vs_auc", formats))

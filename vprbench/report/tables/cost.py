@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from vprbench.report.condition import condition_probes, probe_cell
 from vprbench.report.tables.common import Table, aggregate, methods_in, fmt_quantity, status_notes
 from vprbench.store.run_reader import RunSet
 
@@ -26,6 +27,9 @@ def cost_table(rs: RunSet) -> Table:
     data = data.merge(dims.reset_index(), on=keys, how="left")
     cells, notes = status_notes(rs)
     columns = ["ms / image", "match ms / query", "bytes / descriptor", "dim × dtype", "fit (s)", "timed on"]
+    probes = condition_probes(rs)
+    if not probes.empty:  # runs made before the probe existed keep their table
+        columns.append("condition probe (chance)")
     index, lines = [], []
     by_key = {(r.dataset, r.method): r for r in data.itertuples()}
     for d in rs.dataset_order:
@@ -47,6 +51,8 @@ def cost_table(rs: RunSet) -> Table:
                 r.descriptor_dim) else "n/a"
             lines.append([cell("ms_per_image"), cell("match_ms_per_query"), cell("bytes_per_descriptor"), dim,
                           cell("fit_seconds"), r.timed_on])
+            if not probes.empty:
+                lines[-1].append(probe_cell(probes[(probes["dataset"] == d) & (probes["method"] == m)]))
     display = pd.DataFrame(lines, index=index, columns=columns, dtype=object)
     best = pd.DataFrame(False, index=display.index, columns=display.columns)
     data["method_label"] = data["method"].map(rs.labels)
@@ -57,6 +63,13 @@ def cost_table(rs: RunSet) -> Table:
                    "run computed, per query (n/a in runs written before it was recorded); "
                    "bytes / descriptor: stored size of one descriptor; fit (s): training "
                    "wall time of fit() as the run recorded it."]
+    if not probes.empty:
+        table_notes.append("condition probe (chance): accuracy of a fresh linear classifier that reads the condition "
+                           "from the descriptors of training frames, scored on training places it never saw (grouped "
+                           "folds; never the test split), beside chance (the share of the most frequent condition); "
+                           "mean ± std over seeds and runs (docs/condition-invariance.md).")
+        table_notes += sorted({f"condition probe of {rs.labels.get(p.method, p.method)} on {p.dataset}: n/a — {p.reason}"
+                               for p in probes.itertuples() if p.reason})
     table_notes += [notes[k] for k in notes]
     return Table("cost", "Inference time, descriptor size and fit time", display, best, data,
                  table_notes)
