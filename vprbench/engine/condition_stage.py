@@ -65,6 +65,19 @@ def probe_record(method: Method, dataset, *, checkpoint_tag: str = "", seed: int
             "condition_probe_frames": int(len(X))}
 
 
+def scored_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", seed: int = 0) -> tuple[Described, "Removal | None"]:
+    """The test descriptors a unit is scored with: the method's own
+    (:func:`~vprbench.engine.describing.describe_dataset`), with the condition removed where the
+    method's ``remove_condition`` says so (then also the :class:`Removal`)."""
+    from vprbench.engine.describing import describe_dataset
+
+    raw = describe_dataset(method, dataset, checkpoint_tag=checkpoint_tag)
+    if method.remove_condition == "none":
+        return raw, None
+    removal = remove_condition(method, dataset, raw, checkpoint_tag=checkpoint_tag, seed=seed)
+    return removal.described, removal
+
+
 #: Files of a fitted projection, in the ``inlp/`` folder beside the projected test descriptors.
 PROJECTION_ARRAYS = ("basis", "mean", "scale")
 PROJECTION_RECORD = "record.json"

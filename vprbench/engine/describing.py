@@ -79,15 +79,15 @@ def _timed_describe(method: Method, frames) -> tuple[np.ndarray, float]:
     return desc, time.perf_counter() - t0
 
 
-def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True,
-                     raw: bool = False) -> Described:
-    """Descriptors of every condition's test frames (validated: finite, ``(N, D)``, D > 0);
-    ``raw``: kept in the folder of the method's own descriptors (:func:`descriptor_dir`).
+def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True) -> Described:
+    """The method's own descriptors of every condition's test frames (validated: finite, ``(N, D)``,
+    D > 0), before any ``remove_condition`` (:mod:`vprbench.engine.condition_stage`), in the
+    folder ``descriptor_dir(…, raw=True)``: never in a removal's.
 
     Two runs describing the same entry at once take turns (a lock on the entry's folder): the
     second waits and reads what the first wrote.
     """
-    folder = descriptor_dir(method, dataset, checkpoint_tag, raw=raw)
+    folder = descriptor_dir(method, dataset, checkpoint_tag, raw=True)
     if use_cache and cache_writable():
         with locked(folder):
             return _describe(method, dataset, folder, use_cache)

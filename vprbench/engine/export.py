@@ -11,7 +11,8 @@ For every dataset × method the run scored (``methods.csv`` status ``ok``) it wr
   ``query, rank, reference, distance, correct`` (``correct``: the reference is a true match).
 
 Descriptors come from the descriptor cache through the code path the run used
-(:func:`vprbench.engine.describing.describe_dataset`, after :func:`vprbench.engine.fitting.ensure_fitted`), so
+(:func:`vprbench.engine.condition_stage.scored_descriptors`, after :func:`vprbench.engine.fitting.ensure_fitted`: with
+the condition removed where the method asks for it), so
 where the cache was cleared they are computed again, the same bytes. The export refuses a run
 whose inputs (dataset content, method config or code, torch runtime) have changed since: those
 descriptors would not be the run's.
@@ -70,7 +71,7 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
         RunFolderError: the run is missing, not complete, or its inputs changed since it ran.
     """
     from vprbench.store.descriptor_files import write_descriptors
-    from vprbench.engine.describing import describe_dataset
+    from vprbench.engine.condition_stage import scored_descriptors
     from vprbench.engine.fitting import ensure_fitted
     from vprbench.scoring.knn import nearest
     from vprbench.engine.preflight import make_method, prepare_run
@@ -110,7 +111,7 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
             with kept_process_state(f"method {name!r} (export)"):  # a chdir of its code ends with it
                 method.prepare()
                 fit = ensure_fitted(method, ds)
-                described = describe_dataset(method, ds, checkpoint_tag=fit.identity[:8])
+                described, _ = scored_descriptors(method, ds, checkpoint_tag=fit.identity[:8], seed=int(seed) if seed else 0)
             if len(described.from_cache) < len(ds.conditions):
                 summary.recomputed.append(key)
             names = [n for c in ds.conditions for n in ds.image_names(c, "test")]

@@ -230,16 +230,14 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
     """Describe every condition's test frames with the fitted ``method`` (descriptor cache first)."""
     import torch
 
-    from vprbench.engine.condition_stage import probe_record, remove_condition
-    from vprbench.engine.describing import degenerate_warnings, describe_dataset
+    from vprbench.engine.condition_stage import probe_record, scored_descriptors
+    from vprbench.engine.describing import degenerate_warnings
 
     tag, seed = fit.identity[:8], unit.seed_arg or 0
     with recording("describe") as clock:
-        described = describe_dataset(method, dataset, checkpoint_tag=tag, raw=True)
-        transform, condition = None, {}
-        if method.remove_condition == "inlp":  # applied by the engine to any method (docs/condition-invariance.md)
-            removal = remove_condition(method, dataset, described, checkpoint_tag=tag, seed=seed)
-            described, transform, condition = removal.described, removal.transform, {"inlp": removal.record}
+        # remove_condition is applied here, by the engine, to any method (docs/condition-invariance.md)
+        described, removal = scored_descriptors(method, dataset, checkpoint_tag=tag, seed=seed)
+        transform, condition = (None, {}) if removal is None else (removal.transform, {"inlp": removal.record})
         warnings = degenerate_warnings(described.descriptors, method.metric)
         extra = method.test_metrics(_FramesByCondition(dataset, method)) if method.reads_frames else {}
         condition.update(probe_record(method, dataset, checkpoint_tag=tag, seed=seed, transform=transform))
