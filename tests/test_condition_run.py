@@ -15,6 +15,7 @@ import vprbench.engine.runner as runner_mod
 from vprbench.engine.condition_stage import PROBE_FRAMES
 from vprbench.engine.config import build_config
 from vprbench.engine.describing import descriptor_dir
+from vprbench.engine.export import export_run
 from vprbench.engine.preflight import method_label, prepare
 from vprbench.errors import ConfigError
 from vprbench.plugins.method import Method
@@ -22,6 +23,7 @@ from vprbench.engine.training_descriptors import training_descriptors
 from vprbench.plugins.condition import condition_probe
 from vprbench.report.cli import generate
 from vprbench.store import run_format as fmt
+from vprbench.store.descriptor_files import read_descriptors
 
 SPLIT = ["dataset.test_frames=60", "dataset.train_frames=140"]
 
@@ -110,6 +112,13 @@ def test_inlp_on_any_method_is_applied_by_the_engine_recorded_and_keyed_apart(ro
     mean, scale = (np.load(descriptor_dir(inlp_m, ds) / "inlp" / f"{k}.npy") for k in ("mean", "scale"))
     z = (raw - mean) / scale
     np.testing.assert_allclose(projected, (z - z @ basis.T @ basis) * scale + mean, rtol=1e-4, atol=1e-3)
+    # vprbench export writes what was scored, the projected descriptors, even with them gone from the cache
+    for c in ds.conditions:
+        (descriptor_dir(inlp_m, ds) / f"{c}.npy").unlink()
+    exported = export_run(summary.path, tmp_path / "export")
+    path = next(p for p in exported.descriptor_files if "remove_condition" in p.name)
+    np.testing.assert_array_equal(read_descriptors(path).descriptors[:60], projected)
+    np.testing.assert_array_equal(np.load(descriptor_dir(none_m, ds) / "dawn.npy"), raw)  # its own entry untouched
 
 
 def test_remove_condition_by_set_is_typed_recorded_and_named(tmp_path):
