@@ -143,6 +143,7 @@ class DescribeResult:
     learned: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     learned_skip: dict[str, str] = field(default_factory=dict)
     learned_record: dict[str, Any] = field(default_factory=dict)
+    condition: dict[str, Any] = field(default_factory=dict)  # run.json diagnostics: the condition probe
 
 
 @dataclass
@@ -257,12 +258,17 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
     """Describe every condition's test frames with the fitted ``method`` (descriptor cache first)."""
     import torch
 
-    from vprbench.engine.describing import degenerate_warnings, describe_dataset
+    from vprbench.engine.condition_stage import probe_record, scored_descriptors
+    from vprbench.engine.describing import degenerate_warnings
 
+    tag, seed = fit.identity[:8], unit.seed_arg or 0
     with recording("describe") as clock:
-        described = describe_dataset(method, dataset, checkpoint_tag=fit.identity[:8])
+        # remove_condition is applied here, by the engine, to any method (docs/condition-invariance.md)
+        described, removal = scored_descriptors(method, dataset, checkpoint_tag=tag, seed=seed)
+        transform, condition = (None, {}) if removal is None else (removal.transform, {"inlp": removal.record})
         warnings = degenerate_warnings(described.descriptors, method.metric)
         extra = method.test_metrics(_FramesByCondition(dataset, method)) if method.reads_frames else {}
+        condition.update(probe_record(method, dataset, checkpoint_tag=tag, seed=seed, transform=transform))
     any_desc = next(iter(described.descriptors.values()))
     timing = {"ms_per_image": described.ms_per_image, "timed_frames": described.timed_frames,
               "device": str(method.device), "threads": torch.get_num_threads(),
@@ -273,7 +279,8 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
     run_timing = {"fit_seconds": fit.fit_seconds, "fit_from_cache": fit.from_cache,
                   "describe_seconds": described.seconds, "descriptors_from_cache": described.from_cache, **timing}
     return DescribeResult(described.descriptors, row, run_timing, warnings, list(described.from_cache),
-                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files))
+                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files),
+                          condition=condition)
 
 
 class _FramesByCondition(Mapping):

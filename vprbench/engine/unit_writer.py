@@ -130,6 +130,8 @@ class Writer:
             entry["warnings"] = described.warnings
             if described.learned_record:  # --matchers seqnet…: each learned matcher's chosen epoch and history
                 entry["matcher_fits"] = described.learned_record
+            if described.condition:  # the condition probe on training frames (docs/results-format.md)
+                entry.setdefault("diagnostics", {}).update(described.condition)
             self.record["timings"][u.key] = described.timing
             u.described = described
         self.write_record()
