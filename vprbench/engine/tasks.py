@@ -79,6 +79,11 @@ class Unit:
     method: str
     seed: str = ""
 
+    @property
+    def seed_arg(self) -> int | None:
+        """The unit's seed as a number, ``None`` for a method without seeds."""
+        return int(self.seed) if self.seed else None
+
 
 @dataclass
 class TaskFailure:
