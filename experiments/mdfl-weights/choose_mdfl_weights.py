@@ -1,4 +1,4 @@
-"""Choose MDFL's optional weights (``w_adv``, ``w_place``) on the validation slices — never test frames.
+"""Choose MDFL's optional weights (``w_adv``, ``w_place``, ``w_swap``) on the validation slices — never test frames.
 
 Each candidate is trained with ``MDFL.fit`` on a dataset's *training* frames; ``fit`` itself holds
 out the validation slice (the frames of the last ``validation_share`` = 15 % of the training places,
@@ -62,7 +62,11 @@ def fit_one(dataset: str, candidate: str, seed: int, base: dict[str, str]) -> di
             "val_auc": val.get("auc_seqslam"), "val_pixels": val.get("pixels_auc_seqslam"),
             "val_curve": [row.get("val_auc") for row in report.log],
             "probe_z_G": diag.get("probe_condition_from_z_G"), "probe_z_C": diag.get("probe_condition_from_z_C"),
-            "probe_chance": diag.get("probe_chance"), "fit_seconds": seconds,
+            "probe_chance": diag.get("probe_chance"),
+            # the fresh probe over disjoint places (vprbench.plugins.condition), where the set has places
+            "grouped_probe_z_G": diag.get("condition_probe_from_z_G"),
+            "grouped_probe_z_C": diag.get("condition_probe_from_z_C"),
+            "grouped_probe_chance": diag.get("condition_probe_chance"), "fit_seconds": seconds,
             "epoch_seconds": [row.get("seconds") for row in report.log], "threads": torch.get_num_threads()}
 
 

@@ -102,6 +102,10 @@ class MDFLConfig:
             2 or more, checked against the training set's conditions when training starts).
         place_margin: the pair miner's margin ``ε`` (GSV-Cities: 0.1); ``place_mining=False`` uses
             every pair of the batch.
+        w_swap: ``L_Swap``, the cross-condition swap: the decoder fed ``z_G`` of a frame of place
+            ``a`` in condition 1 and ``z_C`` of a frame in condition 2 (of another place where the
+            batch has one) must reconstruct the frame of place ``a`` in condition 2 (``image_loss``
+            per image). Needs places, and trains on the place term's P×K batches (``place_k``).
 
     Architecture (Eq. 2–5):
         stem_width: channels of the first stem convolution (the second has twice as many).
@@ -148,13 +152,14 @@ class MDFLConfig:
     image_loss: Literal["l2", "sse", "mse", "l1"] = "l2"
     gan_trains_encoder: bool = False
     z_c_layout: Literal["dims", "capsules"] = "dims"
-    # beyond the paper: condition adversary on z_G, place term on z_G
+    # beyond the paper: condition adversary on z_G, place term on z_G, swap term (below)
     w_adv: float = param(0.0, ge=0)
     adv_hidden: int = param(256, ge=0, le=MAX_WIDTH)
     w_place: float = param(0.0, ge=0)
     place_k: int = param(0, ge=0, le=MAX_BATCH)
     place_margin: float = param(0.1, ge=0)
     place_mining: bool = True
+    w_swap: float = param(0.0, ge=0)  # beyond the paper: cross-condition swap reconstruction
     # architecture
     stem_width: int = param(32, ge=1, le=MAX_WIDTH)
     primary_types: int = param(2, ge=1, le=MAX_WIDTH)
@@ -176,9 +181,9 @@ class MDFLConfig:
         for name, value in PROFILES[self.profile].items():
             if getattr(self, name) is None:
                 setattr(self, name, value)
-        if not any(getattr(self, w) > 0 for w in ("w_feature", "w_gan", "w_cond", "w_image", "w_adv", "w_place")):
+        if not any(getattr(self, w) > 0 for w in ("w_feature", "w_gan", "w_cond", "w_image", "w_adv", "w_place", "w_swap")):
             raise ConfigError("mdfl: every loss weight is 0, nothing would be trained; keep at least one of "
-                              "w_feature, w_gan, w_cond, w_image (or w_adv, w_place) above 0")
+                              "w_feature, w_gan, w_cond, w_image (or w_adv, w_place, w_swap) above 0")
         if self.n_conditions and self.z_c_dims(self.n_conditions) >= self.z_dim:
             raise ConfigError(
                 f"mdfl.n_conditions={self.n_conditions} ({self.z_c_layout}) leaves no room for z_G in "

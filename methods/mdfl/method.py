@@ -44,6 +44,7 @@ from vprbench.plugins.method_registry import register_method
 from vprbench.plugins.tensors import batched_inference, frames_to_tensor, resolve_device
 
 from vprbench.plugins import diagnostics as diag
+from vprbench.plugins.condition import condition_probe
 from vprbench.methods.place_loss import PlaceBatchSampler, require_places
 
 from .config import MDFLConfig, recorded_choices
@@ -92,7 +93,8 @@ class MDFL(LearnedTorchMethod):
         cfg = self.config
         off = [f"−L_{t}" for t, w in (("Feature", cfg.w_feature), ("GAN", cfg.w_gan), ("Cond", cfg.w_cond),
                                        ("Image", cfg.w_image)) if w == 0]
-        off += [f"+{w:g}·L_{t}" for t, w in (("Adv", cfg.w_adv), ("Place", cfg.w_place)) if w > 0]
+        off += [f"+{w:g}·L_{t}" for t, w in (("Adv", cfg.w_adv), ("Place", cfg.w_place),
+                                                          ("Swap", cfg.w_swap)) if w > 0]
         if cfg.descriptor != "z_G":
             off.append(f"descriptor {cfg.descriptor}")
         return f"{self.name} ({', '.join(off)})" if off else self.name
@@ -142,7 +144,7 @@ class MDFL(LearnedTorchMethod):
         cfg, device = self.config, resolve_device(self.device)
         val = diag.ValidationSlice(train, cfg.validation_share)
         fit_idx = val.fit_idx
-        sampler = self._place_sampler(train, fit_idx) if cfg.w_place > 0 else None
+        sampler = self._place_sampler(train, fit_idx) if cfg.w_place > 0 or cfg.w_swap > 0 else None
         self.condition_names = list(train.condition_names)
         self._build(train.n_conditions)
         trainer = Trainer(self.net, cfg, device, sampler)
@@ -172,19 +174,21 @@ class MDFL(LearnedTorchMethod):
         return report
 
     def _place_sampler(self, train: TrainSet, fit_idx: np.ndarray) -> PlaceBatchSampler:
-        """P×K batches over the fitting frames' places (the validation places stay out) for ``L_Place``.
+        """P×K batches over the fitting frames' places (the validation places stay out) for ``L_Place``
+        and ``L_Swap``.
 
         Raises:
             MethodError: the dataset has no places, or a batch would hold fewer than two places.
         """
         cfg = self.config
-        places = require_places(train, "mdfl (w_place > 0)")
+        owner = "mdfl (w_place > 0)" if cfg.w_place > 0 else "mdfl (w_swap > 0)"
+        places = require_places(train, owner)
         k = cfg.place_k or train.n_conditions
         if cfg.batch_size // k < 2:
             raise MethodError(f"mdfl: batch_size={cfg.batch_size} holds fewer than 2 places of place_k={k} frames; "
                               f"raise batch_size to at least {2 * k} or lower place_k")
         return PlaceBatchSampler(places[fit_idx], np.asarray(train.conditions)[fit_idx], places_per_batch=cfg.batch_size // k,
-                                 frames_per_place=k, owner="mdfl (w_place > 0)")
+                                 frames_per_place=k, owner=owner)
 
     # ---------------------------------------------------------------------------- diagnostics
     def _epoch_health(self, probe_x: torch.Tensor, grad_probe: tuple, baselines: dict[str, float],
@@ -215,7 +219,9 @@ class MDFL(LearnedTorchMethod):
 
     def _final_diagnostics(self, train: TrainSet, val: diag.ValidationSlice, labels: np.ndarray) -> dict[str, Any]:
         """End of training: linear probes of the condition from ``z_G`` and ``z_C`` (CV on the
-        fitting frames), retrieval on the validation slice against raw pixels, the swap figure."""
+        fitting frames; with places also a fresh probe over disjoint places,
+        :func:`vprbench.plugins.condition.condition_probe`, with its chance level), retrieval on
+        the validation slice against raw pixels, the swap figure."""
         cfg = self.config
         rng = np.random.default_rng(self.seed)
         pick = val.fit_idx[rng.choice(len(val.fit_idx), min(2000, len(val.fit_idx)), replace=False)]
@@ -226,10 +232,15 @@ class MDFL(LearnedTorchMethod):
             "probe_condition_from_z_G": diag.linear_probe(z[:, :n_g], labels[pick], seed=self.seed),
             "probe_condition_from_z_C": diag.linear_probe(z[:, n_g:], labels[pick], seed=self.seed),
             "probe_chance": float(np.bincount(labels[pick]).max() / len(pick)),
-            "validation": val.record(self.describe(val.frames) if len(val) else None, self.metric,
-                                     profile=cfg.profile, profile_choice=chosen["profile"],
-                                     weight_choices=chosen["weights"]),
         }
+        if train.places is not None:  # the fresh probe on places it never saw, for both codes
+            places = np.asarray(train.places)[pick]
+            for name, code in (("z_G", z[:, :n_g]), ("z_C", z[:, n_g:])):
+                acc, out["condition_probe_chance"] = condition_probe(code, labels[pick], places, seed=self.seed)
+                out[f"condition_probe_from_{name}"] = acc
+        out["validation"] = val.record(self.describe(val.frames) if len(val) else None, self.metric,
+                                       profile=cfg.profile, profile_choice=chosen["profile"],
+                                       weight_choices=chosen["weights"])
         if len(val):
             out["swap_image"] = self._swap_grid(val.frames, val.labels, val.places)
         return out

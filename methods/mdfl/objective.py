@@ -18,13 +18,18 @@ batch of real images ``x`` with condition labels ``y``:
   mean of squares has a gradient ~100× smaller at this image size, which let ``L_GAN`` dominate
   the decoder so that it never learned to reconstruct (``image_loss="mse"`` keeps it selectable).
 
-Beyond the paper, two optional terms on the descriptor ``z_G`` (weight 0 by default):
+Beyond the paper, three optional terms (weight 0 by default), two on the descriptor ``z_G``:
 
 * ``L_Adv`` (``w_adv``): cross-entropy of the condition adversary on ``z_G`` behind a
   gradient-reversal layer (:mod:`.adversary`): the adversary learns to read the condition from
   ``z_G``, the encoder to hide it;
 * ``L_Place`` (``w_place``): the multi-similarity loss of :mod:`vprbench.methods.place_loss` on
-  ``z_G`` over a P×K place batch: the same place under other conditions close, other places far.
+  ``z_G`` over a P×K place batch: the same place under other conditions close, other places far;
+* ``L_Swap`` (``w_swap``): the paired form of the separation the paper intends, on the same P×K
+  batches (frames of one place under several conditions are aligned): the decoder fed ``z_G`` of a
+  frame of place ``a`` in condition 1 and ``z_C`` of a frame in condition 2 must reconstruct the
+  frame of place ``a`` in condition 2 (:func:`swap_pairs`, :func:`swap_reconstruction`). Its
+  gradient reaches the encoder (through both codes) and the decoder, nothing else.
 
 Every term is ≥ 0 and averaged over the batch. A term whose weight is 0 is not computed at all
 (ablations are faster and cannot leak gradients). The alternating optimisation that uses them is
@@ -46,7 +51,7 @@ from .config import MDFLConfig
 from .model import Encoding, MDFLNet
 
 TERMS = ("feature", "gan", "cond", "image")  # Eq. 14
-EXTRA_TERMS = ("adv", "place")  # beyond the paper: w_adv, w_place
+EXTRA_TERMS = ("adv", "place", "swap")  # beyond the paper: w_adv, w_place, w_swap
 
 
 def feature_reconstruction(z_hat: torch.Tensor, z: torch.Tensor, kind: str = "mse") -> torch.Tensor:
@@ -74,9 +79,53 @@ def image_reconstruction(x_hat: torch.Tensor, x: torch.Tensor, kind: str = "l2")
 
 
 def weights(cfg: MDFLConfig) -> dict[str, float]:
-    """Loss weights by term name: Eq. 14's four and the optional ``adv``, ``place``."""
+    """Loss weights by term name: Eq. 14's four and the optional ``adv``, ``place``, ``swap``."""
     return {"feature": cfg.w_feature, "gan": cfg.w_gan, "cond": cfg.w_cond, "image": cfg.w_image,
-            "adv": cfg.w_adv, "place": cfg.w_place}
+            "adv": cfg.w_adv, "place": cfg.w_place, "swap": cfg.w_swap}
+
+
+def _next_in_cycle(candidates: torch.Tensor, start: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """For each row ``j`` of a boolean ``(B, B)`` mask, the first column ``k`` at or after
+    ``start[j] + 1`` (cyclically) that is ``True``; returns ``(index (B,), found (B,) bool)``."""
+    b = candidates.shape[1]
+    offset = (torch.arange(b, device=candidates.device)[None, :] - start[:, None] - 1) % b
+    key = torch.where(candidates, offset, torch.full_like(offset, b))
+    first = key.argmin(1)
+    return first, key.gather(1, first[:, None])[:, 0] < b
+
+
+def swap_pairs(y: torch.Tensor, places: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Who is paired with whom in ``L_Swap``, for a batch's condition labels ``y`` and places ``(B,)``.
+
+    For each frame ``j`` (place ``a``, condition ``c1``) with a frame of the same place in another
+    condition in the batch: ``target[j]``, the next such frame in batch order (place ``a``,
+    condition ``c2``), and ``style[j]``, the frame whose ``z_C`` is used: the next frame of
+    condition ``c2`` at *another* place where the batch has one (so the place can come from
+    ``z_G`` alone), else the target itself. Returns ``(rows, target, style)``, int64 index tensors
+    of one length (the frames that have a partner); deterministic (no randomness).
+    """
+    same_place = places[:, None] == places[None, :]
+    rows_all = torch.arange(len(y), device=y.device)
+    target, has = _next_in_cycle(same_place & (y[:, None] != y[None, :]), rows_all)
+    rows, target = rows_all[has], target[has]
+    style_cand = (y[None, :] == y[target][:, None]) & (places[None, :] != places[rows][:, None])
+    style, found = _next_in_cycle(style_cand, target)
+    return rows, target, torch.where(found, style, target)
+
+
+def swap_reconstruction(net: MDFLNet, x: torch.Tensor, enc: Encoding, y: torch.Tensor, places: torch.Tensor,
+                        kind: str) -> torch.Tensor:
+    """``L_Swap``: ``‖x[target] − q_φ([z_G[rows], z_C[style]])‖`` per image (``image_loss``
+    ``kind``), averaged over the pairs of :func:`swap_pairs`; ``x`` ``(B, 3, 64, 64)`` in [-1, 1].
+
+    Raises:
+        ValueError: no frame of the batch has its place under another condition.
+    """
+    rows, target, style = swap_pairs(y, places)
+    if len(rows) == 0:
+        raise ValueError("L_Swap needs a batch holding some place under two conditions (P×K batches)")
+    swapped = net.decoder(torch.cat([enc.z_g[rows], enc.z_c[style]], 1))
+    return image_reconstruction(swapped, x[target], kind)
 
 
 @dataclass
@@ -132,6 +181,10 @@ def terms_from(net: MDFLNet, x: torch.Tensor, y: torch.Tensor, enc: Encoding, x_
         place = batch.place_loss(enc.z_g, batch.places)
         losses["place"] = place.loss
         extras["place_active"] = torch.tensor(place.active)
+    if "swap" in terms:
+        if batch.places is None:
+            raise ValueError("L_Swap needs the batch's place labels (P×K batches)")
+        losses["swap"] = swap_reconstruction(net, x, enc, y, batch.places, cfg.image_loss)
     if x_hat is not None:
         extras["x_hat"] = x_hat
         if "image" in terms:
@@ -187,7 +240,7 @@ def term_gradients(net: MDFLNet, x: torch.Tensor, y: torch.Tensor, cfg: MDFLConf
     """
     terms = active_terms(cfg)
     if batch is None or batch.places is None:
-        terms = tuple(t for t in terms if t != "place")  # needs a P×K batch
+        terms = tuple(t for t in terms if t not in ("place", "swap"))  # need a P×K batch
     enc = net.encoder(x)
     x_hat = net.decoder(enc.z) if needs_decoder(terms) else None
     losses, _ = terms_from(net, x, y, enc, x_hat, cfg, terms, batch)

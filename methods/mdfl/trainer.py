@@ -2,9 +2,10 @@
 
 :class:`Trainer` holds the two Adam optimisers and runs epochs over uint8 training frames. Batches
 are drawn as the paper does — at random across all conditions — unless the place term is on
-(``w_place > 0``): then a place sampler (:class:`vprbench.methods.place_loss.PlaceBatchSampler`)
-makes every batch ``P`` places × ``K`` frames from ``K`` different conditions, so that it holds the
-positive pairs the term learns from.
+(``w_place > 0``) or the swap term (``w_swap > 0``): then a place sampler
+(:class:`vprbench.methods.place_loss.PlaceBatchSampler`) makes every batch ``P`` places × ``K``
+frames from ``K`` different conditions, so that it holds the positive (or swap) pairs the term
+learns from.
 
 Speed (one CPU thread, batch 64, the default network; ``tests/benchmarks/test_training_throughput.py``
 measures it against this machine's FLOP rate): the decoded batch ``x̂`` is computed once and
@@ -51,12 +52,12 @@ class Trainer:
         net: the networks; cfg: resolved configuration; device: where to train.
         sampler: batches of a P×K place sampler (``batches(generator)`` yielding ``(frame
             indices, place labels)``, and ``batch_size``) instead of random batches; needed by
-            ``w_place > 0``.
+            ``w_place > 0`` and ``w_swap > 0``.
     """
 
     def __init__(self, net: MDFLNet, cfg: MDFLConfig, device: torch.device, sampler: Any = None) -> None:
-        if cfg.w_place > 0 and sampler is None:
-            raise ValueError("mdfl: w_place > 0 needs a place sampler (P×K batches)")
+        if (cfg.w_place > 0 or cfg.w_swap > 0) and sampler is None:
+            raise ValueError("mdfl: w_place > 0 or w_swap > 0 needs a place sampler (P×K batches)")
         self.net, self.cfg, self.device, self.sampler = net, cfg, device, sampler
         self.opt_g = adam(net.generator_parameters(), cfg, device)
         self.opt_d = adam(net.discriminator.parameters(), cfg, device)
