@@ -124,7 +124,7 @@ def test_w_swap_range_is_validated_in_one_line():
 def test_swap_term_refuses_datasets_without_places_in_one_line():
     train = route_set()
     no_places = TrainSet(train.frames, train.conditions, train.condition_names, None, "no-places")
-    with pytest.raises(MethodError, match=r"mdfl \(w_swap > 0\)") as err:
+    with pytest.raises(MethodError, match=r"mdfl \(w_swap > 0, on the place term's P×K batches\): .*gives no places") as err:
         MDFL({**TINY, "w_swap": 1.0}).fit(no_places)
     assert "\n" not in str(err.value)
 

@@ -181,7 +181,7 @@ class MDFL(LearnedTorchMethod):
             MethodError: the dataset has no places, or a batch would hold fewer than two places.
         """
         cfg = self.config
-        owner = "mdfl (w_place > 0)" if cfg.w_place > 0 else "mdfl (w_swap > 0)"
+        owner = "mdfl (w_place > 0)" if cfg.w_place > 0 else "mdfl (w_swap > 0, on the place term's P×K batches)"
         places = require_places(train, owner)
         k = cfg.place_k or train.n_conditions
         if cfg.batch_size // k < 2:
