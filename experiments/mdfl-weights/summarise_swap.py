@@ -1,7 +1,7 @@
 """The swap sweep's table: validation AUC and condition probes per candidate, and each candidate's
 paired difference to the paper's MDFL over the seeds both ran (validation slices only).
 
-    python experiments/mdfl-swap/summarise_swap.py experiments/mdfl-swap/mdfl_swap_synthetic_weather.jsonl
+    python experiments/mdfl-weights/summarise_swap.py experiments/mdfl-weights/mdfl_swap_synthetic_weather.jsonl
 
 The rows are what ``experiments/mdfl-weights/choose_mdfl_weights.py`` writes (one per fit). A fit
 records the validation slice's mean SeqSLAM AUC only, not its per-query outcomes, so the interval
@@ -30,6 +30,19 @@ def paired(diffs: np.ndarray) -> str:
     return f"{diffs.mean():+.3f} (seeds: " + " / ".join(f"{d:+.3f}" for d in diffs) + ")"
 
 
+def without_swap(candidate: str) -> str:
+    """The candidate with its ``w_swap=…`` removed (``"paper"`` if nothing is left)."""
+    rest = [kv for kv in candidate.split(",") if kv and not kv.startswith("w_swap=") and kv != "paper"]
+    return ",".join(rest) or "paper"
+
+
+def diff_to(by: dict, cand: str, base: str, seeds: list[int]) -> str:
+    both = [s for s in seeds if (base, s) in by]
+    if cand == base or not both:
+        return "—"
+    return paired(np.array([by[cand, s]["val_auc"] - by[base, s]["val_auc"] for s in both]))
+
+
 def fmt(values: list) -> str:
     return " / ".join("—" if v is None else f"{v:.3f}" for v in values)
 
@@ -44,18 +57,17 @@ def main(path: Path) -> None:
         chance = sorted({round(r.get("grouped_probe_chance") or r["probe_chance"], 3) for r in mine})
         print(f"## {ds} (raw pixels on the same validation frames: {pixels}; probe chance {chance})\n")
         print("| candidate | seeds | validation AUC per seed | mean | minus the paper's MDFL, paired | "
-              "condition from z_G, disjoint places | from z_C | s/fit |")
-        print("|---|---|---|---:|---|---|---|---:|")
+              "minus the same without w_swap, paired | condition from z_G, disjoint places | from z_C | s/fit |")
+        print("|---|---|---|---:|---|---|---|---|---:|")
         for cand in cands:
             seeds = sorted(s for c, s in by if c == cand)
             auc = [by[cand, s]["val_auc"] for s in seeds]
-            both = [s for s in seeds if ("paper", s) in by]
-            diff = ("—" if cand == "paper" or not both else
-                    paired(np.array([by[cand, s]["val_auc"] - by["paper", s]["val_auc"] for s in both])))
+            diff = diff_to(by, cand, "paper", seeds)
+            swap = diff_to(by, cand, without_swap(cand), seeds) if "w_swap=" in cand else "—"
             g = [by[cand, s].get("grouped_probe_z_G") for s in seeds]
             c = [by[cand, s].get("grouped_probe_z_C") for s in seeds]
             secs = np.mean([by[cand, s]["fit_seconds"] for s in seeds])
-            print(f"| {cand} | {','.join(map(str, seeds))} | {fmt(auc)} | {np.mean(auc):.3f} | {diff} | "
+            print(f"| {cand} | {','.join(map(str, seeds))} | {fmt(auc)} | {np.mean(auc):.3f} | {diff} | {swap} | "
                   f"{fmt(g)} | {fmt(c)} | {secs:.0f} |")
         print()
 
