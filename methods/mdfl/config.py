@@ -29,8 +29,9 @@ PROFILES: dict[str, dict[str, Any]] = {
 }
 
 #: The optional terms' weights chosen on validation: what the ``mdfl[w_adv=10]`` /
-#: ``mdfl[w_place=30]`` variants of the measured tables run. The defaults stay 0 (the paper's MDFL).
-PICKED_WEIGHTS: dict[str, float] = {"w_adv": 10.0, "w_place": 30.0}
+#: ``mdfl[w_place=30]`` variants of the measured tables run, and ``w_swap`` (``mdfl[w_swap=1]``, its
+#: gain within noise). The defaults stay 0 (the paper's MDFL).
+PICKED_WEIGHTS: dict[str, float] = {"w_adv": 10.0, "w_place": 30.0, "w_swap": 1.0}
 
 #: Where each choice was measured (the experiment's README: command, machine, date, every candidate),
 #: as a repository path with the section's anchor.
