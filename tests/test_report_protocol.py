@@ -135,6 +135,20 @@ def _random_cell(seed, n=60):
     return best, confidence
 
 
+def test_the_default_shaped_run_stores_the_positions_its_curves_read(small_run):
+    """synthetic-seasons has position ground truth: the run stores each condition's 40 test positions
+    (the curves above were computed from them, not from the dataset)."""
+    from vprbench.store.positions import read_positions
+
+    record = json.loads((small_run / "run.json").read_text())
+    conditions = record["datasets"]["synthetic-seasons"]["conditions"]
+    assert sorted(p.name for p in (small_run / "positions" / "synthetic-seasons").iterdir()) == sorted(
+        f"{c}.npy" for c in conditions)
+    for c in conditions:
+        positions, why = read_positions(small_run, "synthetic-seasons", c)
+        assert why == "" and positions.shape[0] == 40 and positions.dtype == np.float64
+
+
 @pytest.mark.parametrize("over", ["matchable", "all"])
 def test_aligned_curve_is_the_ground_truth_builders_at_every_tolerance(over):
     from vprbench.report.tables.tolerance import cell_curve, tolerances

@@ -1,5 +1,6 @@
 """What the runner writes for each unit's stage results: ``run.json``, ``methods.csv``, the
-cells' rows, curves, predictions and example thumbnails, the training log, and the run-log lines.
+cells' rows, curves, predictions and example thumbnails, the test frames' positions (``positions/``,
+once per dataset before its first cell), the training log, and the run-log lines.
 
 The runner (:mod:`vprbench.engine.runner`) hands each result here in run order; nothing here
 computes a number. A cell's predictions are written before its rows, and its rows are appended
@@ -23,6 +24,7 @@ from vprbench.scoring.pairs import pair_labels
 from vprbench.scoring.soft_ground_truth import scored_ground_truth
 from vprbench.stages import stage
 from vprbench.store.atomic import OutputError
+from vprbench.store.positions import POSITION_KINDS
 from vprbench.store.run_format import ERRORS_LOG, method_key
 from vprbench.store.run_writer import RunFolder
 
@@ -66,6 +68,7 @@ class Writer:
                                         cfg.metrics.over_for(d)) for d in prep.datasets}
         self.scored = {d.name: {pair: scored_ground_truth(gt, cfg.metrics.soft_ground_truth)
                                 for pair, gt in prep.truths[d.name].items()} for d in prep.datasets}
+        self.placed: set[str] = set()  # datasets whose positions/ this segment of the run has seen to
         self.labels = {d.name: pair_labels(d.conditions, d.condition_pairs(cfg.ordered_pairs)) for d in prep.datasets}
 
     def truth(self, ds: "Dataset", ref: str, query: str):
@@ -143,6 +146,7 @@ class Writer:
             row = {**u.base, "ref_condition": cell.ref, "query_condition": cell.query, "pair": label,
                    "inputs_fingerprint": u.inputs_fp}
             gt = self.truth(ds, cell.ref, cell.query)
+            self.write_positions(ds)
             self.folder.write_predictions(ds.name, name, cell.ref, cell.query, cell.predictions, gt, seed)
             self.folder.write_examples(ds.name, name, cell.ref, cell.query, ds.test_frames_at, seed)
             self.folder.add_cell([{**row, "matcher": m, **vals} for m, vals in cell.rows.items()], cell.curves,
@@ -155,6 +159,21 @@ class Writer:
             u.seq_aucs.append(cell.rows.get("seqslam", {}).get("auc", float("nan")))  # --matchers may leave SeqSLAM out
             u.match_seconds += cell.seconds
             u.matched_queries += cell.n_queries
+
+    def write_positions(self, ds: "Dataset") -> None:
+        """``positions/<dataset>/<condition>.npy`` of every condition with positions, for a dataset
+        whose ground truth is a distance (``positions``/``utm``): the report's tolerance curves read
+        them instead of the dataset (docs/architecture.md invariant 6). Once per dataset, before its
+        first cell is appended; aligned ground truth needs none."""
+        if ds.name in self.placed:
+            return
+        self.placed.add(ds.name)
+        kind = ((self.record.get("datasets") or {}).get(ds.name) or {}).get("ground_truth", {}).get("kind")
+        if kind not in POSITION_KINDS:
+            return
+        for c in ds.conditions:
+            if (positions := ds.positions(c)) is not None:
+                self.folder.write_positions(ds.name, c, np.asarray(positions, dtype=np.float64)[ds.indices(c, "test")])
 
     def finish(self, u: UnitState) -> None:
         """Every cell of the unit is written: its summary line and ``match_ms_per_query``."""

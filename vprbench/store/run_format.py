@@ -170,6 +170,12 @@ def thumbnail_path(run: Path, dataset: str, condition: str, index: int) -> Path:
     return Path(run) / "examples" / safe_name(dataset) / safe_name(condition) / f"{int(index)}.png"
 
 
+def positions_path(run: Path, dataset: str, condition: str) -> Path:
+    """``positions/<dataset>/<condition>.npy``: the test frames' positions of one condition, ``(N_test, D)``
+    float64 metres, for a dataset whose ground truth is ``positions``/``utm`` (:mod:`vprbench.store.positions`)."""
+    return Path(run) / "positions" / safe_name(dataset) / f"{safe_name(condition)}.npy"
+
+
 def pair_file_names(ref: str, query: str) -> list[str]:
     """The files one (reference, query) cell writes in its method's folders: a PR curve per
     matcher under ``pr/`` and its predictions under ``predictions/`` (the two folders' names are

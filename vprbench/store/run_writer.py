@@ -24,8 +24,9 @@ from vprbench.store.atomic import OutputError, atomic_write, describe_os_error
 from vprbench.store.atomic import atomic_write_text as _atomic_write_text
 from vprbench.store.run_record import read_run_record
 from vprbench.store.run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
-                                       PREDICTION_COLUMNS, RUN_JSON, diagnostics_path, pr_path, predictions_path,
-                                       thumbnail_path, training_path, written_metric_columns)
+                                       PREDICTION_COLUMNS, RUN_JSON, diagnostics_path, positions_path, pr_path,
+                                       predictions_path, thumbnail_path, training_path, written_metric_columns)
+from vprbench.store.positions import write_positions
 from vprbench.store.thumbnails import example_frames, write_thumbnails
 
 
@@ -191,6 +192,13 @@ class RunFolder:
             self._own(thumbnail_path(self.path, dataset, condition, 0), "examples")
             written += write_thumbnails(self.path, dataset, condition, indices, frames_at)
         return written
+
+    def write_positions(self, dataset: str, condition: str, positions: np.ndarray) -> Path | None:
+        """``positions/<dataset>/<condition>.npy`` (:func:`~vprbench.store.positions.write_positions`:
+        the test frames' positions, ``(N_test, D)`` metres), unless the folder already has it
+        (a resumed run); returns the path written, or ``None``."""
+        path = self._own(positions_path(self.path, dataset, condition), "positions")
+        return None if path.is_file() else write_positions(self.path, dataset, condition, positions)
 
     # ------------------------------------------------------------------------------- methods
     def method_row(self, dataset: str, method: str, seed: str = "") -> dict[str, Any] | None:

@@ -5,8 +5,9 @@ nothing is matched again.
 Only ground truth that a tolerance defines has a curve: ``aligned`` (query ``q`` matches references
 within ``t`` frames of ``q``, :meth:`~vprbench.scoring.ground_truth.GroundTruth.aligned`) and
 ``positions``/``utm`` (references within ``t`` metres, :meth:`~vprbench.scoring.ground_truth.GroundTruth.from_positions`;
-the frames' positions are read from the dataset, opened as ``run.json`` records it — a dataset not at
-hand gets a note instead). Ground truth listed per query (VPR-Bench, VPR_Tutorial matrices, with their
+the test frames' positions are those the run stored, ``positions/<dataset>/<condition>.npy``,
+:func:`~vprbench.store.positions.read_positions` — never the dataset; a run folder without them, or with
+a damaged one, gets a note instead). Ground truth listed per query (VPR-Bench, VPR_Tutorial matrices, with their
 soft references) has no tolerance to vary. The definitions are the metrics' own:
 
 * **AUC at t**: :func:`~vprbench.scoring.metrics.bootstrap_auc` with unit weights (equal to
@@ -26,9 +27,9 @@ import pandas as pd
 
 from vprbench.report.tables.common import Table, fmt_cell
 from vprbench.scoring.metrics import QueryOutcome, bootstrap_auc
-from vprbench.report.recorded import recorded_dataset
 from vprbench.store.consistency import outcome_of
 from vprbench.store.run_format import PREDICTION_COLUMNS
+from vprbench.store.positions import read_positions
 from vprbench.store.protocol import protocol_of
 from vprbench.store.run_reader import Run, RunSet
 
@@ -84,15 +85,21 @@ def cell_curve(outcome: QueryOutcome, offset: np.ndarray, nearest: np.ndarray, s
 
 
 def _geometry(rs: RunSet, run: Run, dataset: str, kind: str, ref: str, query: str):
-    """``((ref_positions, query_positions), "")`` of the test frames, ``(None, "")`` for aligned ground
-    truth, or ``(None, why)`` where the dataset cannot be opened."""
+    """``((ref_positions, query_positions), "")`` of the test frames (``(N, D)`` metres, as the run
+    stored them), ``(None, "")`` for aligned ground truth, or ``(None, why)`` where the run folder lacks
+    them or one is damaged (read once per report, kept in ``rs.derived``)."""
     if kind == "aligned":
         return None, ""
-    ds, why = recorded_dataset(rs, run, dataset)
-    if ds is None:
-        return None, why
-    return tuple(np.asarray(ds.positions(c), dtype=np.float64)[ds.indices(c, "test")].reshape(
-        len(ds.indices(c, "test")), -1) for c in (ref, query)), ""
+    out = []
+    for condition in (ref, query):
+        key = ("positions", run.run_id, dataset, condition)
+        if key not in rs.derived:
+            rs.derived[key] = read_positions(run.path, dataset, condition, run.record)
+        positions, why = rs.derived[key]
+        if positions is None:
+            return None, why
+        out.append(positions)
+    return tuple(out), ""
 
 
 def _predictions(path) -> pd.DataFrame:
@@ -128,7 +135,7 @@ def tolerance_data(rs: RunSet) -> tuple[pd.DataFrame, list[str]]:
         path = run.predictions_path(r.dataset, r.base_method, r.ref_condition, r.query_condition, r.seed)
         geometry = _geometry(rs, run, r.dataset, kind, r.ref_condition, r.query_condition)
         if geometry[1]:
-            notes.append(f"No tolerance curve on {r.dataset} (run {r.run_id}): {geometry[1]}.")
+            notes.append(f"no tolerance curve on {r.dataset} (run {r.run_id}): {geometry[1]}")
             continue
         if not path.is_file():
             continue
