@@ -199,24 +199,44 @@ class Dataset:
         except DatasetError:
             return False
 
-    def cache_frames(self, wanted) -> None:
+    def cache_frames(self, wanted, run_groups=None) -> list:
         """Put the ``(split, (W, H), color)`` frames a run will ask for in the frame cache, each
         traversal split decoded (or rendered) once for all its sizes (:mod:`.frame_groups`); a
         later :meth:`frames` reads them from there. Changes nothing without a writable disk cache
-        (each size is then decoded when asked for), nor for a split wanted at one size only."""
+        (each size is then decoded when asked for).
+
+        ``run_groups``: ``None`` renders here, one traversal split after another, and leaves a split
+        wanted at one size only to :meth:`frames`; else a callable taking the whole
+        :meth:`frame_plan` (every split, one size or more), which runs each entry's
+        :meth:`cache_group` where it likes (the ``--jobs`` workers) and returns what it returns.
+        """
         if not self.use_disk_cache or not cache_writable():
-            return
+            return []
+        plan = self.frame_plan(wanted, every_split=run_groups is not None)
+        if run_groups is not None:
+            return run_groups(plan)
+        for condition, split, group in plan:
+            self.cache_group(condition, split, group)
+        return []
+
+    def frame_plan(self, wanted, every_split: bool = False) -> list[tuple[str, str, list]]:
+        """``(condition, split, [((W, H), color), …])`` for each traversal split of ``wanted``
+        (``(split, (W, H), color)`` triples), in condition order, training splits first where
+        wanted first; a split wanted at one size only is left out unless ``every_split``. The
+        entries are independent: each renders (or decodes) its own frames into its own files."""
         groups: dict[str, list[tuple[tuple[int, int], str]]] = {}
         for split, size, color in wanted:
             group = groups.setdefault(split, [])
             if (tuple(size), color) not in group:
                 group.append((tuple(size), color))
-        for split, group in groups.items():
-            if len(group) < 2:
-                continue
-            for c in (self.conditions if split == "test" else self.train_conditions()):
-                with stage("frames"):
-                    load_group(self, c, split, group, lambda sz, col, c=c: self._frame_path(c, split, sz, col))
+        return [(c, split, group) for split, group in groups.items() if every_split or len(group) >= 2
+                for c in (self.conditions if split == "test" else self.train_conditions())]
+
+    def cache_group(self, condition: str, split: Split, group: list) -> None:
+        """One :meth:`frame_plan` entry: ``condition``'s ``split`` at every size of ``group`` in the
+        frame cache (files already there are read, not made again; each is written atomically)."""
+        with stage("frames"):
+            load_group(self, condition, split, group, lambda sz, col: self._frame_path(condition, split, sz, col))
 
     def frames(self, condition: str, split: Split, size: tuple[int, int], color: str = "rgb") -> np.ndarray:
         """Frames of one traversal's split: ``(N, H, W, C)`` uint8, ``size=(W, H)``, C=3 rgb / 1 gray.

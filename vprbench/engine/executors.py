@@ -80,6 +80,8 @@ class LocalExecutor:
                                              initializer=_init_worker, initargs=(ctx, log))
 
     def _here(self, kind: str, unit: Unit, *args: Any) -> Deferred:
+        if kind == "frames":
+            return Deferred(frames_task, self.datasets[unit.dataset.name], *args)
         if kind == "describe":
             return Deferred(describe_unit, self.ctx, unit, dataset=self.datasets[unit.dataset.name],
                             method=self.methods.get(unit.method, unit.seed, unit.dataset.name))
@@ -105,6 +107,19 @@ class LocalExecutor:
 
     def describe(self, unit: Unit) -> Any:
         return self._submit("describe", unit)
+
+    def frames(self, unit: Unit, plan: list) -> list[dict[str, dict[str, float]]]:
+        """The frames stage of ``unit``'s dataset on the workers: one call per entry of its
+        :meth:`~vprbench.datasets.base.Dataset.frame_plan` (a traversal split rendered or decoded
+        into the frame cache, each file written atomically), all taken before this returns; each
+        call's stage table, in plan order. A call whose worker died or raised runs again here (so a
+        dataset's error is raised here, as under ``jobs = 1``)."""
+        pending = [self._submit("frames", unit, *entry) for entry in plan]
+        tables = []
+        for entry, call in zip(plan, pending):
+            table = call.result()
+            tables.append(table if table is not None else frames_task(self.datasets[unit.dataset.name], *entry))
+        return tables
 
     def score(self, unit: Unit, described: Any, ref: str, query: str, metric: str, gt: GroundTruth,
               skip: dict[str, str]) -> Any:
@@ -217,8 +232,22 @@ def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
     return result, os.getpid(), threads
 
 
+def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> dict[str, dict[str, float]]:
+    """One frames-stage call: :meth:`~vprbench.datasets.base.Dataset.cache_group`; its stage table."""
+    from vprbench.stages import recording
+
+    with recording() as clock:
+        dataset.cache_group(condition, split, group)
+    return clock.table()
+
+
 def _call(kind: str, unit: Unit, *args: Any) -> Any:
     ctx = _WORKER["ctx"]
+    if kind == "frames":
+        try:
+            return frames_task(open_dataset(_WORKER["datasets"], unit), *args)
+        except Exception:  # noqa: BLE001 - the runner's process makes these frames again, and reports its error
+            return None
     if kind == "score":
         return guarded(score_task, ctx, unit, *args, fatal_output=True)
     from vprbench.engine.preflight import MethodCache

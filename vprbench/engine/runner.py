@@ -131,7 +131,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         try:
             executor.start(TaskContext(cfg, torch.get_num_threads()), {d.name: d for d in prep.datasets},
                            prep.methods, folder.path / RUN_LOG)
-            units = _open_units(cfg, prep, plan, writer)
+            units = _open_units(cfg, prep, plan, writer, executor)
             described = [(u, executor.describe(u.unit)) for u in units]
             for u, pending in described:
                 _score_unit(executor, writer, u, pending)
@@ -176,9 +176,11 @@ def _record(cfg: RunConfig, prep: Prepared, record: dict[str, Any], run_id: str,
     return record
 
 
-def _open_units(cfg: RunConfig, prep: Prepared, plan: list[tuple[str, str]], writer: Writer) -> list[UnitState]:
+def _open_units(cfg: RunConfig, prep: Prepared, plan: list[tuple[str, str]], writer: Writer,
+                executor: Any) -> list[UnitState]:
     """Every unit with work left, in run order, registered in ``run.json``; then the frames stage
-    of each dataset (charged to the first unit that reads its frames)."""
+    of each dataset (charged to the first unit that reads its frames), on the ``executor``'s
+    workers where it has them and can (the local executor with ``jobs > 1``), else here."""
     units, needs = [], {}
     for ds in prep.datasets:
         writer.dataset_lines(ds)
@@ -187,13 +189,20 @@ def _open_units(cfg: RunConfig, prep: Prepared, plan: list[tuple[str, str]], wri
                 u = writer.open_unit(ds, name, seed)
             if u is not None:
                 units.append(u)
-                needs.setdefault(ds.name, (u.key, []))[1].extend(frame_needs(u.method, ds))
+                needs.setdefault(ds.name, (u.key, u.unit, []))[2].extend(frame_needs(u.method, ds))
+    on_workers = getattr(executor, "frames", None) if executor.parallel else None
     for ds in prep.datasets:
         if ds.name in needs and hasattr(ds, "cache_frames"):
-            first, wanted = needs[ds.name]
+            first, unit, wanted = needs[ds.name]
             with recording() as clock:
-                ds.cache_frames(wanted)
+                if on_workers is None:
+                    ds.cache_frames(wanted)
+                    tables = []
+                else:  # each traversal split on a --jobs worker (the same bytes: one frame, one render)
+                    tables = ds.cache_frames(wanted, lambda plan, unit=unit: on_workers(unit, plan))
             writer.timings.add(first, clock.table())
+            for table in tables or []:
+                writer.timings.add(first, table, concurrent=True)
     return units
 
 
