@@ -34,15 +34,16 @@ def training_figure(rs: RunSet, method: str, out: Path, colors: dict[str, str],
         return None
     nrows, ncols = grid_shape(len(terms))
     fig, axes = panels(nrows, ncols, panel=(2.4, 1.7), left=0.7, top=0.7, gap=0.75,
-                        bottom=0.55 + (0.2 * math.ceil(len(logs) / 3) if len(logs) > 1 else 0),
-                        sharex=True)
+                        bottom=0.55 + (0.2 * math.ceil(len(logs) / 3) if len(logs) > 1 else 0))
     markers = ["o", "s", "^", "D", "v"]
+    xlim = _epoch_limits(axes[0], logs)
     for ax, term in zip(axes, terms):
         for i, (name, log) in enumerate(logs):
             if term in log:
                 ax.plot(log["epoch"], log[term], color=colors[method], ms=3, lw=1.2,
                         marker=markers[i % len(markers)], ls=LINESTYLES[i % len(LINESTYLES)],
                         label=name)
+        ax.set_xlim(xlim)  # every panel the same epochs (as shared x axes would, without their cost)
         ax.set_title(term, fontsize=9)
         ax.grid(alpha=0.3)
         ax.xaxis.get_major_locator().set_params(integer=True, nbins=5)
@@ -63,6 +64,19 @@ def training_figure(rs: RunSet, method: str, out: Path, colors: dict[str, str],
                + (", one line per dataset and run" if len(logs) > 1 else "") + "."
                + (f" Training wall time: {'; '.join(seconds)}." if seconds else ""))
     return Figure(name, title, caption, save_figure(fig, out, name, formats))
+
+
+def _epoch_limits(ax, logs) -> tuple[float, float]:
+    """The x limits (epochs) shared x axes would give every panel — every log's epochs, made
+    non-singular, with the axes' margins, as matplotlib autoscales them — without the cost that
+    shared axes add to every panel's drawing (each one measures its siblings' tick labels)."""
+    import numpy as np
+
+    epochs = np.concatenate([log["epoch"].to_numpy(dtype=float) for _, log in logs])
+    locator = ax.xaxis.get_major_locator()
+    lo, hi = locator.nonsingular(float(epochs.min()), float(epochs.max()))
+    margin = ax.margins()[0] * (hi - lo)
+    return locator.view_limits(lo - margin, hi + margin)
 
 
 DIAGNOSTIC_IMAGES = {
