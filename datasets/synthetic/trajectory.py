@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 
 @dataclass(frozen=True)
@@ -60,10 +59,28 @@ class Traversal:
     clouds: np.ndarray
 
 
+def gaussian_filter_wrap(x: np.ndarray, sigma: float, truncate: float = 4.0) -> np.ndarray:
+    """``scipy.ndimage.gaussian_filter1d(x, sigma, mode="wrap")`` of a ``(n,)`` float64 array, the
+    same bytes without importing SciPy (a second of a report's start): the same normalised kernel
+    of radius ``int(truncate * sigma + 0.5)``, and each output the centre tap plus the symmetric
+    pairs from the outermost in, SciPy's order of float64 operations
+    (tests/test_synthetic_render.py compares the two)."""
+    x = np.asarray(x, dtype=np.float64)
+    radius, n = int(truncate * float(sigma) + 0.5), len(x)
+    taps = np.arange(-radius, radius + 1)
+    phi = np.exp(-0.5 / (sigma * sigma) * taps ** 2)
+    weights = (phi / phi.sum())[::-1]
+    padded = np.pad(x, radius, mode="wrap")
+    out = padded[radius:radius + n] * weights[radius]
+    for j in range(radius, 0, -1):
+        out = out + (padded[radius - j:radius - j + n] + padded[radius + j:radius + j + n]) * weights[radius + j]
+    return out
+
+
 def smooth_noise(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
     """``(n,)`` zero-mean noise with unit std and correlation length ``scale`` samples."""
     pad = int(3 * scale) + 1
-    x = gaussian_filter1d(rng.standard_normal(n + 2 * pad), scale / 2, mode="wrap")[pad:pad + n]
+    x = gaussian_filter_wrap(rng.standard_normal(n + 2 * pad), scale / 2)[pad:pad + n]
     return (x - x.mean()) / (x.std() + 1e-12)
 
 
