@@ -96,21 +96,53 @@ def test_transform_before_fit_is_an_error():
 REAL = os.environ.get("VPRBENCH_REAL_DATA")
 
 
-@pytest.mark.skipif(not REAL, reason="VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
-def test_inlp_on_real_nordland_descriptors():
-    """SeqSLAM's SAD descriptors of the Nordland dev training frames (summer, winter): the season is
-    readable before, and a fresh probe on held-out places is within 0.05 of chance after."""
+def nordland_training(method_name, frames):
+    """``(X, conditions, places)`` of ``method_name``'s descriptors of the first ``frames`` training
+    frames of Nordland dev in summer and winter (place = frame index)."""
     import vprbench
 
-    ds = vprbench.get_dataset(str(Path(REAL) / "nordland_64x32_dev"), train_frames=600, test_frames=200,
+    ds = vprbench.get_dataset(str(Path(REAL) / "nordland_64x32_dev"), train_frames=frames, test_frames=200,
                               tolerance=1)
-    method = vprbench.create_method("seqslam-sad")
+    method = vprbench.create_method(method_name)
     parts = [method.describe(ds.frames(c, "train", method.input_size, method.color)) for c in ("summer", "winter")]
     X = np.concatenate(parts)
     conds = np.repeat([0, 1], [len(p) for p in parts])
     places = np.concatenate([np.arange(len(p)) for p in parts])
+    return X, conds, places
+
+
+def effnet_missing():
+    from vprbench.methods.effnet_lite0 import EffNetLite0
+
+    return EffNetLite0.availability()
+
+
+@pytest.mark.skipif(not REAL, reason="VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
+@pytest.mark.parametrize("method_name, frames", [("seqslam-sad", 600), ("effnet-lite0", 300)])
+def test_inlp_on_real_nordland_descriptors(method_name, frames):
+    """Nordland dev training frames (summer, winter), SAD's 2,048-D pixels and EfficientNet-Lite0's
+    21,952-D map (wider than its 600 frames): the season is readable before; after INLP a fresh
+    grouped probe on held-out places — over all the fitted frames, and on average over the run's
+    evenly spaced sample of them (:data:`~vprbench.engine.condition_stage.PROBE_FRAMES` a
+    condition, other fold boundaries) and three shifted copies — is within 0.05 of chance, and the
+    record says so. Before the fix INLP stopped on its own check after one direction of the
+    21,952-D map, and the fresh probe read 0.645 (0.70 on the sample)."""
+    if method_name == "effnet-lite0" and effnet_missing():
+        pytest.skip(f"effnet-lite0 unavailable: {effnet_missing()}")
+    from vprbench.engine.condition_stage import PROBE_FRAMES
+    from vprbench.engine.training_descriptors import sample_frames
+
+    X, conds, places = nordland_training(method_name, frames)
     before, chance = condition_probe(X, conds, places)
-    assert before > 0.9
+    assert before > 0.9 and chance == 0.5
     proj = NullspaceProjection().fit(X, conds, places)
-    after, chance = condition_probe(proj.transform(X), conds, places, seed=3)
-    assert after <= chance + 0.05, (before, after, proj.record())
+    Xp = proj.transform(X)
+    after, _ = condition_probe(Xp, conds, places, seed=3)
+    sampled = []  # the run's sample, and three neighbours of it: one 200-frame probe varies by ±0.05
+    for shift in range(4):
+        rows = np.minimum(sample_frames(frames, PROBE_FRAMES) + shift, frames - 1)
+        pick = np.concatenate([k * frames + rows for k in (0, 1)])
+        sampled.append(condition_probe(Xp[pick], conds[pick], places[pick], seed=4)[0])
+    record = proj.record()
+    assert after <= chance + 0.05 and np.mean(sampled) <= chance + 0.05, (before, after, sampled, record)
+    assert record["at_chance"] and abs(record["probe_after"] - after) < 0.03  # float32 round trip

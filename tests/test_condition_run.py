@@ -96,7 +96,9 @@ def test_inlp_on_any_method_is_applied_by_the_engine_recorded_and_keyed_apart(ro
     assert after["condition_probe"] <= after["condition_probe_chance"] + 0.05  # a fresh probe, its own frames
     assert removed["label"] == "pixels-t [remove_condition=inlp]" and removed["fingerprint"] != plain["fingerprint"]
     sad = methods["route/seqslam-sad[remove_condition=inlp]"]["diagnostics"]["inlp"]
-    assert set(sad) == {"rank_removed", "iterations", "probe_history", "chance", "frames", "fit_seconds"}
+    assert set(sad) == {"rank_removed", "iterations", "probe_history", "chance", "probe_after", "at_chance",
+                        "frames", "fit_seconds"}
+    assert inlp["probe_after"] == inlp["probe_history"][-1] and inlp["at_chance"] is True
     rows = pd.read_csv(summary.path / fmt.METRICS_CSV)
     assert set(rows["method"]) == set(names) and rows["auc"].notna().all()
     # the cache: an inlp entry of its own, beside (never instead of) the method's own descriptors

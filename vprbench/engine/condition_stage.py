@@ -90,8 +90,9 @@ class Removal:
     Attributes:
         described: the projected test descriptors (condition → ``(N, D)`` float32) and their
             files, with the raw ``describe`` timing.
-        record: ``run.json`` ``diagnostics.inlp``: rank removed, iterations, the held-out probe
-            accuracy before each iteration, its chance level, training frames and fit seconds.
+        record: ``run.json`` ``diagnostics.inlp``: rank removed, iterations, the grouped probe's
+            accuracy before each removal and after the last (``probe_after``, ``at_chance``), its
+            chance level, training frames and fit seconds.
         transform: ``(n, D) -> (n, D)``, the projection (for the probe after removal).
     """
 

@@ -5,9 +5,12 @@
   contiguous blocks of places, so neighbouring, near-identical frames never sit on both sides), with
   the chance level it must be read against (the share of the most frequent condition).
 * :class:`NullspaceProjection` — iterative nullspace projection (INLP; Ravfogel et al., *Null It Out*,
-  ACL 2020): train a linear condition classifier, project its weight directions out of the
-  descriptors, repeat until a fresh probe on held-out places is within ``tolerance`` of chance.
-  Fitted on training descriptors, applied to any descriptors (``(N, D) -> (N, D)``, float32).
+  ACL 2020): run the probe above, project its classifiers' weight directions out of the
+  descriptors together with each place block's condition mean gaps, repeat until the probe itself
+  is within half of ``tolerance`` of chance. Fitted on training descriptors, applied to any
+  descriptors (``(N, D) -> (N, D)``, float32). The classifiers' directions alone are not enough on
+  wide descriptors: on EfficientNet-Lite0's 21,952-D map the season stays readable through the
+  many directions each fold's classifier did not need (docs/condition-invariance.md).
 
 A descriptor freed of the condition is the MDFL paper's idea; these let a benchmark test the idea for
 every descriptor, not only the one model that claims it.
@@ -64,21 +67,30 @@ def condition_probe(descriptors: np.ndarray, conditions: np.ndarray, places: np.
     rows (the representer theorem), and orthonormal coordinates keep every inner product and
     norm, so it is the same classifier, at a fraction of the cost.
     """
+    X = np.asarray(descriptors)
+    pick = _sample(len(X), max_samples, seed)
+    accuracy, chance, _ = grouped_probe(X[pick], np.asarray(conditions)[pick], place_groups(places)[pick],
+                                        seed=seed, folds=folds)
+    return accuracy, chance
+
+
+def grouped_probe(X: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: int = 0, folds: int = 5,
+                  directions: bool = False) -> tuple[float, float, np.ndarray | None]:
+    """The probe of :func:`condition_probe` on every row of ``(N, D)`` ``X`` (fold ``groups`` given):
+    ``(accuracy, chance, W)``. ``W``: with ``directions``, ``(k, D)`` weight directions of every
+    fold's classifier in ``X``'s own coordinates (``W @ x`` is what the classifiers read; ``k`` is
+    ``folds`` × the classifier's rows), else None."""
     from sklearn.model_selection import GroupKFold
 
-    X = np.asarray(descriptors)
-    y, g = np.asarray(conditions), place_groups(places)
-    pick = _sample(len(X), max_samples, seed)
-    X, y, g = X[pick], y[pick], g[pick]
     chance = chance_level(y)
-    if len(np.unique(y)) < 2 or len(np.unique(g)) < folds:
-        return float("nan"), chance
+    if len(np.unique(y)) < 2 or len(np.unique(groups)) < folds:
+        return float("nan"), chance, (np.zeros((0, X.shape[1])) if directions else None)
     wide = X.shape[1] > X.shape[0]
     # wide: standardised and multiplied in float32 (a third of the time; a probe's precision to spare)
-    Z = _standardise(X, np.float32 if wide else np.float64)
+    Z, scale = _standardise(X, np.float32 if wide else np.float64)
     gram = (Z @ Z.T).astype(np.float64) if wide else None
-    scores = []
-    for train, test in GroupKFold(n_splits=folds).split(X, y, g):
+    scores, weights = [], []
+    for train, test in GroupKFold(n_splits=folds).split(X, y, groups):
         if len(np.unique(y[train])) < 2:
             continue
         if gram is None:
@@ -88,16 +100,21 @@ def condition_probe(descriptors: np.ndarray, conditions: np.ndarray, places: np.
             Ztr, Zte = U * np.sqrt(w), gram[np.ix_(test, train)] @ U / np.sqrt(w)
         probe = _logistic(seed).fit(Ztr, y[train])
         scores.append(float((probe.predict(Zte) == y[test]).mean()))
-    return (float(np.mean(scores)) if scores else float("nan")), chance
+        if directions:
+            coef = probe.coef_ if gram is None else ((probe.coef_ / np.sqrt(w)) @ U.T) @ Z[train].astype(np.float64)
+            weights.append(coef / scale)  # a weight on standardised features, as one on X's own
+    W = (np.vstack(weights) if weights else np.zeros((0, X.shape[1]))) if directions else None
+    return (float(np.mean(scores)) if scores else float("nan")), chance, W
 
 
-def _standardise(X: np.ndarray, dtype=np.float64) -> np.ndarray:
+def _standardise(X: np.ndarray, dtype=np.float64) -> tuple[np.ndarray, np.ndarray]:
     """``(N, D)`` rows less their mean, over their scale (1 where a feature is constant), as ``dtype``
-    (the mean and scale summed in float64)."""
+    (the mean and scale summed in float64), and that ``(D,)`` scale."""
     X = np.asarray(X, dtype=dtype)
     mean = X.mean(axis=0, dtype=np.float64)
     std = X.std(axis=0, dtype=np.float64)
-    return ((X - mean.astype(dtype)) / np.where(std > 0, std, 1.0).astype(dtype)).astype(dtype, copy=False)
+    scale = np.where(std > 0, std, 1.0)
+    return ((X - mean.astype(dtype)) / scale.astype(dtype)).astype(dtype, copy=False), scale
 
 
 def _gram_basis(gram: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
@@ -108,10 +125,15 @@ def _gram_basis(gram: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.nd
     return w[keep], U[:, keep]
 
 
-def _row_space(Z: np.ndarray) -> np.ndarray:
-    """An orthonormal basis ``(r, D)`` of the span of the rows of a wide ``(N, D)`` matrix, ``N < D``."""
-    w, U = _gram_basis(Z @ Z.T)
-    return (U.T @ Z) / np.sqrt(w)[:, None]
+def _mean_gaps(Z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``(C - 1, D)``: each condition's mean row of ``(N, D)`` ``Z`` less the first condition's. With
+    these projected out every condition has the same mean, and no linear classifier reads the
+    condition better than chance in expectation (Belrose et al., LEACE, NeurIPS 2023)."""
+    labels = np.unique(y)
+    if len(labels) < 2:
+        return np.zeros((0, Z.shape[1]))
+    means = np.vstack([Z[y == c].mean(axis=0) for c in labels])
+    return means[1:] - means[:1]
 
 
 def _orthonormal_rows(W: np.ndarray, tol: float = 1e-10) -> np.ndarray:
@@ -127,14 +149,16 @@ class NullspaceProjection:
     """INLP: the condition's linear directions projected out of a descriptor space.
 
     Attributes:
-        max_iterations: classifiers trained at most (each removes up to ``n_conditions - 1``
-            directions, or 1 for two conditions).
-        tolerance: stop once a fresh probe on held-out places is within this of chance.
+        max_iterations: removals at most (each removes the directions of the probe's fold
+            classifiers: up to ``folds × (n_conditions - 1)``, or ``folds`` for two conditions).
+        tolerance: a fresh probe must read within this of chance; the fit stops at half of it.
         seed: the classifiers' and the sampling's seed.
-        max_samples: training frames used per classifier (a seeded draw).
-        basis: ``(k, D)`` orthonormal directions removed (after :meth:`fit`).
-        mean: ``(D,)`` training mean (the projection is about it).
-        history: per iteration, the held-out probe accuracy before that iteration's removal.
+        max_samples: training frames used (a seeded draw).
+        basis: ``(k, D)`` orthonormal directions removed, in standardised units (after :meth:`fit`).
+        mean, scale: ``(D,)`` training mean and scale (the projection is about them).
+        history: the grouped probe's accuracy before each removal, and after the last one
+            (its last entry is :attr:`probe_after`).
+        chance: the probe's chance level on the fitted frames.
     """
 
     max_iterations: int = 50
@@ -150,9 +174,15 @@ class NullspaceProjection:
     def fit(self, descriptors: np.ndarray, conditions: np.ndarray, places: np.ndarray) -> "NullspaceProjection":
         """Fit on ``(N, D)`` training descriptors with their conditions and places.
 
-        Each iteration trains a classifier on the places of one half of the place blocks, checks a
-        fresh one's accuracy on the other half, and projects the classifier's directions out.
-        Features are standardised once (the training mean and scale) so directions are comparable.
+        Each iteration runs the probe of :func:`condition_probe` (the same definition: grouped
+        folds over place blocks, features standardised over the frames, the same classifier) on
+        the descriptors as :meth:`transform` would leave them; it stops when that probe is within
+        half of ``tolerance`` of chance (a margin for the probe's own sampling noise), else
+        projects out the weight directions of every fold's classifier and every place block's condition mean gaps (:func:`_mean_gaps`: with them
+        gone, no fold of any grouped split over these blocks sees a mean difference to learn), and
+        repeats. So the stopping check *is* the fresh probe, on the fitted frames;
+        :attr:`probe_after` is its last reading. Features are standardised once (the training
+        mean and scale) and the directions kept in those units.
         """
         X = np.asarray(descriptors, dtype=np.float64)
         y, g = np.asarray(conditions), place_groups(places)
@@ -162,31 +192,24 @@ class NullspaceProjection:
         std = X.std(axis=0)
         self.scale = np.where(std > 0, std, 1.0)
         Z = (X - self.mean) / self.scale
-        # Wider than its frames: work in coordinates of the rows' span, where every classifier's
-        # directions lie (see condition_probe); the basis is mapped back to D dimensions at the end.
-        span = _row_space(Z) if Z.shape[1] > Z.shape[0] else None
-        if span is not None:
-            Z = Z @ span.T
-        blocks = np.unique(g)
-        held = np.isin(g, blocks[1::2])  # every other place block held out: disjoint places
-        self.chance = chance_level(y[held])
+        del X
         basis = np.zeros((0, Z.shape[1]))
         self.history = []
-        from sklearn.linear_model import LogisticRegression
-
-        for it in range(self.max_iterations):
-            Zp = self._project(Z, basis)
-            probe = LogisticRegression(max_iter=2000, random_state=self.seed + it).fit(Zp[~held], y[~held])
-            acc = float((probe.predict(Zp[held]) == y[held]).mean())
+        for _ in range(self.max_iterations + 1):
+            # the probe standardises again: the same classifier reads Zp as it would read transform(X)
+            acc, self.chance, W = grouped_probe(self._project(Z, basis), y, g, seed=self.seed, directions=True)
             self.history.append(acc)
-            if acc <= self.chance + self.tolerance:
+            # half the tolerance: a fresh probe elsewhere (other frames, other fold boundaries) reads
+            # a few points either side of this one, and must still be within the tolerance
+            if not np.isfinite(acc) or acc <= self.chance + self.tolerance / 2 or len(self.history) > self.max_iterations:
                 break
-            new = _orthonormal_rows(np.vstack([basis, self._project(probe.coef_, basis)]))
+            Zp = self._project(Z, basis)
+            gaps = np.vstack([_mean_gaps(Zp[g == b], y[g == b]) for b in np.unique(g)])
+            new = _orthonormal_rows(np.vstack([basis, self._project(np.vstack([gaps, W]), basis)]))
             if len(new) == len(basis):  # nothing new to remove
                 break
             basis = new
-        self.basis = basis @ span if span is not None and len(basis) else (
-            np.zeros((0, len(self.mean))) if span is not None else basis)
+        self.basis = basis
         return self
 
     @staticmethod
@@ -199,6 +222,11 @@ class NullspaceProjection:
     def rank_removed(self) -> int:
         return 0 if self.basis is None else int(len(self.basis))
 
+    @property
+    def probe_after(self) -> float:
+        """The grouped probe's accuracy on the fitted frames after the projection (NaN before fit)."""
+        return self.history[-1] if self.history else float("nan")
+
     def transform(self, descriptors: np.ndarray) -> np.ndarray:
         """``(N, D)`` descriptors with the removed directions projected out, float32, in the
         descriptor's own units (standardise, project, unstandardise)."""
@@ -208,6 +236,11 @@ class NullspaceProjection:
         return (Z * self.scale + self.mean).astype(np.float32)
 
     def record(self) -> dict:
-        """What ``run.json`` records of the projection: rank removed, iterations, probe history."""
+        """What ``run.json`` records of the projection: rank removed, removals made, the probe's
+        history, its chance level, and ``probe_after`` (the grouped probe after the projection)
+        with ``at_chance`` (within ``tolerance`` of chance: False where ``max_iterations`` ran out)."""
+        after = self.probe_after
         return {"rank_removed": self.rank_removed, "iterations": len(self.history),
-                "probe_history": [round(a, 4) for a in self.history], "chance": round(self.chance, 4)}
+                "probe_history": [round(a, 4) for a in self.history], "chance": round(self.chance, 4),
+                "probe_after": round(after, 4),
+                "at_chance": bool(np.isfinite(after) and after <= self.chance + self.tolerance)}
