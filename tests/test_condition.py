@@ -88,6 +88,20 @@ def test_a_wide_descriptor_gets_the_probe_of_its_full_space():
     assert after <= chance + 0.05
 
 
+def test_inlp_does_not_empty_a_descriptor_narrower_than_its_block_gaps():
+    """32-D, 24 place blocks × 3 condition gaps = 72 gap rows: removing every block's gap would
+    remove the whole space (every descriptor equal, as cnn-gem's 256-D on synthetic-weather was
+    before the gaps were cut to their leading directions); the places must survive."""
+    X, conds, places = route(n_places=240, n_cond=4, dim=32, cond_scale=0.8, seed=4)
+    proj = NullspaceProjection().fit(X, conds, places)
+    Xp = proj.transform(X)
+    assert 0 < proj.rank_removed < 24
+    a, b = Xp[conds == 0], Xp[conds == 3]
+    d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+    assert float((d.argmin(0) == np.arange(len(b))).mean()) > 0.5
+    assert condition_probe(Xp, conds, places, seed=2)[0] <= 0.25 + 0.05
+
+
 def test_transform_before_fit_is_an_error():
     with pytest.raises(RuntimeError):
         NullspaceProjection().transform(np.zeros((2, 3)))

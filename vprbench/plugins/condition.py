@@ -25,6 +25,10 @@ import numpy as np
 #: apart, near-identical in one condition) fall in the same fold as the place itself.
 PLACE_BLOCK = 10
 
+#: Share of the place blocks' condition mean gaps (their squared norm) that each INLP removal
+#: takes out with the classifiers' directions.
+GAP_ENERGY = 0.9
+
 
 def place_groups(places: np.ndarray, block: int = PLACE_BLOCK) -> np.ndarray:
     """``(N,)`` fold group of each frame: its place index divided into blocks of ``block`` places."""
@@ -136,6 +140,17 @@ def _mean_gaps(Z: np.ndarray, y: np.ndarray) -> np.ndarray:
     return means[1:] - means[:1]
 
 
+def _principal_rows(G: np.ndarray, energy: float = GAP_ENERGY) -> np.ndarray:
+    """``(k, D)``: the fewest leading right singular vectors of ``(m, D)`` ``G`` that carry
+    ``energy`` of its squared norm (the directions of most of the place blocks' mean gaps; not all
+    of them, so a descriptor narrower than its blocks is not emptied in one step)."""
+    if G.size == 0 or not np.any(G):
+        return np.zeros((0, G.shape[1]))
+    _, s, vt = np.linalg.svd(G, full_matrices=False)
+    share = np.cumsum(s ** 2) / np.sum(s ** 2)
+    return vt[: int(np.searchsorted(share, energy)) + 1]
+
+
 def _orthonormal_rows(W: np.ndarray, tol: float = 1e-10) -> np.ndarray:
     """An orthonormal basis ``(k, D)`` of the row space of ``W``."""
     if W.size == 0:
@@ -178,8 +193,10 @@ class NullspaceProjection:
         folds over place blocks, features standardised over the frames, the same classifier) on
         the descriptors as :meth:`transform` would leave them; it stops when that probe is within
         half of ``tolerance`` of chance (a margin for the probe's own sampling noise), else
-        projects out the weight directions of every fold's classifier and every place block's condition mean gaps (:func:`_mean_gaps`: with them
-        gone, no fold of any grouped split over these blocks sees a mean difference to learn), and
+        projects out the weight directions of every fold's classifier and the leading directions
+        of the place blocks' condition mean gaps (:func:`_principal_rows` of :func:`_mean_gaps`:
+        :data:`GAP_ENERGY` of them; with the gaps gone, no fold of a grouped split over these blocks
+        sees a mean difference to learn), and
         repeats. So the stopping check *is* the fresh probe, on the fitted frames;
         :attr:`probe_after` is its last reading. Features are standardised once (the training
         mean and scale) and the directions kept in those units.
@@ -204,7 +221,7 @@ class NullspaceProjection:
             if not np.isfinite(acc) or acc <= self.chance + self.tolerance / 2 or len(self.history) > self.max_iterations:
                 break
             Zp = self._project(Z, basis)
-            gaps = np.vstack([_mean_gaps(Zp[g == b], y[g == b]) for b in np.unique(g)])
+            gaps = _principal_rows(np.vstack([_mean_gaps(Zp[g == b], y[g == b]) for b in np.unique(g)]))
             new = _orthonormal_rows(np.vstack([basis, self._project(np.vstack([gaps, W]), basis)]))
             if len(new) == len(basis):  # nothing new to remove
                 break
