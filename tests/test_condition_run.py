@@ -132,6 +132,15 @@ def test_remove_condition_by_set_is_typed_recorded_and_named(tmp_path):
     assert prepare(build_config(None, [], methods=["seqslam-sad"])).methods.get("seqslam-sad").remove_condition == "none"
 
 
+def test_a_variant_with_its_own_label_still_says_the_condition_is_removed():
+    """mdfl's label names its weights (``mdfl (+30·L_Place)``); with ``remove_condition=inlp`` too,
+    it was the same label as without, and the report's tables (indexed by label) crashed."""
+    names = ["mdfl[w_place=30]", "mdfl[w_place=30,remove_condition=inlp]"]
+    prep = prepare(build_config(None, ["dataset.test_frames=100"], methods=names))
+    labels = [method_label(n, prep.methods.get(n)) for n in names]
+    assert labels == ["mdfl (+30·L_Place)", "mdfl (+30·L_Place) [remove_condition=inlp]"]
+
+
 @pytest.mark.parametrize("given, message", [
     (["seqslam-sad[remove_condition=pca]"], "seqslam-sad.remove_condition='pca' is not 'none' or 'inlp'; "
                                             "e.g. --set seqslam-sad.remove_condition=none"),

@@ -141,11 +141,12 @@ def method_label(name: str, method: Method) -> str:
     """The name tables show: the method's own label, and for a variant whose label does not
     already say how it differs (e.g. ``mdfl (−L_GAN)``), the label with its parameters."""
     base, own = split_variant(name)
+    removed = method.label if method.remove_condition == "none" else f"{method.label} [remove_condition={method.remove_condition}]"
     if not own:  # the condition removed by --set NAME.remove_condition: said in the label as in a variant's
-        return method.label if method.remove_condition == "none" else f"{method.label} [remove_condition={method.remove_condition}]"
+        return removed
     plain = create_method(base, None).label if base != name else method.label
-    if method.label != plain:
-        return method.label
+    if method.label != plain:  # its own label names its options, but not the condition removed
+        return removed
     return f"{method.label} [{', '.join(f'{k}={v}' for k, v in own.items())}]"
 
 
