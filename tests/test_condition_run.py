@@ -96,7 +96,9 @@ def test_inlp_on_any_method_is_applied_by_the_engine_recorded_and_keyed_apart(ro
     assert after["condition_probe"] <= after["condition_probe_chance"] + 0.05  # a fresh probe, its own frames
     assert removed["label"] == "pixels-t [remove_condition=inlp]" and removed["fingerprint"] != plain["fingerprint"]
     sad = methods["route/seqslam-sad[remove_condition=inlp]"]["diagnostics"]["inlp"]
-    assert set(sad) == {"rank_removed", "iterations", "probe_history", "chance", "frames", "fit_seconds"}
+    assert set(sad) == {"rank_removed", "iterations", "probe_history", "chance", "probe_after", "at_chance",
+                        "frames", "fit_seconds"}
+    assert inlp["probe_after"] == inlp["probe_history"][-1] and inlp["at_chance"] is True
     rows = pd.read_csv(summary.path / fmt.METRICS_CSV)
     assert set(rows["method"]) == set(names) and rows["auc"].notna().all()
     # the cache: an inlp entry of its own, beside (never instead of) the method's own descriptors
@@ -128,6 +130,15 @@ def test_remove_condition_by_set_is_typed_recorded_and_named(tmp_path):
     assert method.remove_condition == "inlp" and cfg.method_config == {"seqslam-sad": {"remove_condition": "inlp"}}
     assert method_label("seqslam-sad", method) == "seqslam-sad [remove_condition=inlp]"
     assert prepare(build_config(None, [], methods=["seqslam-sad"])).methods.get("seqslam-sad").remove_condition == "none"
+
+
+def test_a_variant_with_its_own_label_still_says_the_condition_is_removed():
+    """mdfl's label names its weights (``mdfl (+30·L_Place)``); with ``remove_condition=inlp`` too,
+    it was the same label as without, and the report's tables (indexed by label) crashed."""
+    names = ["mdfl[w_place=30]", "mdfl[w_place=30,remove_condition=inlp]"]
+    prep = prepare(build_config(None, ["dataset.test_frames=100"], methods=names))
+    labels = [method_label(n, prep.methods.get(n)) for n in names]
+    assert labels == ["mdfl (+30·L_Place)", "mdfl (+30·L_Place) [remove_condition=inlp]"]
 
 
 @pytest.mark.parametrize("given, message", [
