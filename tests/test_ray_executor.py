@@ -159,8 +159,10 @@ def test_killed_worker_is_retried_into_a_complete_identical_run(tmp_path, caches
     summary = runner_mod.run(cfg("ray"), tmp_path / "ray")
     killer.join()
     pids = [int(p) for p in (pid_dir / "pids").read_text().split()]
-    # Killed while describing its first condition; the retry, in another worker, described all three.
-    assert killed and pids[0] == killed[0] and len(pids) == 1 + 3 and killed[0] not in pids[1:]
+    # Killed while describing its first condition; the retry, in another worker, described all three
+    # test conditions, then the three conditions' training frames for the condition probe.
+    assert killed and pids[0] == killed[0] and len(pids) == 1 + 3 + 3 and killed[0] not in pids[1:]
+    assert len(set(pids[1:])) == 1  # one retried task, one worker
     assert not summary.failed and pd.read_json(summary.path / "run.json", typ="series")["status"] == "complete"
     assert_same_folders(local, summary.path)
 
