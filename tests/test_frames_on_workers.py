@@ -1,11 +1,10 @@
 """The frames stage on the ``--jobs`` workers (issue 28): each traversal split of a synthetic route
 rendered into the frame cache by a worker, the cache's bytes and ``metrics.csv`` those of ``--jobs 1``;
 a worker that dies costs only the parallelism (docs/architecture.md: the executor maps stage calls)."""
-from concurrent.futures import Future
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import pytest
+from dead_pool import DeadPool
 
 import vprbench.engine.executors as executors_mod
 import vprbench.engine.runner as runner_mod
@@ -78,18 +77,6 @@ def test_a_split_wanted_at_one_size_is_rendered_on_a_worker_too(tmp_path, monkey
 
 
 def test_frames_whose_worker_dies_are_rendered_here_the_same_bytes(tmp_path, monkeypatch, renders_here):
-    class DeadPool:  # every call's worker is killed (out of memory, kill -9)
-        def __init__(self, *args, **kwargs):
-            pass
-
-        def submit(self, *args):
-            future = Future()
-            future.set_exception(BrokenProcessPool("killed"))
-            return future
-
-        def shutdown(self, *args, **kwargs):
-            pass
-
     one = run(tmp_path / "one", tmp_path / "c1", monkeypatch, jobs=1)
     renders_here.clear()
     monkeypatch.setattr(executors_mod, "ProcessPoolExecutor", DeadPool)

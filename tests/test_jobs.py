@@ -2,11 +2,11 @@
 run order — the run folder's numbers byte for byte those of one process; a method built once per
 (method, seed) in a process (issue 25 item 1); a worker that dies costs only the parallelism."""
 import json
-from concurrent.futures import Future
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from dead_pool import DeadPool
 from test_runner import make_route
 
 import vprbench.engine.executors as executors_mod
@@ -139,20 +139,6 @@ def test_metrics_csv_is_the_same_for_every_number_of_jobs(setup, tmp_path, monke
 
 
 def test_a_worker_that_dies_costs_only_the_parallelism(setup, tmp_path, monkeypatch):
-    from concurrent.futures.process import BrokenProcessPool
-
-    class DeadPool:  # every call's worker is killed (out of memory, kill -9)
-        def __init__(self, *args, **kwargs):
-            pass
-
-        def submit(self, *args):
-            future = Future()
-            future.set_exception(BrokenProcessPool("killed"))
-            return future
-
-        def shutdown(self, *args, **kwargs):
-            pass
-
     route, plugins = setup
     together = run(route, plugins, tmp_path / "one", jobs=1, cache=tmp_path / "c1", monkeypatch=monkeypatch)
     monkeypatch.setattr(executors_mod, "ProcessPoolExecutor", DeadPool)

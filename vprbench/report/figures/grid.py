@@ -12,7 +12,7 @@ from matplotlib import colormaps
 
 from vprbench.report.figures.common import Figure, panels, save_figure, text_width
 from vprbench.report.intervals import LEVEL
-from vprbench.report.tables.grid import GRID_MEASURES, REFERENCE, grid_frame, grid_matchers
+from vprbench.report.tables.grid import GRID_MEASURES, REFERENCE, grid_rows
 from vprbench.store.run_reader import RunSet
 
 #: Inches per cell: wide enough for ``[0.888, 0.925]`` at 6.5 pt, tall enough for three lines.
@@ -35,12 +35,10 @@ def _annotation(r) -> str:
 
 def grid_figure(rs: RunSet, measure: str, out: Path, formats: tuple[str, ...]) -> Figure | None:
     """One measure's heat map (``measure``: ``auc`` or ``r_at_1``); ``None`` without rows."""
-    frame = grid_frame(rs)
-    rows = frame[frame["measure"] == measure]
-    if rows.empty:
+    picked = grid_rows(rs, measure)
+    if picked is None:
         return None
-    matchers = grid_matchers(rs)
-    datasets = [d for d in rs.dataset_order if d in set(rows["dataset"])]
+    rows, matchers, datasets = picked
     methods = [m for m in rs.method_order if m in set(rows["method"])]
     labels = [rs.labels.get(m, m) for m in methods]
     label = GRID_MEASURES[measure]

@@ -110,6 +110,16 @@ def grid_frame(rs: RunSet) -> pd.DataFrame:
     return frame
 
 
+def grid_rows(rs: RunSet, measure: str) -> tuple[pd.DataFrame, list[str], list[str]] | None:
+    """One measure's rows of :func:`grid_frame`, the grid's matchers (columns) and its datasets in
+    the run's order — what the table and the heat map are drawn from; ``None`` without rows."""
+    rows = grid_frame(rs)
+    rows = rows[rows["measure"] == measure]
+    if rows.empty:
+        return None
+    return rows, grid_matchers(rs), [d for d in rs.dataset_order if d in set(rows["dataset"])]
+
+
 def _cell_text(r) -> str:
     if not np.isfinite(r.mean):
         return "n/a"
@@ -126,12 +136,10 @@ def grid_table(rs: RunSet, measure: str = "auc") -> Table | None:
     """One measure's grid: rows = methods (``dataset: method`` with several datasets), columns =
     matchers, cells ``mean (n=k) [a, b]; Δ d [a, b]`` (``n``: seeds × runs, where more than one) (Δ against SeqSLAM; ``better``/``worse`` where the
     paired interval excludes 0); bold = best matcher-column value within each dataset."""
-    frame = grid_frame(rs)
-    rows = frame[frame["measure"] == measure]
-    if rows.empty:
+    picked = grid_rows(rs, measure)
+    if picked is None:
         return None
-    matchers = grid_matchers(rs)
-    datasets = [d for d in rs.dataset_order if d in set(rows["dataset"])]
+    rows, matchers, datasets = picked
     several = len(datasets) > 1
     cells, status = status_notes(rs)  # skipped / failed methods: a row with their status, the reason in a note
     keys = [(d, m) for d in datasets for m in methods_in(rs, [d])]
@@ -168,7 +176,7 @@ def grid_table(rs: RunSet, measure: str = "auc") -> Table | None:
                      f"{first.matcher} on {first.dataset}: a per-query file under predictions/ is missing or incomplete.")
     if (display == "n/a").any().any():
         notes.append("n/a: at least one condition pair has no defined value (see the method tables' notes).")
-    data = frame if measure == "auc" else rows  # tables/grid.csv holds both measures
+    data = grid_frame(rs) if measure == "auc" else rows  # tables/grid.csv holds both measures
     name = "grid" if measure == "auc" else f"grid_{measure}"
     title = f"Method × matcher grid — mean {label} over condition pairs"
     return Table(name, title, display, best, data.reset_index(drop=True), notes)
