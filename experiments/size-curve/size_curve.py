@@ -9,7 +9,7 @@ methods train for a matched number of optimiser steps at every size: MDFL's ``qu
 epochs are raised so that every method still takes ~192 steps. Raw pixels (``seqslam-sad``) learn nothing: a horizontal line.
 
     python experiments/size-curve/size_curve.py --out results/size-curve --sizes 150,600,2400 --seeds 0,1,2
-    python experiments/size-curve/size_curve.py --out results/size-curve --figure experiments/size-curve/size_curve.png  # plot only
+    python experiments/size-curve/size_curve.py --out results/size-curve --figure results/size-curve/size_curve.png  # plot only
 
 Runs resume (each size is one run folder named ``size-<N>``); ``--figure`` draws what is there.
 Run it with one torch thread on a shared machine (``--threads 1`` is passed to every run).
