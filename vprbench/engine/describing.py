@@ -138,50 +138,71 @@ def degenerate_warnings(descriptors: dict[str, np.ndarray], metric: str) -> list
     descriptors whose pairwise distances under ``metric`` are all equal (e.g. ``(N, 1)`` positive
     values under cosine: every distance is 0), and all-zero rows under the cosine metric (their
     angle is undefined).
+
+    Memory: a few ``(D,)`` vectors and one block of :data:`ROW_BLOCK` rows beyond the descriptors
+    themselves — the conditions are never stacked into one array, nor copied to float64 (four
+    27,592-frame conditions of 2048-D took 4.5 GB of copies here before).
     """
     warnings: list[str] = []
-    stacked = np.concatenate([d for d in descriptors.values() if len(d)]) if descriptors else np.zeros((0, 0))
-    if len(stacked) < 2:
+    arrays = [d for d in descriptors.values() if len(d)]
+    n = sum(len(d) for d in arrays)
+    if n < 2:
         return warnings
-
-    def constant(x: np.ndarray) -> bool:
-        x = x.astype(np.float64)
-        spread = x.max(axis=0) - x.min(axis=0)
-        scale = np.abs(x).max() if x.size else 0.0
-        return bool(np.all(spread <= 1e-6 * max(scale, 1e-12)))
-
-    if constant(stacked):
-        warnings.append(f"all {len(stacked)} descriptors are identical (no dimension varies across frames): "
+    # Column minima and maxima are exact in float32, so these are the bytes of the stacked float64 check.
+    ranges = {c: _column_range(d) for c, d in descriptors.items() if len(d)}
+    lo = np.min([r[0] for r in ranges.values()], axis=0)
+    hi = np.max([r[1] for r in ranges.values()], axis=0)
+    if _constant(lo, hi):
+        warnings.append(f"all {n} descriptors are identical (no dimension varies across frames): "
                         "the method cannot tell places apart and its AUC is meaningless; check that it sees "
                         "the frames it expects (colour mode, input size)")
     else:
-        same = [c for c, d in descriptors.items() if len(d) >= 2 and constant(d)]
+        same = [c for c, d in descriptors.items() if len(d) >= 2 and _constant(*ranges[c])]
         if same:
             warnings.append(f"every frame of {', '.join(same)} gets the same descriptor: the method cannot "
                             "tell places apart there")
     if not warnings:
-        spread = _equal_distances(stacked, metric)
+        spread = _equal_distances(arrays, n, metric)
         if spread is not None:
             warnings.append(spread)
     if metric == "cosine":
-        zero = int((np.abs(stacked).max(axis=1) == 0).sum())
+        zero = sum(int((np.abs(d[i:i + ROW_BLOCK]).max(axis=1) == 0).sum())
+                   for d in arrays for i in range(0, len(d), ROW_BLOCK))
         if zero:
-            warnings.append(f"{zero} of {len(stacked)} descriptors are all zeros: their cosine distance to "
+            warnings.append(f"{zero} of {n} descriptors are all zeros: their cosine distance to "
                             "everything is 1, so they match nothing")
     return warnings
+
+
+#: Rows of a descriptor matrix taken at a time by the checks above (bounds their temporaries).
+ROW_BLOCK = 4096
+
+
+def _column_range(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(D,)`` column minima and maxima of ``(N, D)`` descriptors, as float64."""
+    return d.min(axis=0).astype(np.float64), d.max(axis=0).astype(np.float64)
+
+
+def _constant(lo: np.ndarray, hi: np.ndarray) -> bool:
+    """No column varies beyond float32 round-off of the largest magnitude."""
+    scale = float(max(np.abs(lo).max(), np.abs(hi).max())) if lo.size else 0.0
+    return bool(np.all(hi - lo <= 1e-6 * max(scale, 1e-12)))
 
 
 #: Descriptors compared pairwise by :func:`_equal_distances` (evenly spaced over all frames).
 DISTANCE_SAMPLE = 1024
 
 
-def _equal_distances(stacked: np.ndarray, metric: str) -> str | None:
+def _equal_distances(arrays: list[np.ndarray], n: int, metric: str) -> str | None:
     """A warning if every pairwise ``metric`` distance between distinct descriptors is the same
-    (within float32 round-off), measured on up to :data:`DISTANCE_SAMPLE` evenly spaced rows."""
+    (within float32 round-off), measured on up to :data:`DISTANCE_SAMPLE` evenly spaced rows of
+    the conditions' descriptors taken in order (``n`` rows in all)."""
     from vprbench.scoring.distances import pairwise_distances
 
-    n = len(stacked)
-    rows = stacked if n <= DISTANCE_SAMPLE else stacked[np.linspace(0, n - 1, DISTANCE_SAMPLE).astype(np.int64)]
+    starts = np.cumsum([0] + [len(d) for d in arrays])
+    picks = np.arange(n) if n <= DISTANCE_SAMPLE else np.linspace(0, n - 1, DISTANCE_SAMPLE).astype(np.int64)
+    which = np.searchsorted(starts, picks, side="right") - 1
+    rows = np.stack([arrays[w][i - starts[w]] for w, i in zip(which, picks)])
     D = pairwise_distances(rows, rows, metric).astype(np.float64)
     off = D[~np.eye(len(rows), dtype=bool)]
     if off.size == 0 or off.max() - off.min() > 1e-6 * max(1.0, abs(float(off.max()))):
