@@ -128,82 +128,13 @@ def convert(value: Any, tp: Any) -> Any:
     if tp is Any:
         return value
     if origin in (Union, types.UnionType):
-        args = typing.get_args(tp)
-        if type(None) in args and (value is None or (isinstance(value, str) and value.strip().lower() in ("none", ""))):
-            return None
-        why = None
-        for arg in (a for a in args if a is not type(None)):
-            try:
-                return convert(value, arg)
-            except _Bad as exc:
-                why = why or (exc.args[0] if exc.args else None)
-        raise _Bad(*([why] if why else []))
+        return _convert_union(value, typing.get_args(tp))
     if origin is Literal:
-        choices = typing.get_args(tp)
-        for c in choices:
-            if value == c or (isinstance(value, str) and not isinstance(c, str) and str(c) == value):
-                return c
-        raise _Bad
+        return _convert_literal(value, typing.get_args(tp))
     if origin in (tuple, list):
-        args = typing.get_args(tp)
-        items = [v.strip() for v in value.split(",") if v.strip()] if isinstance(value, str) else value
-        if not isinstance(items, (list, tuple)):
-            raise _Bad
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(items) != len(args):
-                raise _Bad
-            kinds = list(args)
-        else:
-            kinds = [args[0] if args else Any] * len(items)
-        try:
-            out = [convert(v, a) for v, a in zip(items, kinds)]
-        except _Bad as exc:
-            raise _Bad(*([f"has an item that {exc.args[0]}"] if exc.args else [])) from None
-        return tuple(out) if origin is tuple else list(out)
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.strip().lower() in TRUE + FALSE:
-            return value.strip().lower() in TRUE
-        raise _Bad
-    if tp is int:
-        if isinstance(value, bool):
-            raise _Bad
-        if isinstance(value, int):
-            out = value
-        elif isinstance(value, float) and value.is_integer():
-            out = int(value)
-        elif isinstance(value, str):
-            try:
-                out = int(value.strip())
-            except ValueError:
-                raise _Bad from None
-        else:
-            raise _Bad
-        if not INT64[0] <= out <= INT64[1]:
-            raise _Bad(f"is not an integer in range {INT64[0]}..{INT64[1]}")
-        return out
-    if tp is float:
-        if isinstance(value, bool):
-            raise _Bad
-        if isinstance(value, (int, float)):
-            out = float(value)
-        elif isinstance(value, str):
-            try:
-                out = float(value.strip())
-            except ValueError:
-                raise _Bad from None
-        else:
-            raise _Bad
-        if math.isnan(out):
-            raise _Bad
-        if math.isinf(out):
-            raise _Bad("is not a finite number")
-        return out
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise _Bad
+        return _convert_sequence(value, origin, typing.get_args(tp))
+    if tp in _SCALARS:
+        return _SCALARS[tp](value)
     if tp is type(None):
         if value is None:
             return None
@@ -211,6 +142,103 @@ def convert(value: Any, tp: Any) -> Any:
     if isinstance(tp, type) and isinstance(value, tp):
         return value
     raise _Bad
+
+
+def _convert_union(value: Any, args: tuple) -> Any:
+    """``value`` as the first member of ``args`` it converts to (``None`` from ``none`` or empty text
+    where ``None`` is a member); the first member's reason if none fits."""
+    if type(None) in args and (value is None or (isinstance(value, str) and value.strip().lower() in ("none", ""))):
+        return None
+    why = None
+    for arg in (a for a in args if a is not type(None)):
+        try:
+            return convert(value, arg)
+        except _Bad as exc:
+            why = why or (exc.args[0] if exc.args else None)
+    raise _Bad(*([why] if why else []))
+
+
+def _convert_literal(value: Any, choices: tuple) -> Any:
+    """The choice ``value`` equals (a non-text choice also from its text, ``--set x=3``)."""
+    for c in choices:
+        if value == c or (isinstance(value, str) and not isinstance(c, str) and str(c) == value):
+            return c
+    raise _Bad
+
+
+def _convert_sequence(value: Any, origin: type, args: tuple) -> tuple | list:
+    """A list or tuple (from a TOML array or comma-separated text), each item converted."""
+    items = [v.strip() for v in value.split(",") if v.strip()] if isinstance(value, str) else value
+    if not isinstance(items, (list, tuple)):
+        raise _Bad
+    if origin is tuple and args and args[-1] is not Ellipsis:
+        if len(items) != len(args):
+            raise _Bad
+        kinds = list(args)
+    else:
+        kinds = [args[0] if args else Any] * len(items)
+    try:
+        out = [convert(v, a) for v, a in zip(items, kinds)]
+    except _Bad as exc:
+        raise _Bad(*([f"has an item that {exc.args[0]}"] if exc.args else [])) from None
+    return tuple(out) if origin is tuple else list(out)
+
+
+def _convert_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.strip().lower() in TRUE + FALSE:
+        return value.strip().lower() in TRUE
+    raise _Bad
+
+
+def _convert_int(value: Any) -> int:
+    """An int within int64 (from an int, a whole float or text; never a bool)."""
+    if isinstance(value, bool):
+        raise _Bad
+    if isinstance(value, int):
+        out = value
+    elif isinstance(value, float) and value.is_integer():
+        out = int(value)
+    elif isinstance(value, str):
+        try:
+            out = int(value.strip())
+        except ValueError:
+            raise _Bad from None
+    else:
+        raise _Bad
+    if not INT64[0] <= out <= INT64[1]:
+        raise _Bad(f"is not an integer in range {INT64[0]}..{INT64[1]}")
+    return out
+
+
+def _convert_float(value: Any) -> float:
+    """A finite float (from a number or text; never a bool, NaN or infinity)."""
+    if isinstance(value, bool):
+        raise _Bad
+    if isinstance(value, (int, float)):
+        out = float(value)
+    elif isinstance(value, str):
+        try:
+            out = float(value.strip())
+        except ValueError:
+            raise _Bad from None
+    else:
+        raise _Bad
+    if math.isnan(out):
+        raise _Bad
+    if math.isinf(out):
+        raise _Bad("is not a finite number")
+    return out
+
+
+def _convert_str(value: Any) -> str:
+    if isinstance(value, str):
+        return value
+    raise _Bad
+
+
+_SCALARS = {bool: _convert_bool, int: _convert_int, float: _convert_float, str: _convert_str}
 
 
 def _fields(cls: type) -> dict[str, dataclasses.Field]:
