@@ -67,21 +67,8 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
     """
     import torch
 
-    from vprbench.scoring.distances import distance_block, pairwise_distances
-    from vprbench.scoring.distances import METRICS
-
-    if metric not in METRICS:
-        raise ConfigError(f"unknown distance metric {metric!r}; use one of {', '.join(METRICS)}")
-    if ref.ndim != 2 or query.ndim != 2 or ref.shape[1] != query.shape[1]:
-        raise ValueError(f"descriptor shapes do not match: ref {ref.shape}, query {query.shape}")
+    backend, dev = _backend(ref, query, metric, backend, device)
     config = config or SeqSLAMConfig()
-    dev = torch.device(device)
-    if backend == "auto":
-        backend = "numpy" if dev.type == "cpu" else "torch"
-    if backend not in ("numpy", "torch"):
-        raise ValueError(f"unknown backend {backend!r}; use 'auto', 'numpy' or 'torch'")
-    if backend == "numpy" and dev.type != "cpu":
-        raise ValueError(f"backend='numpy' runs on the CPU, not on {dev}; use backend='torch'")
     memory_from = "given"
     if memory_mb is None:
         memory_mb, memory_from = machine_memory_mb(workers=workers)
@@ -90,29 +77,57 @@ def seqslam_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, co
         block = max(chunk, config.block_size) if backend == "torch" else config.block_size
         p = {"chunk": int(chunk), "search_block": block, "keep": 1,
              "bytes": estimate_bytes(len(ref), config, int(chunk), block, metric)}
-    if backend == "numpy":
-        def columns(a: int, b: int) -> np.ndarray:
-            d = pairwise_distances(ref, query[a:b], metric)
-            if tap is not None:
-                tap(a, b, d)
-            return d
-        run_device = None
-    else:
-        r = torch.from_numpy(np.ascontiguousarray(ref, dtype=np.float32)).to(dev)
-        q = torch.from_numpy(np.ascontiguousarray(query, dtype=np.float32)).to(dev)
-        if metric == "cosine":
-            r = torch.nn.functional.normalize(r, dim=1)
-            q = torch.nn.functional.normalize(q, dim=1)
-
-        def columns(a: int, b: int):
-            return distance_block(r, q[a:b], metric)
-        run_device = dev
+    columns = _column_source(ref, query, metric, None if backend == "numpy" else dev, tap)
     if info is not None:
         info.update(backend=backend, device=str(dev), estimated_bytes=p["bytes"], memory_mb=float(memory_mb),
                     memory_from=memory_from)
     with torch.no_grad():
         return seqslam_tiled(columns, len(ref), len(query), config, chunk=p["chunk"], keep=p["keep"],
-                             search_block=p["search_block"], device=run_device, info=info)
+                             search_block=p["search_block"], device=None if backend == "numpy" else dev, info=info)
+
+
+def _backend(ref: np.ndarray, query: np.ndarray, metric: str, backend: str, device: Any) -> tuple[str, Any]:
+    """``(backend, torch.device)`` after checking the metric, the descriptors' shapes and the backend
+    (``"auto"``: NumPy on the CPU, torch elsewhere)."""
+    import torch
+
+    from vprbench.scoring.distances import METRICS
+
+    if metric not in METRICS:
+        raise ConfigError(f"unknown distance metric {metric!r}; use one of {', '.join(METRICS)}")
+    if ref.ndim != 2 or query.ndim != 2 or ref.shape[1] != query.shape[1]:
+        raise ValueError(f"descriptor shapes do not match: ref {ref.shape}, query {query.shape}")
+    dev = torch.device(device)
+    if backend == "auto":
+        backend = "numpy" if dev.type == "cpu" else "torch"
+    if backend not in ("numpy", "torch"):
+        raise ValueError(f"unknown backend {backend!r}; use 'auto', 'numpy' or 'torch'")
+    if backend == "numpy" and dev.type != "cpu":
+        raise ValueError(f"backend='numpy' runs on the CPU, not on {dev}; use backend='torch'")
+    return backend, dev
+
+
+def _column_source(ref: np.ndarray, query: np.ndarray, metric: str, dev: Any,
+                   tap: Callable[[int, int, np.ndarray], None] | None) -> Callable[[int, int], Any]:
+    """``columns(a, b)`` → ``D[:, a:b]``: NumPy distances (``dev`` None; each block shown to ``tap``),
+    or torch distances on ``dev`` (cosine on normalised descriptors)."""
+    import torch
+
+    from vprbench.scoring.distances import distance_block, pairwise_distances
+
+    if dev is None:
+        def columns(a: int, b: int) -> np.ndarray:
+            d = pairwise_distances(ref, query[a:b], metric)
+            if tap is not None:
+                tap(a, b, d)
+            return d
+        return columns
+    r = torch.from_numpy(np.ascontiguousarray(ref, dtype=np.float32)).to(dev)
+    q = torch.from_numpy(np.ascontiguousarray(query, dtype=np.float32)).to(dev)
+    if metric == "cosine":
+        r = torch.nn.functional.normalize(r, dim=1)
+        q = torch.nn.functional.normalize(q, dim=1)
+    return lambda a, b: distance_block(r, q[a:b], metric)
 
 
 def seqslam_tiled(columns: Callable[[int, int], Any], n_ref: int, n_query: int, config: SeqSLAMConfig | None = None,
@@ -136,8 +151,6 @@ def seqslam_tiled(columns: Callable[[int, int], Any], n_ref: int, n_query: int, 
         raise ValueError(f"chunk={chunk} must be >= 1")
     ops = NumpyOps() if device is None else TorchOps(device)
     ds = config.even_ds
-    half = ds // 2
-    pad = int(config.moves().max()) + 1
     cfg = dataclasses.replace(config, block_size=int(search_block or config.block_size))
     best = np.full(n_query, -1, np.int64)
     conf = np.full(n_query, np.nan)
@@ -158,23 +171,41 @@ def seqslam_tiled(columns: Callable[[int, int], Any], n_ref: int, n_query: int, 
         return d
 
     t0 = time.perf_counter()
-    shift = None  # the global minimum of the local contrast (contrast_enhance's DD -= DD.min())
-    kept: dict[int, Any] = {}  # chunk number → its local contrast (pass 1), used by pass 2
-    if config.enhance and n_ref > 0:
-        scratch = ops.empty((n_ref, width)) if len(chunks) > keep else None
-        for j in reversed(range(len(chunks))):
-            a, b = chunks[j]
-            if j < keep:
-                scratch = None  # from here on every chunk is kept
-                out = kept[j] = ops.empty((n_ref, b - a))
-            else:
-                out = scratch[:, : b - a]
-            m = ops.minimum(ops.contrast(get(a, b), config.contrast_window, out))
-            shift = m if shift is None else ops.smaller(shift, m)
-        del scratch
+    shift, kept = _pass1(get, ops, chunks, n_ref, width, keep, config) if config.enhance and n_ref > 0 else (None, {})
     ops.sync()
     seconds["pass1"] = time.perf_counter() - t0
+    _pass2(get, ops, chunks, n_ref, width, shift, kept, config, cfg, best, conf, seconds, info)
+    return MatchResult(best, conf)
 
+
+def _pass1(get: Callable[[int, int], Any], ops: Any, chunks: list[tuple[int, int]], n_ref: int, width: int,
+           keep: int, config: SeqSLAMConfig) -> tuple[Any, dict[int, Any]]:
+    """Pass 1, last chunk first: the global minimum of the local contrast (contrast_enhance's
+    ``DD -= DD.min()``) and the first ``keep`` chunks' contrast (chunk number → ``(n_ref, b - a)``)."""
+    shift = None
+    kept: dict[int, Any] = {}
+    scratch = ops.empty((n_ref, width)) if len(chunks) > keep else None
+    for j in reversed(range(len(chunks))):
+        a, b = chunks[j]
+        if j < keep:
+            scratch = None  # from here on every chunk is kept
+            out = kept[j] = ops.empty((n_ref, b - a))
+        else:
+            out = scratch[:, : b - a]
+        m = ops.minimum(ops.contrast(get(a, b), config.contrast_window, out))
+        shift = m if shift is None else ops.smaller(shift, m)
+    return shift, kept
+
+
+def _pass2(get: Callable[[int, int], Any], ops: Any, chunks: list[tuple[int, int]], n_ref: int, width: int,
+           shift: Any, kept: dict[int, Any], config: SeqSLAMConfig, cfg: SeqSLAMConfig, best: np.ndarray,
+           conf: np.ndarray, seconds: dict[str, float], info: dict | None) -> None:
+    """Pass 2, first chunk first: each chunk's (enhanced, shifted) columns into a slab of
+    ``chunk + ds`` columns, every query whose sequence lies in the slab searched; fills ``best``
+    and ``conf`` ``(n_query,)`` in place."""
+    ds = config.even_ds
+    half = ds // 2
+    pad = int(config.moves().max()) + 1
     slab = ops.full((n_ref + pad, width + ds), np.inf)  # rows n_ref… stay +inf (the padding)
     base = filled = 0  # slab column j holds query column base + j; columns 0…filled-1 are valid
     next_c = half  # first query not yet scored
@@ -207,4 +238,3 @@ def seqslam_tiled(columns: Callable[[int, int], Any], n_ref: int, n_query: int, 
             conf[next_c:stop] = got_conf[half : half + stop - next_c]
             next_c = stop
             seconds["search"] += time.perf_counter() - t0
-    return MatchResult(best, conf)
