@@ -169,10 +169,6 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
         DatasetError: no direct download, unreachable, checksum mismatch, unverified digest,
             unsafe or damaged archive, full disk, or a folder in the way.
     """
-    from .archive import ArchiveError
-    from .convert import ConversionError
-    from .fetch import fetch, sha256_of
-
     if mirror is not None:
         mirror = check_mirror(mirror)
     root = data_root(root)
@@ -190,37 +186,77 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
     new_pins: dict[str, dict] = {}  # written once the files unpacked and converted (a corrupt file is never pinned)
     for f in entry.files:
         url = f"{mirror.rstrip('/')}/{entry.name}/{f.filename}" if mirror else f.url
-        path = downloads / f.filename
-        if path.is_file():
-            digest, how = sha256_of(path), "already downloaded"
-        else:
-            got = fetch(url, downloads, f.filename, **(fetch_options or {}))
-            digest, how = got.sha256, f"downloaded from {url}"
-        want, origin = _expected(f, entry, pins, given)
-        if want is not None and digest != want:
-            path.unlink()
-            key = f"{entry.name}/{f.filename}"
-            pinned = (f" If you trust the new file, remove {key!r} from {_pins_path(root)} and download it again "
-                      "with --trust-unverified or --sha256." if not f.sha256 and f.filename not in given
-                      and key in pins else "")
-            raise DatasetError(f"{entry.name}: {f.filename} ({how}) has SHA-256 {digest}, expected {want} ({origin}); "
-                               "the file was deleted and nothing was unpacked — run the command again to download it "
-                               "anew, and if it fails again the source has changed (see docs/datasets-download.md)."
-                               + pinned)
-        if want is None:
-            if not trust_unverified:
-                raise DatasetError(
-                    f"{entry.name}: {f.filename} has no published SHA-256 ({origin}); it was downloaded to {path} "
-                    f"with SHA-256 {digest}. Nothing was unpacked: check that digest against a copy you trust, then "
-                    f"rerun with --sha256 {f.filename}={digest}, or with --trust-unverified to unpack it and pin "
-                    "this digest for later downloads")
-            origin = f"trusted on first use ({time.strftime('%Y-%m-%d')}, --trust-unverified)"
-            new_pins[f"{entry.name}/{f.filename}"] = {"sha256": digest, "origin": origin, "url": url}
-        elif f.filename in given:
-            new_pins[f"{entry.name}/{f.filename}"] = {"sha256": digest, "origin": "given with --sha256", "url": url}
-        checked.append({"file": f.filename, "url": url, "sha256": digest, "sha256_origin": origin})
+        record, pin = _fetch_checked(entry, f, url, downloads, root, pins, given, trust_unverified, fetch_options)
+        checked.append(record)
+        if pin is not None:
+            new_pins[f"{entry.name}/{f.filename}"] = pin
+    notes = _unpack_or_forget(entry, root, downloads, checked, new_pins)
+    if new_pins:  # only what unpacked and converted becomes the digest later downloads must have
+        _write_pins(root, {**read_pins(root), **new_pins})
+        for key, pin in new_pins.items():
+            if pin["origin"] != "given with --sha256":
+                say(f"{entry.name}: {key.split('/', 1)[1]} had no published SHA-256; pinned {pin['sha256']} in "
+                    f"{_pins_path(root)}")
+    if not keep_archives:
+        shutil.rmtree(downloads, ignore_errors=True)
+    return Outcome(target, notes=notes)
+
+
+def _fetch_checked(entry: Entry, f: RemoteFile, url: str, downloads: Path, root: Path, pins: dict,
+                   given: dict[str, str], trust_unverified: bool, fetch_options: dict | None) -> tuple[dict, dict | None]:
+    """Fetch one file (unless it is already in ``downloads``) and check its digest: ``(its record for
+    the manifest, the pin to write once it unpacked — or None)``.
+
+    Raises:
+        DatasetError: the digest differs from the one expected (the file is deleted), or nobody
+            vouched for one and ``trust_unverified`` is off.
+    """
+    from .fetch import fetch, sha256_of
+
+    path = downloads / f.filename
+    if path.is_file():
+        digest, how = sha256_of(path), "already downloaded"
+    else:
+        got = fetch(url, downloads, f.filename, **(fetch_options or {}))
+        digest, how = got.sha256, f"downloaded from {url}"
+    want, origin = _expected(f, entry, pins, given)
+    if want is not None and digest != want:
+        path.unlink()
+        key = f"{entry.name}/{f.filename}"
+        pinned = (f" If you trust the new file, remove {key!r} from {_pins_path(root)} and download it again "
+                  "with --trust-unverified or --sha256." if not f.sha256 and f.filename not in given
+                  and key in pins else "")
+        raise DatasetError(f"{entry.name}: {f.filename} ({how}) has SHA-256 {digest}, expected {want} ({origin}); "
+                           "the file was deleted and nothing was unpacked — run the command again to download it "
+                           "anew, and if it fails again the source has changed (see docs/datasets-download.md)."
+                           + pinned)
+    pin = None
+    if want is None:
+        if not trust_unverified:
+            raise DatasetError(
+                f"{entry.name}: {f.filename} has no published SHA-256 ({origin}); it was downloaded to {path} "
+                f"with SHA-256 {digest}. Nothing was unpacked: check that digest against a copy you trust, then "
+                f"rerun with --sha256 {f.filename}={digest}, or with --trust-unverified to unpack it and pin "
+                "this digest for later downloads")
+        origin = f"trusted on first use ({time.strftime('%Y-%m-%d')}, --trust-unverified)"
+        pin = {"sha256": digest, "origin": origin, "url": url}
+    elif f.filename in given:
+        pin = {"sha256": digest, "origin": "given with --sha256", "url": url}
+    return {"file": f.filename, "url": url, "sha256": digest, "sha256_origin": origin}, pin
+
+
+def _unpack_or_forget(entry: Entry, root: Path, downloads: Path, checked: list[dict], new_pins: dict) -> list[str]:
+    """:func:`_unpack_and_rename`; where it fails on a file vouched for only now (``new_pins``),
+    nothing is pinned (a damaged archive is deleted, to be fetched anew).
+
+    Raises:
+        DatasetError: naming what failed and what was kept or deleted.
+    """
+    from .archive import ArchiveError
+    from .convert import ConversionError
+
     try:
-        notes = _unpack_and_rename(entry, root, downloads, checked)
+        return _unpack_and_rename(entry, root, downloads, checked)
     except ArchiveError as exc:
         if not new_pins:
             raise
@@ -234,15 +270,6 @@ def install(entry: Entry, root: Path, *, mirror: str | None = None, sha256: dict
             raise
         raise DatasetError(f"{exc}; nothing was pinned — the downloaded file is kept in {downloads} (delete it to "
                            "download it anew)") from None
-    if new_pins:  # only what unpacked and converted becomes the digest later downloads must have
-        _write_pins(root, {**read_pins(root), **new_pins})
-        for key, pin in new_pins.items():
-            if pin["origin"] != "given with --sha256":
-                say(f"{entry.name}: {key.split('/', 1)[1]} had no published SHA-256; pinned {pin['sha256']} in "
-                    f"{_pins_path(root)}")
-    if not keep_archives:
-        shutil.rmtree(downloads, ignore_errors=True)
-    return Outcome(target, notes=notes)
 
 
 def _unpack_and_rename(entry: Entry, root: Path, downloads: Path, checked: list[dict]) -> list[str]:
