@@ -2,7 +2,7 @@
 
 A checkpoint is data (docs/architecture.md invariant 8). torch's weights-only unpickler builds tensors,
 dicts, lists, tuples, sets, strings, numbers and ``None`` — and, allowed here, NumPy arrays,
-scalars and dtypes (:func:`numpy_globals`), which a plugin's ``state_dict`` may hold — and refuses
+scalars and dtypes (:func:`~vprbench.store.object_arrays.numpy_pickle_globals`), which a plugin's ``state_dict`` may hold — and refuses
 every other global, so a file replaced in a shared ``$VPRBENCH_CACHE`` cannot run code when a
 node reads it: it is reported as a damaged entry and trained again.
 
@@ -25,23 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from vprbench.errors import MethodError
-
-
-def numpy_globals() -> list[Any]:
-    """The NumPy functions and types that pickled arrays, scalars and dtypes name (nothing that
-    can run code: array reconstruction from bytes, dtype construction)."""
-    import numpy as np
-
-    try:
-        from numpy._core import multiarray, numeric  # numpy >= 2
-    except ImportError:  # pragma: no cover - numpy 1.x
-        from numpy.core import multiarray, numeric
-    safe: list[Any] = [multiarray._reconstruct, multiarray.scalar, numeric._frombuffer, np.ndarray, np.dtype]
-    # Pickles written under numpy 1.x name numpy.core.*; under 2.x, numpy._core.* — allow both spellings.
-    safe += [(multiarray._reconstruct, "numpy.core.multiarray._reconstruct"),
-             (multiarray.scalar, "numpy.core.multiarray.scalar"), (numeric._frombuffer, "numpy.core.numeric._frombuffer")]
-    safe += [getattr(np.dtypes, n) for n in dir(np.dtypes) if n.endswith("DType")]
-    return safe
+from vprbench.store.object_arrays import numpy_pickle_globals
 
 
 def load_checkpoint(source: str | Path | bytes) -> Any:
@@ -55,7 +39,8 @@ def load_checkpoint(source: str | Path | bytes) -> Any:
     import torch
 
     target = io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source
-    with torch.serialization.safe_globals(numpy_globals()):
+    allowed = [(obj, f"{module}.{name}") for (module, name), obj in numpy_pickle_globals().items()]
+    with torch.serialization.safe_globals(allowed):
         return torch.load(target, map_location="cpu", weights_only=True)
 
 

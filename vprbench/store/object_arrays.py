@@ -23,13 +23,17 @@ class UnsafeDataError(ValueError):
     """A data file asks to run code (names the file and what it asked for)."""
 
 
-def _allowed() -> dict[tuple[str, str], Any]:
+def numpy_pickle_globals() -> dict[tuple[str, str], Any]:
+    """``{(module, name): object}`` of what pickled NumPy arrays, scalars and dtypes name, under
+    both spellings (``numpy.core`` written by numpy 1.x, ``numpy._core`` by 2.x): array
+    reconstruction from bytes and dtype construction, nothing that can run code. Also what a
+    checkpoint may hold (:func:`vprbench.store.checkpoints.load_checkpoint`)."""
     try:
         from numpy._core import multiarray, numeric  # numpy >= 2
     except ImportError:  # pragma: no cover - numpy 1.x
         from numpy.core import multiarray, numeric
     out: dict[tuple[str, str], Any] = {("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype}
-    for package in ("numpy.core", "numpy._core"):  # written under numpy 1.x or 2.x
+    for package in ("numpy.core", "numpy._core"):
         out[(f"{package}.multiarray", "_reconstruct")] = multiarray._reconstruct
         out[(f"{package}.multiarray", "scalar")] = multiarray.scalar
         out[(f"{package}.numeric", "_frombuffer")] = numeric._frombuffer
@@ -40,11 +44,11 @@ def _allowed() -> dict[tuple[str, str], Any]:
 
 
 class _ArrayUnpickler(pickle.Unpickler):
-    """Resolves only the globals of :func:`_allowed`; every other one is refused."""
+    """Resolves only the globals of :func:`numpy_pickle_globals`; every other one is refused."""
 
     def __init__(self, file: io.BytesIO, label: str) -> None:
         super().__init__(file)
-        self.label, self.allowed = label, _allowed()
+        self.label, self.allowed = label, numpy_pickle_globals()
 
     def find_class(self, module: str, name: str) -> Any:
         found = self.allowed.get((module, name))
