@@ -20,6 +20,7 @@ h5py is imported only when an HDF5 file is read or written.
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,10 +75,7 @@ def read_descriptors(path: str | Path, names_file: str | Path | None = None) -> 
         ConfigError: the file is missing, unreadable, of none of these layouts, or its names and
             rows disagree (the message names the file and the fix).
     """
-    path = Path(path).expanduser()
-    if not path.is_file():
-        raise ConfigError(f"descriptor file {path} does not exist; give an .h5 file (vprbench export, hloc) "
-                          "or an .npy file with --set precomputed.names=NAMES.txt")
+    path = _existing(path)
     if path.suffix.lower() == ".npy":
         return _read_npy(path, names_file)
     if path.suffix.lower() not in HDF5_SUFFIXES:
@@ -86,7 +84,7 @@ def read_descriptors(path: str | Path, names_file: str | Path | None = None) -> 
 
     try:
         with h5py.File(path, "r") as f:
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            attrs = _attrs(f)
             if isinstance(f.get("names"), h5py.Dataset) and isinstance(f.get("descriptors"), h5py.Dataset):
                 names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["names"][()]]
                 out = DescriptorFile(names, np.asarray(f["descriptors"][()]), attrs, "matrix")
@@ -120,19 +118,29 @@ def read_attrs(path: str | Path) -> dict[str, Any]:
     Raises:
         ConfigError: the file is missing or not readable HDF5.
     """
-    path = Path(path).expanduser()
-    if not path.is_file():
-        raise ConfigError(f"descriptor file {path} does not exist; give an .h5 file (vprbench export, hloc) "
-                          "or an .npy file with --set precomputed.names=NAMES.txt")
+    path = _existing(path)
     if path.suffix.lower() not in HDF5_SUFFIXES:
         return {}
     import h5py
 
     try:
         with h5py.File(path, "r") as f:
-            return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            return _attrs(f)
     except OSError as exc:
         raise ConfigError(f"descriptor file {path} is not a readable HDF5 file ({exc})") from None
+
+
+def _existing(path: str | Path) -> Path:
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise ConfigError(f"descriptor file {path} does not exist; give an .h5 file (vprbench export, hloc) "
+                          "or an .npy file with --set precomputed.names=NAMES.txt")
+    return path
+
+
+def _attrs(f: Any) -> dict[str, Any]:
+    """An open HDF5 file's attributes, byte strings as text."""
+    return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
 
 
 def _read_npy(path: Path, names_file: str | Path | None) -> DescriptorFile:
@@ -161,9 +169,8 @@ def _checked(out: DescriptorFile, path: Path, names_path: Path | None = None) ->
     if len(out.names) != len(out.descriptors):
         raise ConfigError(f"descriptor file {where}: {len(out.names)} names for {len(out.descriptors)} descriptor "
                           "rows; give one name per row")
-    if len(set(out.names)) != len(out.names):
-        seen: set[str] = set()
-        dup = next(n for n in out.names if n in seen or seen.add(n))
+    dup = next((n for n, count in Counter(out.names).items() if count > 1), None)
+    if dup is not None:
         raise ConfigError(f"descriptor file {where}: image name {dup!r} appears more than once; names must be unique")
     if not np.issubdtype(out.descriptors.dtype, np.number) or np.issubdtype(out.descriptors.dtype, np.complexfloating):
         raise ConfigError(f"descriptor file {where}: descriptors are {out.descriptors.dtype}, not real numbers; "
