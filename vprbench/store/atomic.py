@@ -74,11 +74,16 @@ def atomic_write(path: Path, mode: str = "wb") -> Iterator[IO]:
         os.replace(tmp, path)
     except OSError as exc:
         _remove(tmp)
-        raise OutputError(f"cannot write {path}: {describe_os_error(exc, path.parent)}; free space or choose a writable "
-                          "folder, then rerun the same command (finished work is kept)") from None
+        raise write_error(path, exc) from None
     except BaseException:
         _remove(tmp)
         raise
+
+
+def write_error(path: Path, exc: OSError) -> OutputError:
+    """The one line for a failed write of ``path``: why, and that a rerun keeps the finished work."""
+    return OutputError(f"cannot write {path}: {describe_os_error(exc, Path(path).parent)}; free space or choose a "
+                       "writable folder, then rerun the same command (finished work is kept)")
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -97,13 +102,10 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def sha256_file(path: Path, *, chunk: int = 1 << 20) -> str:
+def sha256_file(path: Path) -> str:
     """SHA-256 of a file's content (hex)."""
-    h = hashlib.sha256()
     with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 @contextmanager
@@ -128,6 +130,14 @@ def locked(path: Path, *, timeout: float = -1) -> Iterator[None]:
         lock.release()
 
 
+def _probe(folder: Path) -> None:
+    """Create ``folder`` if missing and a file in it (removed again); raises ``OSError`` where it cannot."""
+    folder.mkdir(parents=True, exist_ok=True)
+    probe = folder / f".vprbench-write-test-{os.getpid()}-{secrets.token_hex(3)}"
+    probe.write_bytes(b"")
+    probe.unlink()
+
+
 def check_writable_folder(folder: Path, what: str, flag: str) -> None:
     """Refuse, before work starts, a folder that cannot hold the run's files.
 
@@ -138,10 +148,7 @@ def check_writable_folder(folder: Path, what: str, flag: str) -> None:
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"{what} {folder} is a file, not a folder; pass another {flag}")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".vprbench-write-test-{os.getpid()}-{secrets.token_hex(3)}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        _probe(folder)
     except OSError as exc:
         raise OutputError(f"{what} {folder} cannot be written ({describe_os_error(exc)}); pass a writable {flag}") from None
     free = shutil.disk_usage(folder).free
@@ -152,10 +159,7 @@ def check_writable_folder(folder: Path, what: str, flag: str) -> None:
 def folder_is_writable(folder: Path) -> bool:
     """True if files can be created in ``folder`` (created if missing)."""
     try:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        probe = Path(folder) / f".vprbench-write-test-{os.getpid()}-{secrets.token_hex(3)}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        _probe(Path(folder))
         return True
     except OSError:
         return False
