@@ -20,8 +20,8 @@
 """
 from __future__ import annotations
 
+import functools
 import json
-from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ import pandas as pd
 from vprbench.errors import RunFolderError
 from vprbench.scoring.metrics import QueryOutcome, bootstrap_auc
 from vprbench.store.run_format import METRICS_CSV, PREDICTION_COLUMNS, method_key, predictions_path
+from vprbench.store.run_tables import FIX, numbers, read_text, require
 
 #: ``metrics.csv`` writes ``%.6g``: an AUC in [0, 1] read back differs from its file's by < 5e-7.
 AUC_TOLERANCE = 1e-6
@@ -38,10 +39,9 @@ AUC_TOLERANCE = 1e-6
 FLAG_COLUMNS = ("correct", "has_match", "soft")
 
 
-#: Rows of checked ``predictions/`` files :func:`read_predictions` keeps for the next caller (the
-#: report reads each cell's file for the AUC check and once per matcher for its intervals).
-KEPT_ROWS = 2_000_000
-_read: "OrderedDict[tuple[str, int, int], pd.DataFrame]" = OrderedDict()
+#: Checked ``predictions/`` files :func:`read_predictions` keeps for the next caller (the report reads
+#: each cell's file for the AUC check and once per matcher for its intervals).
+KEPT_FILES = 32
 
 
 def read_predictions(path: Path) -> pd.DataFrame:
@@ -50,38 +50,27 @@ def read_predictions(path: Path) -> pd.DataFrame:
     ``confidence`` a number or empty, the flags 0 or 1.
 
     A file read before, unchanged since (the same path, size and modification time), is not
-    parsed and checked again: the caller gets a copy of the frame read then (up to
-    :data:`KEPT_ROWS` rows are kept, the least recently read dropped first).
+    parsed and checked again: the caller gets a copy of the frame read then (the last
+    :data:`KEPT_FILES` files read are kept).
 
     Raises:
         RunFolderError: the file cannot be read or a value is wrong (naming the file, row and column).
     """
     try:
         st = Path(path).stat()
-        key = (str(Path(path).absolute()), st.st_mtime_ns, st.st_size)
     except OSError:
-        key = None
-    if key is not None and key in _read:
-        _read.move_to_end(key)
-        return _read[key].copy()
-    frame = _read_checked(Path(path))
-    if key is not None and len(frame) <= KEPT_ROWS:
-        _read[key] = frame.copy()
-        while sum(len(f) for f in _read.values()) > KEPT_ROWS:
-            _read.popitem(last=False)
-    return frame
+        return _read_checked(Path(path))  # refused: it cannot be read
+    return _read_unchanged(str(Path(path).absolute()), st.st_mtime_ns, st.st_size).copy()
+
+
+@functools.lru_cache(maxsize=KEPT_FILES)
+def _read_unchanged(path: str, mtime_ns: int, size: int) -> pd.DataFrame:
+    return _read_checked(Path(path))
 
 
 def _read_checked(path: Path) -> pd.DataFrame:
-    fix = "the file was edited or damaged — rerun the run into a new folder"
-    try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except (OSError, ValueError, pd.errors.ParserError) as exc:  # UnicodeDecodeError and EmptyDataError too
-        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
-                             f"{fix}") from None
-    missing = [c for c in PREDICTION_COLUMNS if c not in frame.columns and c != "soft"]
-    if missing:
-        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} (see docs/results-format.md); {fix}")
+    frame = read_text(path)
+    require(path, frame, [c for c in PREDICTION_COLUMNS if c != "soft"])
     rules = {"query": (0, None), "best_ref": (-1, None), **{c: (0, 1) for c in FLAG_COLUMNS}}
     for col, (low, high) in rules.items():
         if col not in frame:
@@ -92,14 +81,12 @@ def _read_checked(path: Path) -> pd.DataFrame:
         if bad.any():
             row = int(bad.idxmax())
             raise RunFolderError(f"{path}: row {row + 2}, column {col} holds {text[row]!r}, not a whole number "
-                                 f"{f'from {low} to {high}' if high is not None else f'of {low} or more'}; {fix}")
+                                 f"{f'from {low} to {high}' if high is not None else f'of {low} or more'}; {FIX}")
         frame[col] = values.astype(np.int64)
-    text = frame["confidence"].str.strip()
-    confidence = pd.to_numeric(text.where(text != "", None), errors="coerce")
-    bad = (text != "") & confidence.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
-    if bad.any():
-        row = int(bad.idxmax())
-        raise RunFolderError(f"{path}: row {row + 2}, column confidence holds {text[row]!r}, not a number; {fix}")
+    confidence, row = numbers(frame["confidence"])
+    if row is not None:
+        raise RunFolderError(f"{path}: row {row + 2}, column confidence holds {frame['confidence'][row].strip()!r}, "
+                             f"not a number; {FIX}")
     frame["confidence"] = confidence.astype(np.float64)
     return frame
 

@@ -56,38 +56,56 @@ def read_table(path: Path, columns: tuple[str, ...], later: dict[str, object],
         RunFolderError: the file is empty, unreadable, lacks a column, or holds a value that is
             not a number or out of its range (:func:`check_values`).
     """
-    required = tuple(c for c in columns if c not in later)
-    try:
-        # Names stay strings (a condition folder may be called "NA" or "2019"); the rest are numbers
-        # where they parse, NaN where empty.
-        frame = pd.read_csv(path, keep_default_na=False, dtype=str)
-    except pd.errors.EmptyDataError:
-        raise RunFolderError(f"{path} is empty: the run did not finish writing it; "
-                             "re-run `vprbench run` with the same --run-id to resume") from None
-    except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
-        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
-                             "it is not a CSV written by `vprbench run` — rerun the run into a new folder") from None
-    missing = [c for c in required if c not in frame.columns]
-    if missing:
-        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} "
-                             "(see docs/results-format.md); was it written by `vprbench run`?")
+    frame = read_text(path, "it is not a CSV written by `vprbench run` — rerun the run into a new folder",
+                      empty=f"{path} is empty: the run did not finish writing it; "
+                            "re-run `vprbench run` with the same --run-id to resume")
+    require(path, frame, [c for c in columns if c not in later], "was it written by `vprbench run`?")
     for col, default in later.items():
         if col not in frame.columns:
             frame[col] = default
     raw = frame.copy()
     for col in frame.columns:
         if col in NUMERIC_COLUMNS or recall_n(col) is not None or col in plugin_metrics:  # r_at_<N>: metrics.recall_at
-            text = frame[col].fillna("").astype(str).str.strip()
-            numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
-            bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
-            if bad.any():
-                row = int(bad.idxmax())
-                raise RunFolderError(f"{path}: column {col} holds {text[row]!r} in row {row + 2}, not a number; {FIX}")
-            frame[col] = numbers
+            frame[col], row = numbers(frame[col])
+            if row is not None:
+                raise RunFolderError(f"{path}: column {col} holds {raw[col][row].strip()!r} in row {row + 2}, "
+                                     f"not a number; {FIX}")
         elif col == "learned":
             frame[col] = frame[col].map({"True": True, "False": False, "true": True, "false": False})
     check_values(path, frame, raw, plugin_metrics)
     return frame
+
+
+def read_text(path: Path, fix: str = FIX, *, empty: str | None = None) -> pd.DataFrame:
+    """A run CSV with every cell as text (a condition folder may be called ``NA`` or ``2019``).
+
+    Raises:
+        RunFolderError: the file cannot be read or parsed, naming it and ``fix`` (``empty``: the
+            message for a file with nothing in it, where it differs).
+    """
+    try:
+        return pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, ValueError, pd.errors.ParserError) as exc:  # UnicodeDecodeError and EmptyDataError too
+        if empty is not None and isinstance(exc, pd.errors.EmptyDataError):
+            raise RunFolderError(empty) from None
+        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                             f"{fix}") from None
+
+
+def require(path: Path, frame: pd.DataFrame, columns, fix: str = FIX) -> None:
+    """Refuse ``frame`` (read from ``path``) if it lacks one of ``columns``."""
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} (see docs/results-format.md); {fix}")
+
+
+def numbers(text: pd.Series) -> tuple[pd.Series, int | None]:
+    """``text`` as numbers (empty: NaN; ``nan``/``inf`` as written) and the first row that holds no
+    number (``None``: none does)."""
+    text = text.fillna("").astype(str).str.strip()
+    values = pd.to_numeric(text.where(text != "", None), errors="coerce")
+    bad = (text != "") & values.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
+    return values, (int(bad.idxmax()) if bad.any() else None)
 
 
 def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = None,
@@ -134,24 +152,16 @@ def check_values(path: Path, frame: pd.DataFrame, raw: pd.DataFrame | None = Non
                 refuse(col, frame[col] > frame["n_queries"], "more than the row's n_queries")
 
 
-def _numbers(path: Path, columns: tuple[str, ...] | None = None) -> pd.DataFrame:
-    """A run CSV whose every column (or ``columns``, which it must have) is numeric, read and checked."""
-    try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except (OSError, ValueError, pd.errors.ParserError) as exc:  # UnicodeDecodeError and EmptyDataError too
-        raise RunFolderError(f"cannot read {path} ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
-                             f"{FIX}") from None
-    missing = [c for c in columns or () if c not in frame.columns]
-    if missing:
-        raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)} (see docs/results-format.md); {FIX}")
+def _numbers(path: Path, columns: tuple[str, ...] = ()) -> pd.DataFrame:
+    """A run CSV whose every column (``columns`` among them) is numeric, read and checked."""
+    frame = read_text(path)
+    require(path, frame, columns)
     for col in frame.columns:
-        text = frame[col].str.strip()
-        numbers = pd.to_numeric(text.where(text != "", None), errors="coerce")
-        bad = (text != "") & numbers.isna() & ~text.str.lower().isin(("nan", "inf", "-inf"))
-        if bad.any():
-            row = int(bad.idxmax())
-            raise RunFolderError(f"{path}: row {row + 2}, column {col} holds {text[row]!r}, not a number; {FIX}")
-        frame[col] = numbers.astype(np.float64)
+        values, row = numbers(frame[col])
+        if row is not None:
+            raise RunFolderError(f"{path}: row {row + 2}, column {col} holds {frame[col][row].strip()!r}, "
+                                 f"not a number; {FIX}")
+        frame[col] = values.astype(np.float64)
     return frame
 
 

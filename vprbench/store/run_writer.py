@@ -20,9 +20,10 @@ import pandas as pd
 from vprbench.errors import RunFolderError
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.metrics import PRCurve
-from vprbench.store.atomic import OutputError, atomic_write, describe_os_error
+from vprbench.store.atomic import OutputError, atomic_write, write_error
 from vprbench.store.atomic import atomic_write_text as _atomic_write_text
 from vprbench.store.run_record import read_run_record
+from vprbench.store.run_tables import read_text, require
 from vprbench.store.run_format import (CURVE_COLUMNS, LATER_COLUMNS, METHOD_COLUMNS, METHODS_CSV, METRIC_COLUMNS, METRICS_CSV,
                                        PREDICTION_COLUMNS, RUN_JSON, diagnostics_path, positions_path, pr_path,
                                        predictions_path, thumbnail_path, training_path, written_metric_columns)
@@ -33,6 +34,12 @@ from vprbench.store.thumbnails import example_frames, write_thumbnails
 def _json_number(value: Any) -> Any:
     """NumPy scalars and arrays in JSON (``json`` knows neither)."""
     return value.tolist() if hasattr(value, "tolist") else str(value)
+
+
+def _write_csv(path: Path, frame: pd.DataFrame) -> None:
+    """``frame`` as ``path`` (atomically), floats ``%.6g``."""
+    _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
+
 
 def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S", time.gmtime()) + "-" + secrets.token_hex(3)
@@ -74,20 +81,17 @@ class RunFolder:
         path = self.path / name
         if not path.is_file():
             return []
+        fix = "this run folder cannot be resumed: start a new run (another --run-id, or no --run-id)"
         try:
             text = path.read_bytes()
             if text and not text.endswith(b"\n"):  # an append cut short (kill -9): that row never counted
-                text = text[: text.rfind(b"\n") + 1]
                 with open(path, "r+b") as fh:
-                    fh.truncate(len(text))
-            frame = pd.read_csv(path, keep_default_na=False, dtype=str)
-        except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
-            raise RunFolderError(f"cannot read {path} ({type(exc).__name__}); this run folder cannot be resumed: "
-                                 "start a new run (another --run-id, or no --run-id)") from None
+                    fh.truncate(text.rfind(b"\n") + 1)
+        except OSError as exc:
+            raise RunFolderError(f"cannot read {path} ({type(exc).__name__}); {fix}") from None
+        frame = read_text(path, fix)
         later = LATER_COLUMNS["metrics" if name == METRICS_CSV else "methods"]
-        missing = [c for c in columns if c not in frame.columns and c not in later]
-        if missing:
-            raise RunFolderError(f"{path} lacks column(s) {', '.join(missing)}; start a new run (another --run-id)")
+        require(path, frame, [c for c in columns if c not in later], fix)
         for col, default in later.items():  # an older folder: its rows read with the defaults
             if col not in frame.columns:
                 frame[col] = "" if default is None else str(default)
@@ -144,23 +148,19 @@ class RunFolder:
         except OSError as exc:  # e.g. the disk filled up mid-row: the file goes back to its finished cells
             with open(path, "r+b") as fh:
                 fh.truncate(size)
-            raise OutputError(f"cannot write {path}: {describe_os_error(exc, path.parent)}; free space or choose a "
-                              "writable folder, then rerun the same command (finished work is kept)") from None
+            raise write_error(path, exc) from None
 
     def _write_metrics(self) -> None:
         self._header = written_metric_columns(self.metrics)
-        frame = pd.DataFrame(self.metrics, columns=self._header)
-        _atomic_write_text(self.path / METRICS_CSV, frame.to_csv(index=False, float_format="%.6g"))
+        _write_csv(self.path / METRICS_CSV, pd.DataFrame(self.metrics, columns=self._header))
 
     def _write_methods(self) -> None:
-        frame = pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS)
-        _atomic_write_text(self.path / METHODS_CSV, frame.to_csv(index=False, float_format="%.6g"))
+        _write_csv(self.path / METHODS_CSV, pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS))
 
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve,
                     seed: str = "") -> Path:
         path = self._own(pr_path(self.path, dataset, method, ref, query, matcher, seed), "pr")
-        frame = pd.DataFrame(dict(zip(CURVE_COLUMNS, (curve.thresholds, curve.precision, curve.recall))))
-        _atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
+        _write_csv(path, pd.DataFrame(dict(zip(CURVE_COLUMNS, (curve.thresholds, curve.precision, curve.recall)))))
         return path
 
     def write_predictions(self, dataset: str, method: str, ref: str, query: str, results: dict[str, Any],
@@ -233,5 +233,5 @@ class RunFolder:
         path = self._own(training_path(self.path, dataset, method, seed), "training")
         frame = pd.DataFrame(log)
         cols = ["epoch"] + [c for c in frame.columns if c not in ("epoch", "seconds")] + (["seconds"] if "seconds" in frame else [])
-        _atomic_write_text(path, frame[cols].to_csv(index=False, float_format="%.6g"))
+        _write_csv(path, frame[cols])
         return path
