@@ -127,6 +127,13 @@ def test_a_damaged_predictions_file_is_one_line_naming_it(results, capsys, edit,
     (b'{"status": "complete", "timings": {"stages": {"run": {"frames": "slow"}}}}',
      "timings.stages.run.frames is a string, not a number"),
     (b'{"status": "complete", "run_id": "../elsewhere"}', "run_id '../elsewhere' is not a folder name"),
+    (b'{"status": "complete", "datasets": {"route": {"frames": 5}}}', "datasets.route.frames is an integer, not an object"),
+    (b'{"status": "complete", "datasets": {"route": {"frames": {"dawn": "many"}}}}',
+     "datasets.route.frames.dawn is a string, not an integer"),
+    (b'{"status": "complete", "datasets": {"route": {"split": {"test_frames": "all"}}}}',
+     "datasets.route.split.test_frames is a string, not an integer"),
+    (b'{"status": "complete", "protocol": []}', "protocol is a list, not an object"),
+    (b'{"status": "complete", "protocol": {"route": "aligned"}}', "protocol.route is a string, not an object"),
 ])
 def test_a_damaged_run_json_is_one_line_naming_it(results, capsys, content, said):
     (results / "a" / "run.json").write_bytes(content)

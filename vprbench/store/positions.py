@@ -41,20 +41,14 @@ def write_positions(run: Path, dataset: str, condition: str, positions: np.ndarr
 
 
 def recorded_test_frames(record: dict[str, Any], dataset: str, condition: str) -> int | None:
-    """The number of test frames of ``condition`` that the run record (``run.json``) gives: its
-    ``frames`` and ``split.test_frames`` (the last ``test_frames`` frames; ``None``: every frame);
-    ``None`` where the record does not say."""
-    info = (record.get("datasets") or {}).get(dataset)
-    info = info if isinstance(info, dict) else {}
-    frames = info.get("frames") if isinstance(info.get("frames"), dict) else {}
-    split = info.get("split") if isinstance(info.get("split"), dict) else {}
-    n = frames.get(condition)
-    if not isinstance(n, int) or isinstance(n, bool):
-        return None
-    test = split.get("test_frames")
-    if test is None:
-        return n
-    return int(test) if isinstance(test, int) and not isinstance(test, bool) else None
+    """The number of test frames of ``condition`` that the run record (``run.json``, its field types
+    checked by :func:`~vprbench.store.run_record.parse_run_record`) gives: its ``frames`` and
+    ``split.test_frames`` (the last ``test_frames`` frames; ``None``: every frame); ``None`` where the
+    record does not say."""
+    info = (record.get("datasets") or {}).get(dataset) or {}
+    n = (info.get("frames") or {}).get(condition)
+    test = (info.get("split") or {}).get("test_frames")
+    return n if n is None or test is None else test
 
 
 def read_positions(run_path: Path, dataset: str, condition: str,

@@ -57,14 +57,14 @@ def build_protocol(record: dict[str, Any], input_sizes: dict[str, str] | None = 
         speeds = f"{matcher.get('v_min')}–{matcher.get('v_max')} step {matcher.get('v_step')} ({matcher.get('speeds')})"
     out = {}
     for name, info in (record.get("datasets") or {}).items():
-        info = info if isinstance(info, dict) else {}
-        gt = info.get("ground_truth") if isinstance(info.get("ground_truth"), dict) else {}
+        info = info or {}  # field types: checked where run.json is read (vprbench.store.run_record)
+        gt = info.get("ground_truth") or {}
         pairs = [list(p) for p in info.get("pairs") or []]
         if not pairs and isinstance(info.get("conditions"), list):  # runs written before pairs were recorded
             make = itertools.permutations if config.get("ordered_pairs") else itertools.combinations
             pairs = [list(p) for p in make(info["conditions"], 2)]
         tolerance, unit = _tolerance(gt)
-        split = info.get("split") if isinstance(info.get("split"), dict) else {}
+        split = info.get("split") or {}
         out[name] = {
             "reference": list(dict.fromkeys(p[0] for p in pairs)), "query": list(dict.fromkeys(p[1] for p in pairs)),
             "pairs": pairs,
@@ -84,8 +84,7 @@ def build_protocol(record: dict[str, Any], input_sizes: dict[str, str] | None = 
 def protocol_of(record: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """The run's ``protocol`` record, or for runs written before it, what :func:`build_protocol`
     makes of their ``datasets`` and ``config`` (no input sizes)."""
-    stored = record.get("protocol")
-    return stored if isinstance(stored, dict) and stored else build_protocol(record)
+    return record.get("protocol") or build_protocol(record)
 
 
 def _text(value: Any) -> Any:
@@ -126,7 +125,7 @@ def protocol_differences(runs) -> list[str]:
     per: dict[str, dict[str, dict[str, Any]]] = {}
     for run in runs:
         for dataset, entry in protocol_of(run.record).items():
-            per.setdefault(dataset, {})[run.run_id] = entry if isinstance(entry, dict) else {}
+            per.setdefault(dataset, {})[run.run_id] = entry or {}
     out = []
     for dataset, by_run in per.items():
         for key in COMPARED:

@@ -23,30 +23,26 @@ MAX_DEPTH = 32
 FIX = "the file was edited or damaged — rerun the run into a new folder"
 
 _OBJ, _LIST, _TEXT, _BOOL, _INT, _NUM = "an object", "a list", "a string", "true or false", "an integer", "a number"
-#: The fields vprbench reads, by path (``*``: every key or item), and the JSON type each must have;
+_STAGES = {"*": {"*": _NUM}}  # timings.stages[_cpu]: <dataset>/<method> or run → stage → seconds
+#: The fields vprbench reads and the JSON type each must have, as a tree: an object's fields
+#: (``"*"``: every key not named), ``[item]``: a list of ``item``, or a type (its content unchecked);
 #: ``null`` is accepted for each (readers treat it as absent). Other fields are kept unchecked.
 FIELDS = {
     "run_id": _TEXT, "status": _TEXT, "created": _TEXT, "finished": _TEXT, "command": _TEXT,
-    "config_fingerprint": _TEXT, "git_commit": _TEXT, "fixture": _BOOL, "seed": _INT, "seeds": _LIST, "seeds.*": _INT,
-    "config": _OBJ, "config.datasets": _LIST, "config.datasets.*": _TEXT, "config.dataset_config": _OBJ,
-    "config.dataset_config.*": _OBJ, "config.method_config": _OBJ, "config.data_root": _TEXT,
-    "datasets": _OBJ, "datasets.*": _OBJ, "datasets.*.pairs": _LIST, "datasets.*.pairs.*": _LIST,
-    "datasets.*.pairs.*.*": _TEXT, "datasets.*.conditions": _LIST, "datasets.*.fingerprint": _TEXT,
-    "datasets.*.soft_ground_truth": _TEXT, "datasets.*.ground_truth": _OBJ, "datasets.*.recall_over": _TEXT,
-    "methods": _OBJ, "methods.*": _OBJ, "methods.*.config": _OBJ, "methods.*.fingerprint": _TEXT,
-    "methods.*.diagnostics": _OBJ, "methods.*.diagnostics.condition_probe": _NUM,
-    "methods.*.diagnostics.condition_probe_chance": _NUM, "methods.*.diagnostics.condition_probe_reason": _TEXT,
-    "methods.*.learned": _BOOL, "methods.*.label": _TEXT, "methods.*.status": _TEXT,
-    "scoring": _OBJ, "scoring.matchers": _LIST, "scoring.matchers.*": _OBJ, "scoring.matchers.*.name": _TEXT,
-    "scoring.matchers.*.title": _TEXT, "scoring.metrics": _LIST, "scoring.metrics.*": _OBJ,
-    "scoring.metrics.*.column": _TEXT, "scoring.metrics.*.label": _TEXT, "scoring.metrics.*.matchers": _LIST,
-    "scoring.metrics.*.matchers.*": _TEXT,
-    "inputs": _OBJ, "inputs.*": _OBJ, "inputs.*.dataset": _TEXT, "inputs.*.method": _TEXT,
-    "versions": _OBJ, "machine": _OBJ, "source": _OBJ,
-    "timings": _OBJ, "timings.total_seconds": _NUM, "timings.*": _OBJ,
-    **{f"timings.{k}.*": _OBJ for k in ("stages", "stages_cpu")},
-    **{f"timings.{k}.*.*": _NUM for k in ("stages", "stages_cpu")},
-    **{f"timings.{k}.*": _NUM for k in ("stage_totals", "stage_totals_cpu")},
+    "config_fingerprint": _TEXT, "git_commit": _TEXT, "fixture": _BOOL, "seed": _INT, "seeds": [_INT],
+    "config": {"datasets": [_TEXT], "dataset_config": {"*": _OBJ}, "method_config": _OBJ, "data_root": _TEXT},
+    "datasets": {"*": {"pairs": [[_TEXT]], "conditions": _LIST, "fingerprint": _TEXT, "soft_ground_truth": _TEXT,
+                       "ground_truth": _OBJ, "recall_over": _TEXT, "frames": {"*": _INT},
+                       "split": {"train_frames": _INT, "test_frames": _INT}}},
+    "methods": {"*": {"config": _OBJ, "fingerprint": _TEXT, "learned": _BOOL, "label": _TEXT, "status": _TEXT,
+                      "diagnostics": {"condition_probe": _NUM, "condition_probe_chance": _NUM,
+                                      "condition_probe_reason": _TEXT}}},
+    "scoring": {"matchers": [{"name": _TEXT, "title": _TEXT}],
+                "metrics": [{"column": _TEXT, "label": _TEXT, "matchers": [_TEXT]}]},
+    "inputs": {"*": {"dataset": _TEXT, "method": _TEXT}},
+    "versions": _OBJ, "machine": _OBJ, "source": _OBJ, "protocol": {"*": _OBJ},
+    "timings": {"total_seconds": _NUM, "stages": _STAGES, "stages_cpu": _STAGES, "stage_totals": {"*": _NUM},
+                "stage_totals_cpu": {"*": _NUM}, "*": _OBJ},
 }
 
 
@@ -73,36 +69,22 @@ def _depth(value: Any) -> int:
     return deepest
 
 
-def _trie() -> dict:
-    """:data:`FIELDS` as a tree of path segments: ``{"kids": {segment: node}, "want": type or None}``."""
-    root: dict = {"kids": {}, "want": None}
-    for key, want in FIELDS.items():
-        node = root
-        for part in key.split("."):
-            node = node["kids"].setdefault(part, {"kids": {}, "want": None})
-        node["want"] = want
-    return root
-
-
-_TRIE = _trie()
-
-
-def _wrong_field(record: dict[str, Any]) -> str | None:
-    """``"<field> is <type>, not <type>"`` for the first field of :data:`FIELDS` of the wrong type
-    (the most specific pattern of a field applies: ``timings.stages.*`` before ``timings.*``)."""
-    todo: list[tuple[Any, str, list[tuple[dict, int]]]] = [(record, "", [(_TRIE, 0)])]
-    while todo:
-        value, shown, nodes = todo.pop()
-        items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
-        for key, child in items:
-            name = (f"{shown}.{key}" if shown else str(key)) if isinstance(value, dict) else f"{shown}[{key}]"
-            below = [(n["kids"][k], stars + (k == "*")) for n, stars in nodes for k in dict.fromkeys((str(key), "*"))
-                     if k in n["kids"]]
-            typed = sorted((stars, n["want"]) for n, stars in below if n["want"])
-            if typed and not _fits(child, typed[0][1]):
-                return f"{name} is {_type_name(child)}, not {typed[0][1]}"
-            if any(n["kids"] for n, _ in below):
-                todo.append((child, name, below))
+def _wrong_field(value: Any, fields: Any = FIELDS, name: str = "") -> str | None:
+    """``"<field> is <type>, not <type>"`` for the first field of ``value`` (parsed JSON at most
+    :data:`MAX_DEPTH` deep) whose type is not the one ``fields`` (a tree of :data:`FIELDS`) gives."""
+    want = fields if isinstance(fields, str) else _OBJ if isinstance(fields, dict) else _LIST
+    if not _fits(value, want):
+        return f"{name} is {_type_name(value)}, not {want}"
+    if value is None or isinstance(fields, str):
+        return None
+    if isinstance(fields, dict):
+        children = ((f"{name}.{k}" if name else k, v, fields.get(k, fields.get("*"))) for k, v in value.items())
+    else:
+        children = ((f"{name}[{i}]", v, fields[0]) for i, v in enumerate(value))
+    for shown, child, below in children:
+        wrong = None if below is None else _wrong_field(child, below, shown)
+        if wrong:
+            return wrong
     return None
 
 
