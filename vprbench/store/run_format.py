@@ -9,8 +9,8 @@ a folder without that record was scored with the built-ins (:data:`METRICS`, :da
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
-
 from typing import Any
 
 from vprbench.errors import RunFolderError
@@ -113,25 +113,23 @@ def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[t
         RunFolderError: the record names a matcher that is not a file-name word, a metric column
             that is not an identifier, or lacks a title or label (``where`` names the file).
     """
-    import re
 
-    scoring = record.get("scoring")
-    if not isinstance(scoring, dict):
+    scoring = record.get("scoring")  # its JSON types checked where run.json is read (vprbench.store.run_record)
+    if not scoring:
         return MATCHERS, METRICS
     fix = "the file was edited or damaged — rerun the run into a new folder"
     name_ok, column_ok = re.compile(r"^[a-z0-9][a-z0-9_-]{0,39}$"), re.compile(r"^[a-z][a-z0-9_]{0,39}$")
     matchers, metrics = [], []
     for item in scoring.get("matchers") or []:
-        if not (isinstance(item, dict) and isinstance(item.get("name"), str) and name_ok.match(item["name"])
-                and isinstance(item.get("title"), str)):
+        if not (item and name_ok.match(item.get("name") or "") and item.get("title") is not None):
             raise RunFolderError(f"{where}: scoring.matchers holds {item!r}, not a matcher (name: a lower-case word, "
                                  f"title: text); {fix}")
         matchers.append(MatcherSpec(item["name"], item["title"], builtin=item["name"] in MATCHER_TITLES))
     builtin = {m.column for m in METRICS}
     for item in scoring.get("metrics") or []:
-        names = item.get("matchers") if isinstance(item, dict) else None
-        if not (isinstance(item, dict) and isinstance(item.get("column"), str) and column_ok.match(item["column"])
-                and isinstance(item.get("label"), str) and (names is None or all(isinstance(n, str) for n in names))):
+        names = (item or {}).get("matchers")
+        if not (item and column_ok.match(item.get("column") or "") and item.get("label") is not None
+                and None not in (names or ())):
             raise RunFolderError(f"{where}: scoring.metrics holds {item!r}, not a metric (column: an identifier, "
                                  f"label: text, matchers: names or null); {fix}")
         metrics.append(MetricSpec(item["column"], item["label"], None if names is None else tuple(names),
@@ -139,17 +137,19 @@ def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[t
     return tuple(matchers) or MATCHERS, tuple(metrics) or METRICS
 
 
+def _seed_suffix(seed: str | int | None) -> str:
+    """``@seed<k>`` for a learned method trained with seed ``k``; ``""`` for one that learns nothing."""
+    return "" if seed is None or str(seed) == "" else f"@seed{seed}"
+
+
 def method_folder(method: str, seed: str | int | None = "") -> str:
-    """``<method>`` for a method that learns nothing (seed ``""``), ``<method>@seed<k>`` for a
-    learned method trained with seed ``k``: the name its files are stored under."""
-    seed = "" if seed is None else str(seed)
-    return safe_name(method) + (f"@seed{seed}" if seed != "" else "")
+    """``<method>[@seed<k>]``: the name a method's files are stored under."""
+    return safe_name(method) + _seed_suffix(seed)
 
 
 def method_key(dataset: str, method: str, seed: str | int | None = "") -> str:
     """``<dataset>/<method>[@seed<k>]``: the key of one trained-and-scored method in ``run.json``."""
-    seed = "" if seed is None else str(seed)
-    return f"{dataset}/{method}" + (f"@seed{seed}" if seed != "" else "")
+    return f"{dataset}/{method}" + _seed_suffix(seed)
 
 
 def pr_path(run: Path, dataset: str, method: str, ref: str, query: str, matcher: str, seed: str | int | None = "") -> Path:
