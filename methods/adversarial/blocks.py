@@ -31,9 +31,13 @@ def conv_trunk(in_channels: int = 3, width: int = 32, *, norm: Norm = "batch", n
         if norm == "spectral":
             conv = nn.utils.parametrizations.spectral_norm(conv)
         layers.append(conv)
-        if i > 0 and norm not in ("spectral", "none"):
+        normed = i > 0 and norm not in ("spectral", "none")
+        if normed:
             layers.append(_norm(norm, c_out))
-        layers.append(nn.LeakyReLU(0.2, inplace=True))
+        # not in place after InstanceNorm: its output is a view (of a (1, B·C, H, W) batch norm),
+        # and an in-place op on a view costs its backward three full copies (autograd's
+        # CopySlices); the same numbers, LeakyReLU's mask is the sign of its input or its output
+        layers.append(nn.LeakyReLU(0.2, inplace=not (normed and norm == "instance")))
         if dropout > 0:
             layers.append(nn.Dropout2d(dropout))
         c_in, c_out = c_out, c_out * 2

@@ -121,12 +121,20 @@ class VladCapsuleLayer(nn.Module):
     def route(self, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Dynamic routing on residuals ``r`` ``(N, B, K, d_out)``: ``v`` ``(B, K, d_out)`` and the
         final assignment ``q`` ``(N, B, K)``."""
-        logits = r.new_zeros(r.shape[:3])  # b_ik
+        k = r.shape[2]
+        logits = None  # b_ik, all 0 before the first update
         for it in range(self.routing_iters):
-            q = torch.softmax(logits, dim=2)
-            v = squash((q.unsqueeze(-1) * r).sum(0), self.squash_kind)  # Eq. 5: Σ_i Q_k(x_i) r(x_i, μ_k)
+            if logits is None and k & (k - 1) == 0:
+                # Q = softmax(0) = 1/K; with K a power of two, scaling by 1/K is exact, so
+                # (Σ_i r_i)·(1/K) is Σ_i (1/K)·r_i bit for bit without the (N, B, K, D) product
+                q = r.new_full(r.shape[:3], 1.0 / k)
+                v = squash(r.sum(0) * (1.0 / k), self.squash_kind)
+            else:
+                q = torch.softmax(r.new_zeros(r.shape[:3]) if logits is None else logits, dim=2)
+                v = squash((q.unsqueeze(-1) * r).sum(0), self.squash_kind)  # Eq. 5: Σ_i Q_k(x_i) r(x_i, μ_k)
             if it + 1 < self.routing_iters:
-                logits = logits + (r * v).sum(-1)  # agreement update ⟨r(x_i, μ_k), v_k⟩
+                agreement = (r * v).sum(-1)  # ⟨r(x_i, μ_k), v_k⟩; 0 + a = a exactly
+                logits = agreement if logits is None else logits + agreement
         return v, q
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
