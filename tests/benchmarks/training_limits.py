@@ -15,6 +15,9 @@ Used by ``test_training_throughput.py``; also runnable on its own to print the f
   largest layer of both models), forward only: what this CPU sustains on dense kernels at this
   thread count. The *limit* of a method is that rate over its FLOPs per sample (samples/s); the
   benchmark reports the fraction of it reached.
+* :func:`conv_backward_gflops` — the same convolution's backward rate, printed beside it (the
+  backward passes are about ⅔ of a step's FLOPs and run slower: docs/methods-learned.md,
+  *Training speed*); the limit stays the forward rate.
 """
 from __future__ import annotations
 
@@ -58,6 +61,19 @@ def machine_gflops(n: int = 2048) -> dict[str, float]:
     with torch.no_grad():
         cv = flops / best_seconds(lambda: conv(x), repeats=10) / 1e9
     return {"matmul": mm, "conv": cv}
+
+
+def conv_backward_gflops() -> float:
+    """Measured GFLOP/s of the same convolution's backward (input and weight gradients, twice the
+    forward's FLOPs) at the current thread count: what oneDNN's backward kernels sustain beside
+    the forward rate of :func:`machine_gflops`. Printed beside the limit, never part of it."""
+    conv = torch.nn.Conv2d(32, 64, 4, stride=2, padding=1).to(memory_format=torch.channels_last)
+    x = torch.randn(BATCH, 32, 32, 32).contiguous(memory_format=torch.channels_last).requires_grad_()
+    grad = torch.randn(BATCH, 64, 16, 16).contiguous(memory_format=torch.channels_last)
+    y = conv(x)
+    flops = 2 * 2 * BATCH * 16 * 16 * 64 * 32 * 16
+    return flops / best_seconds(lambda: torch.autograd.grad(y, [x, conv.weight], grad, retain_graph=True),
+                                repeats=10) / 1e9
 
 
 def flops_per_sample(step: Callable[[], object], batch: int = BATCH) -> float:
@@ -142,10 +158,12 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     for name in args.methods.split(","):
         r = throughput(name)
+        bwd = conv_backward_gflops()
         print(f"{name}: {r['mflop_per_sample']:.0f} MFLOP/sample, {r['samples_per_s']:.1f} samples/s "
               f"({r['step_seconds'] * 1000:.0f} ms/step of {BATCH}) at {r['threads']} thread(s); machine "
               f"{r['machine_gflops_matmul']:.1f} GFLOP/s matmul, {r['machine_gflops_conv']:.1f} conv; limit "
-              f"{r['limit_samples_per_s']:.0f} samples/s; fraction {r['fraction_of_limit']:.2f}", flush=True)
+              f"{r['limit_samples_per_s']:.0f} samples/s; fraction {r['fraction_of_limit']:.2f} (conv backward "
+              f"{bwd:.1f} GFLOP/s, {bwd / r['machine_gflops_conv']:.2f} of its forward)", flush=True)
 
 
 if __name__ == "__main__":
