@@ -1,5 +1,5 @@
 """MDFL's training-speed changes keep the arithmetic: each is checked bit for bit against the form
-it replaced (see docs/methods-learned.md, *Training speed*), and by the work it removes."""
+it replaced, and by the work it removes."""
 from __future__ import annotations
 
 import numpy as np

@@ -16,8 +16,8 @@ Used by ``test_training_throughput.py``; also runnable on its own to print the f
   thread count. The *limit* of a method is that rate over its FLOPs per sample (samples/s); the
   benchmark reports the fraction of it reached.
 * :func:`conv_backward_gflops` — the same convolution's backward rate, printed beside it (the
-  backward passes are about ⅔ of a step's FLOPs and run slower: docs/methods-learned.md,
-  *Training speed*); the limit stays the forward rate.
+  backward passes are about ⅔ of a step's FLOPs and run slower); the limit stays the forward
+  rate.
 """
 from __future__ import annotations
 
