@@ -54,7 +54,7 @@ class Precomputed(Method):
     def __init__(self, config=None, **kwargs) -> None:
         super().__init__(config, **kwargs)
         self._table: dict[str, int] | None = None
-        self._matrix: np.ndarray | None = None
+        self._file = None  # DescriptorRows: the file's names, its rows read when asked for
         self._attrs: dict = {}
         if not self.config.file:
             return
@@ -112,13 +112,13 @@ class Precomputed(Method):
     def _load(self) -> None:
         if self._table is not None:
             return
-        from vprbench.store.descriptor_files import read_descriptors
+        from vprbench.store.descriptor_files import open_descriptors
 
-        try:
-            found = read_descriptors(self.path, self.config.names or None)
+        try:  # names and checks now, rows when described: a condition's rows, never the whole file
+            found = open_descriptors(self.path, self.config.names or None)
         except ConfigError as exc:
             raise ConfigError(f"precomputed.file: {exc}") from None
-        self._matrix, self._attrs = found.descriptors, found.attrs
+        self._file, self._attrs = found, found.attrs
         self._table = {name: i for i, name in enumerate(found.names)}
         self._suffixes = None
 
@@ -140,7 +140,8 @@ class Precomputed(Method):
         return row if row is not None and row >= 0 else None
 
     def describe_images(self, names: list[str]) -> np.ndarray:
-        """Rows of the file for ``names``, in that order: ``(len(names), D)`` float32.
+        """Rows of the file for ``names``, in that order: ``(len(names), D)`` float32 (only these rows
+        are read from the file).
 
         Raises:
             MethodError: images the file does not hold (how many, the first few, the file, and
@@ -157,7 +158,7 @@ class Precomputed(Method):
                 "<condition>/<path in the condition's folder>, or any path ending so (synthetic routes: "
                 "<condition>/<frame index, 6 digits>); export this "
                 "dataset's descriptors with `vprbench export RUN` or rename the file's entries")
-        return self._matrix[rows]
+        return self._file.rows(rows)
 
     def describe(self, frames: np.ndarray) -> np.ndarray:
         raise MethodError("precomputed looks descriptors up by image name (describe_images), not from pixels")

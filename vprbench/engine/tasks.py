@@ -371,7 +371,8 @@ def _non_finite_distances(r: np.ndarray, q: np.ndarray, metric: str) -> int:
     matrix): 0 at once for finite descriptors too small for any sum to overflow float32, else
     counted a block of :data:`CHECK_ROWS` queries at a time."""
     if np.isfinite(r).all() and np.isfinite(q).all():
-        big = float(max(np.abs(r).max(initial=0.0), np.abs(q).max(initial=0.0)))
+        # the largest magnitude without an |x| copy of either (0.45 GB at 27,592 × 4096 float32)
+        big = float(max(r.max(initial=0.0), -r.min(initial=0.0), q.max(initial=0.0), -q.min(initial=0.0)))
         if metric == "cosine" or (2.0 * big) ** 2 * max(r.shape[1], 1) < float(np.finfo(np.float32).max) / 4:
             return 0
     return sum(int((~np.isfinite(pairwise_distances(r, q[i:i + CHECK_ROWS], metric))).sum())

@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -49,6 +49,88 @@ class DescriptorFile:
     descriptors: np.ndarray
     attrs: dict[str, Any] = field(default_factory=dict)
     layout: str = "matrix"
+
+
+@dataclass
+class DescriptorRows:
+    """A descriptor file opened for reading rows on demand: its names and attributes are read and
+    checked as :func:`read_descriptors` checks them, its matrix only where :meth:`rows` asks.
+
+    Attributes:
+        names: ``N`` image names, unique.
+        dim: ``D``, the descriptor size.
+        attrs: the file's attributes; layout: as :class:`DescriptorFile`'s.
+    """
+
+    names: list[str]
+    dim: int
+    attrs: dict[str, Any]
+    layout: str
+    read: Callable[[np.ndarray], np.ndarray]  # sorted unique row indices -> (n, D) in their order
+
+    def rows(self, index: list[int] | np.ndarray) -> np.ndarray:
+        """Rows ``index`` (any order, repeats allowed) as ``(len(index), D)`` float32: only those rows
+        are read from the file (a matrix file's contiguous runs one read each)."""
+        index = np.asarray(index, dtype=np.int64)
+        wanted, where = np.unique(index, return_inverse=True)
+        found = np.asarray(self.read(wanted), dtype=np.float32)
+        return found if len(wanted) == len(index) and np.array_equal(wanted, index) else found[where]
+
+
+def open_descriptors(path: str | Path, names_file: str | Path | None = None) -> DescriptorRows:
+    """Open any layout of the module docstring for :meth:`DescriptorRows.rows`, checked as
+    :func:`read_descriptors` checks it (the same errors), without reading its matrix: a matrix
+    HDF5 file is read a requested run of rows at a time, an ``.npy`` file is memory-mapped; the
+    hloc layout (one small dataset per image) is read whole.
+
+    Raises:
+        ConfigError: as :func:`read_descriptors`.
+    """
+    path = Path(path).expanduser()
+    if path.suffix.lower() in HDF5_SUFFIXES and path.is_file():
+        import h5py
+
+        try:
+            with h5py.File(path, "r") as f:
+                matrix = isinstance(f.get("names"), h5py.Dataset) and isinstance(f.get("descriptors"), h5py.Dataset)
+                if matrix:
+                    attrs = _attrs(f)
+                    names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["names"][()]]
+                    shape, dtype = f["descriptors"].shape, f["descriptors"].dtype
+        except OSError as exc:
+            raise ConfigError(f"descriptor file {path} is not a readable HDF5 file ({exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"descriptor file {path}: its image names are not UTF-8 ({exc}); write them as UTF-8 "
+                              "strings") from None
+        if matrix:
+            _check(names, shape, dtype, f"{path}")
+            return DescriptorRows(names, int(shape[1]), attrs, "matrix", lambda rows: _hdf5_rows(path, rows))
+    elif path.suffix.lower() == ".npy" and path.is_file():
+        found = _read_npy(path, names_file, mmap=True)
+        return DescriptorRows(found.names, int(found.descriptors.shape[1]), {}, "npy",
+                              lambda rows, array=found.descriptors: array[rows])
+    found = read_descriptors(path, names_file)
+    return DescriptorRows(found.names, int(found.descriptors.shape[1]), found.attrs, found.layout,
+                          lambda rows, array=found.descriptors: array[rows])
+
+
+def _hdf5_rows(path: Path, rows: np.ndarray) -> np.ndarray:
+    """Rows ``rows`` (sorted, unique) of the ``descriptors`` matrix of ``path``: ``(n, D)`` float32,
+    each run of consecutive rows one read (float32 straight into the result; another type through
+    NumPy's conversion, as :func:`read_descriptors` converts it)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        dset = f["descriptors"]
+        out = np.empty((len(rows), dset.shape[1]), np.float32)
+        breaks = np.flatnonzero(np.diff(rows) != 1) + 1
+        for a, b in zip(np.r_[0, breaks], np.r_[breaks, len(rows)]):
+            source = np.s_[int(rows[a]):int(rows[b - 1]) + 1]
+            if dset.dtype == np.float32 and b > a:
+                dset.read_direct(out, source_sel=source, dest_sel=np.s_[a:b])
+            else:
+                out[a:b] = dset[source]
+    return out
 
 
 def write_descriptors(path: Path, names: list[str], descriptors: np.ndarray, attrs: dict[str, Any] | None = None) -> Path:
@@ -143,13 +225,13 @@ def _attrs(f: Any) -> dict[str, Any]:
     return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
 
 
-def _read_npy(path: Path, names_file: str | Path | None) -> DescriptorFile:
+def _read_npy(path: Path, names_file: str | Path | None, mmap: bool = False) -> DescriptorFile:
     names_path = Path(names_file).expanduser() if names_file else path.with_suffix(".txt")
     if not names_path.is_file():
         raise ConfigError(f"descriptor file {path} is .npy and needs its image names, one per line: {names_path} "
                           "does not exist; give it with --set precomputed.names=NAMES.txt")
     try:
-        array = np.load(path, allow_pickle=False)
+        array = np.load(path, allow_pickle=False, mmap_mode="r" if mmap else None)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"descriptor file {path} is not a readable .npy array ({exc})") from None
     try:  # utf-8-sig: a byte-order mark (Windows editors) is no part of the first image's name
@@ -158,22 +240,31 @@ def _read_npy(path: Path, names_file: str | Path | None) -> DescriptorFile:
         raise ConfigError(f"image names {names_path} (for {path}) are not readable UTF-8 text ({exc}); save them "
                           "as UTF-8, one name per line") from None
     names = [line.strip() for line in text.splitlines() if line.strip()]
-    return _checked(DescriptorFile(names, array, {}, "npy"), path, names_path)
+    found = DescriptorFile(names, array, {}, "npy")
+    if mmap:
+        _check(names, array.shape, array.dtype, f"{path} with names {names_path}")
+        return found
+    return _checked(found, path, names_path)
 
 
 def _checked(out: DescriptorFile, path: Path, names_path: Path | None = None) -> DescriptorFile:
-    where = f"{path}" + (f" with names {names_path}" if names_path else "")
-    if out.descriptors.ndim != 2 or out.descriptors.shape[1] == 0:
-        raise ConfigError(f"descriptor file {where}: descriptors must be (N, D) with D > 0, got shape "
-                          f"{out.descriptors.shape}")
-    if len(out.names) != len(out.descriptors):
-        raise ConfigError(f"descriptor file {where}: {len(out.names)} names for {len(out.descriptors)} descriptor "
-                          "rows; give one name per row")
-    dup = next((n for n, count in Counter(out.names).items() if count > 1), None)
-    if dup is not None:
-        raise ConfigError(f"descriptor file {where}: image name {dup!r} appears more than once; names must be unique")
-    if not np.issubdtype(out.descriptors.dtype, np.number) or np.issubdtype(out.descriptors.dtype, np.complexfloating):
-        raise ConfigError(f"descriptor file {where}: descriptors are {out.descriptors.dtype}, not real numbers; "
-                          "save float32 (or integer) descriptors")
+    _check(out.names, out.descriptors.shape, out.descriptors.dtype,
+           f"{path}" + (f" with names {names_path}" if names_path else ""))
     out.descriptors = out.descriptors.astype(np.float32, copy=False)
     return out
+
+
+def _check(names: list[str], shape: tuple[int, ...], dtype: np.dtype, where: str) -> None:
+    """The checks of every layout: ``(N, D)`` with ``D > 0``, one unique name per row, real numbers."""
+    if len(shape) != 2 or shape[1] == 0:
+        raise ConfigError(f"descriptor file {where}: descriptors must be (N, D) with D > 0, got shape "
+                          f"{tuple(shape)}")
+    if len(names) != shape[0]:
+        raise ConfigError(f"descriptor file {where}: {len(names)} names for {shape[0]} descriptor "
+                          "rows; give one name per row")
+    dup = next((n for n, count in Counter(names).items() if count > 1), None)
+    if dup is not None:
+        raise ConfigError(f"descriptor file {where}: image name {dup!r} appears more than once; names must be unique")
+    if not np.issubdtype(dtype, np.number) or np.issubdtype(dtype, np.complexfloating):
+        raise ConfigError(f"descriptor file {where}: descriptors are {dtype}, not real numbers; "
+                          "save float32 (or integer) descriptors")
