@@ -131,3 +131,31 @@ def test_precomputed_converts_a_float64_matrix_row_by_row_as_it_converted_it_who
     got = method.describe_images(names[10:20] + names[:3])
     np.testing.assert_array_equal(got, matrix.astype(np.float32)[list(range(10, 20)) + [0, 1, 2]])
     assert got.dtype == np.float32
+
+
+# ------------------------------------------------------------------ l2 on many references
+@pytest.mark.parametrize("threads", [1, 2])
+def test_l2_squares_the_references_a_block_at_a_time_with_the_same_bytes(monkeypatch, threads):
+    """The l2 distances square the references NORM_ROWS rows at a time (the whole ``r * r`` of a
+    27,592 × 4096 route was a 452 MB temporary per block of queries): the same bytes as at once."""
+    import torch
+
+    from vprbench.scoring import distances
+
+    rng = np.random.default_rng(4)
+    ref = rng.standard_normal((1000, 96), dtype=np.float32) * 3
+    query = rng.standard_normal((300, 96), dtype=np.float32) * 3
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        r, q = torch.from_numpy(ref), torch.from_numpy(query)
+        at_once = ((r * r).sum(1, keepdim=True) + (q * q).sum(1)[None, :] - 2.0 * (r @ q.T)).clamp_(min=0).sqrt_()
+        squared = []
+        real = torch.Tensor.split
+        monkeypatch.setattr(torch.Tensor, "split", lambda t, n, *a: squared.append(n) or real(t, n, *a))
+        monkeypatch.setattr(distances, "NORM_ROWS", 128)
+        blocked = distances.pairwise_distances(ref, query, "l2", block=100)
+    finally:
+        torch.set_num_threads(before)
+    np.testing.assert_array_equal(blocked, at_once.numpy())
+    assert squared == [128] * 3  # one split per query block: 8 blocks of at most 128 references each

@@ -20,7 +20,9 @@ writes an HDF5 descriptor file (:func:`write_route_descriptors`, the matrix layo
 route names its frames), then runs ``--methods precomputed --set precomputed.file=… --set
 precomputed.metric=l2`` on the same route. That method reads no frame, so no frame is rendered
 (``frame_files`` in the output counts the frame cache's files: 0). The file's generation is not
-part of the run's figures (``generate_cpu_s`` apart).
+part of the run's figures (``generate_cpu_s`` apart). It also prints the run's own process's peak
+RSS (``peak_driver_rss_mb``: under ``--jobs N`` the workers describe and score, the driver writes),
+the AUC range of each matcher, and the file's size.
 
 Prints one JSON line: wall and CPU seconds of the command (user + system, all its processes), the
 peak of the tree's summed RSS, the largest single process's peak RSS (what ``/usr/bin/time -v``
@@ -172,10 +174,11 @@ def main(argv: list[str] | None = None) -> dict:
     env = {**os.environ, "VPRBENCH_CACHE": str(scratch / "cache")}
     t0 = time.time()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
-    peak_sum = peak_one = 0.0
+    peak_sum = peak_one = peak_driver = 0.0
     while proc.poll() is None:
         rss = tree_rss_mb(proc.pid)
         peak_sum, peak_one = max(peak_sum, sum(rss)), max(peak_one, max(rss, default=0.0))
+        peak_driver = max(peak_driver, rss[0])  # the run's own process (the --jobs workers are below it)
         time.sleep(0.2)
     use = resource.getrusage(resource.RUSAGE_CHILDREN)
     runs = sorted((scratch / "runs").glob("*/run.json"))
@@ -188,7 +191,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.dim:
         frame_files = [f for f in (scratch / "cache").rglob("*") if f.is_file() and "frames" in f.relative_to(
             scratch / "cache").parts[:1]]
-        figures.update(dim=args.dim, frame_files=len(frame_files), generated=generated, auc=_auc_range(runs))
+        figures.update(dim=args.dim, peak_driver_rss_mb=round(peak_driver), frame_files=len(frame_files),
+                       generated=generated, auc=_auc_range(runs))
     print(json.dumps(figures), flush=True)
     return figures
 

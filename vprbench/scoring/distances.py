@@ -78,8 +78,24 @@ def distance_block(r: torch.Tensor, q: torch.Tensor, metric: str) -> torch.Tenso
         return torch.cdist(r, q, p=1.0) / r.shape[1]
     if metric == "l2":
         # ||r||² + ||q||² − 2 r·q: a matrix product, clamped against round-off below zero.
-        return ((r * r).sum(1, keepdim=True) + (q * q).sum(1)[None, :] - 2.0 * (r @ q.T)).clamp_(min=0).sqrt_()
+        return (squared_norms(r) + (q * q).sum(1)[None, :] - 2.0 * (r @ q.T)).clamp_(min=0).sqrt_()
     return 1.0 - r @ q.T
+
+
+#: Reference rows squared at a time by :func:`squared_norms` on the CPU (its temporary: this many
+#: rows × D floats, 64 MiB at 4096-D, where the whole ``r * r`` of a 27,592-frame route is 452 MB).
+NORM_ROWS = 4096
+
+
+def squared_norms(r: torch.Tensor) -> torch.Tensor:
+    """``(N, 1)`` sum of squares of each row of ``r`` ``(N, D)``: ``(r * r).sum(1, keepdim=True)``'s
+    bytes — each row is reduced on its own, so :data:`NORM_ROWS` rows at a time give the same sums
+    (tested) — on the CPU in blocks of that many rows; on another device at once."""
+    import torch
+
+    if r.device.type != "cpu" or len(r) <= NORM_ROWS:
+        return (r * r).sum(1, keepdim=True)
+    return torch.cat([(b * b).sum(1, keepdim=True) for b in r.split(NORM_ROWS)])
 
 
 def l1_kernel_enabled() -> bool:
