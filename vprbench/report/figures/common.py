@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure as MplFigure
 
+from vprbench.report.figures.layout import skip_idle_placement
 from vprbench.store.atomic import atomic_write
 from vprbench.store.run_reader import RunSet
 
@@ -64,6 +65,7 @@ def method_colors(rs: RunSet) -> dict[str, str]:
 def save_figure(fig: MplFigure, out: Path, name: str, formats: tuple[str, ...]) -> list[Path]:
     folder = out / "figures"
     paths = []
+    skip_idle_placement(fig)  # once, with the figure complete: what every format's draw would redo in vain
     for fmt in formats:
         path = folder / f"{name}.{fmt}"
         # PNG at zlib level 1: plots are mostly flat colour, so the file is barely larger and the
