@@ -5,9 +5,14 @@ made-up fixture of ``tests/report_fixtures.py`` at a realistic size (1000 test q
 point per query, 4 and 3 conditions, two learned methods with 30 logged epochs). One round is the
 whole report: read and validate the folder, every table (Markdown, CSV, LaTeX), every figure
 (PNG and PDF), ``report.md`` and ``report.html``. ``--no-figures`` is timed apart.
+
+``test_report_cpu_ratio`` gives the report's CPU seconds as a ratio to a floor measured in the
+same process (reading the folder plus saving one empty figure), so that numbers taken on a
+loaded machine compare: ``--benchmark-json`` holds ``ratio_to_floor`` and ``figures_share``.
 """
 from __future__ import annotations
 
+import time
 
 import pytest
 
@@ -36,3 +41,46 @@ def test_report_generation_time(benchmark, results, figures):
     assert len(rs.runs) == 1 and written
     benchmark.extra_info.update(methods=len(METHODS), datasets=len(DATASETS),
                                 files_written=len(written))
+
+
+def _cpu(fn, repeat: int = 3) -> float:
+    """Least CPU seconds (user + system of this process) of ``repeat`` calls of ``fn``."""
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.process_time()
+        fn()
+        best = min(best, time.process_time() - start)
+    return best
+
+
+def _floor(results) -> float:
+    """The report's unit of work, measured in the same process: read and check the run folder
+    (``load_runs``: every CSV, the AUC check against ``predictions/``) and save one empty figure
+    as PNG and PDF (matplotlib's fixed cost per file)."""
+    import io
+
+    from matplotlib.figure import Figure
+
+    from vprbench.store.run_reader import load_runs
+
+    def once():
+        load_runs(["bench"], results)
+        fig = Figure(figsize=(4, 3))
+        fig.add_subplot()
+        for fmt in ("png", "pdf"):
+            fig.savefig(io.BytesIO(), format=fmt, dpi=110)
+    return _cpu(once, repeat=7)  # small: the least of more calls
+
+
+def test_report_cpu_ratio(benchmark, results):
+    """The whole report's CPU seconds as a multiple of :func:`_floor` (same process, same machine,
+    so a busy neighbour moves both alike); recorded, not asserted: the figure to compare across
+    commits is ``ratio_to_floor`` in the benchmark's extra_info."""
+    generate(["bench"], results=results, paper=True)  # imports and font caches warm, as in a second report
+    floor = _floor(results)
+    cpu = benchmark.pedantic(lambda: _cpu(lambda: generate(["bench"], results=results, paper=True)),
+                             rounds=1, iterations=1)
+    tables = _cpu(lambda: generate(["bench"], results=results, paper=True, figures=False))
+    benchmark.extra_info.update(cpu_s=cpu, floor_cpu_s=floor, ratio_to_floor=cpu / floor,
+                                tables_only_cpu_s=tables, figures_share=(cpu - tables) / cpu)
+    assert floor > 0 and cpu > floor

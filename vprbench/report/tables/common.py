@@ -91,8 +91,15 @@ def status_notes(rs: RunSet) -> tuple[dict[tuple[str, str], str], dict[tuple[str
     A method with no ``ok`` run reads ``skipped``/``failed`` and gets no note: tables show what
     ran (:func:`methods_in`), and the report lists what did not once, at its end
     (:mod:`.not_run`). A method ``ok`` in some runs but not others keeps its values and gets a
-    note giving each run's reason.
+    note giving each run's reason. Computed once per report (``rs.derived``; every method table asks).
     """
+    if "status_notes" not in rs.derived:
+        rs.derived["status_notes"] = _status_notes(rs)
+    cells, notes = rs.derived["status_notes"]
+    return dict(cells), dict(notes)
+
+
+def _status_notes(rs: RunSet) -> tuple[dict[tuple[str, str], str], dict[tuple[str, str], str]]:
     cells, notes = {}, {}
     for (dataset, method), rows in rs.methods.groupby(["dataset", "method"], sort=False):
         bad = rows[rows["status"] != "ok"]
