@@ -76,11 +76,13 @@ def test_report_cpu_ratio(benchmark, results):
     """The whole report's CPU seconds as a multiple of :func:`_floor` (same process, same machine,
     so a busy neighbour moves both alike); recorded, not asserted: the figure to compare across
     commits is ``ratio_to_floor`` in the benchmark's extra_info."""
-    generate(["bench"], results=results, paper=True)  # imports and font caches warm, as in a second report
+    repeat = 1 if benchmark.disabled else 3  # the plain test suite: one of each
+    if not benchmark.disabled:
+        generate(["bench"], results=results, paper=True)  # imports and font caches warm, as in a second report
     floor = _floor(results)
-    cpu = benchmark.pedantic(lambda: _cpu(lambda: generate(["bench"], results=results, paper=True)),
+    cpu = benchmark.pedantic(lambda: _cpu(lambda: generate(["bench"], results=results, paper=True), repeat),
                              rounds=1, iterations=1)
-    tables = _cpu(lambda: generate(["bench"], results=results, paper=True, figures=False))
+    tables = _cpu(lambda: generate(["bench"], results=results, paper=True, figures=False), repeat)
     benchmark.extra_info.update(cpu_s=cpu, floor_cpu_s=floor, ratio_to_floor=cpu / floor,
                                 tables_only_cpu_s=tables, figures_share=(cpu - tables) / cpu)
     assert floor > 0 and cpu > floor
