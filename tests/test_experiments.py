@@ -94,3 +94,44 @@ def test_cnn_gem_records_where_its_defaults_came_from(profile):
     assert assert_recorded(CHOICES) == 1
     assert assert_recorded(profile_choice(profile)) == 1
     assert profile_choice(profile)["schedule"]["epochs"] == PlaceCNNConfig(profile=profile).epochs
+
+
+def _leakage_script():
+    import importlib.util
+
+    path = ROOT / "experiments" / "condition-invariance" / "leakage_vs_auc.py"
+    spec = importlib.util.spec_from_file_location("leakage_vs_auc", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _write_run(folder, units):
+    """A run folder with only what leakage_vs_auc.py reads: ``units`` = [(method, seed, probe, auc)]."""
+    import json
+
+    folder.mkdir()
+    methods, rows = {}, ["dataset,method,seed,matcher,status,pair,auc"]
+    for method, seed, probe, auc in units:
+        key = f"sw/{method}" + (f"@seed{seed}" if seed is not None else "")
+        methods[key] = {"diagnostics": {"condition_probe": probe, "condition_probe_chance": 1 / 3}}
+        for pair, a in (("a-b", auc - 0.1), ("a-c", auc + 0.1)):
+            rows.append(f"sw,{method},{'' if seed is None else seed},seqslam,ok,{pair},{a}")
+    (folder / "run.json").write_text(json.dumps({"methods": methods}))
+    (folder / "metrics.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_leakage_vs_auc_counts_a_unit_given_by_two_runs_once(tmp_path):
+    """Raw pixels scored by two runs of one dataset are one point, not two (the first run's)."""
+    import pandas as pd
+
+    script = _leakage_script()
+    _write_run(tmp_path / "one", [("seqslam-sad", None, 0.99, 0.62), ("mdfl", 0, 1.0, 0.37)])
+    _write_run(tmp_path / "two", [("seqslam-sad", None, 0.98, 0.60), ("mdfl", 1, 0.97, 0.70)])
+    df = pd.concat([script.points(tmp_path / r, "seqslam") for r in ("one", "two")], ignore_index=True)
+    assert len(df) == 4
+    kept, dropped = script.unique(df)
+    assert dropped == 1 and len(kept) == 3
+    raw = kept[kept.method == "seqslam-sad"]
+    assert raw.probe.tolist() == [0.99] and raw.auc.round(6).tolist() == [0.62]
+    assert sorted(kept[kept.method == "mdfl"].seed.tolist()) == [0, 1]

@@ -7,7 +7,10 @@ given run folders, with a percentile bootstrap interval over those points.
         [--own-only] [--boot 2000]
 
 ``--own-only`` leaves out the ``remove_condition=inlp`` variants (only each method's own
-descriptors). Prints the points, then ρ and its 95 % interval, overall and per dataset.
+descriptors). A unit (dataset, method, seed) that several of the given folders score — raw pixels
+in every run of a dataset, a seed run again — is one point, the first folder's (:func:`unique`),
+so a repeated method does not weigh twice. Prints the points, then ρ and its 95 % interval,
+overall and per dataset.
 """
 from __future__ import annotations
 
@@ -41,6 +44,13 @@ def points(run_dir: Path, matcher: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def unique(df: pd.DataFrame) -> tuple[pd.DataFrame, int]:
+    """``(df without repeated units, how many rows were dropped)``: the first row of each
+    ``(dataset, method, seed)`` is kept (``df`` in the order of the run folders given)."""
+    kept = df.drop_duplicates(["dataset", "method", "seed"], keep="first")
+    return kept, len(df) - len(kept)
+
+
 def spearman_interval(df: pd.DataFrame, boot: int, seed: int = 0) -> tuple[float, float, float]:
     """``(rho, low, high)``: Spearman's ρ of probe vs AUC and a 95 % percentile bootstrap over points."""
     rho = float(spearmanr(df.probe, df.auc).statistic)
@@ -65,6 +75,9 @@ def main() -> None:
     df = pd.concat([points(r, args.matcher) for r in args.runs], ignore_index=True)
     if args.own_only:
         df = df[~df.method.str.contains("remove_condition=inlp", regex=False)]
+    df, repeated = unique(df)
+    if repeated:
+        print(f"{repeated} repeated (dataset, method, seed) points left out: the first run folder's kept")
     print(df.sort_values(["dataset", "method", "seed"]).to_string(index=False))
     groups = [("all", df)] + list(df.groupby("dataset"))
     for name, part in groups:
