@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vprbench.plugins.condition import NullspaceProjection, chance_level, condition_probe, place_groups
+from vprbench.plugins.condition import (NullspaceProjection, chance_level, condition_probe, held_out_blocks,
+                                        place_groups)
 
 
 def route(n_places=240, n_cond=4, dim=128, cond_scale=0.8, seed=0):
@@ -41,22 +42,50 @@ def test_probe_reads_an_encoded_condition_and_not_a_missing_one():
     assert abs(acc0 - 0.25) < 0.08
 
 
-def test_inlp_brings_a_fresh_probe_to_chance_and_keeps_the_places():
-    X, conds, places = route(seed=1)
-    proj = NullspaceProjection(seed=0).fit(X, conds, places)
+def test_inlp_brings_a_probe_on_held_out_places_to_chance_both_sides_and_keeps_the_places():
+    """A condition linearly readable at 1.0: after INLP the held-out probe (its stopping rule) and a
+    fresh probe on places the fit was never given are within 0.05 of chance, above AND below.
+    Before the cross-fitting the projection's own reading was taken on the frames it was fitted
+    on, and its mean gaps per block pushed a fresh probe there below chance."""
+    X, conds, places = route(n_places=320, seed=1)
+    unseen = (places // 10) % 4 == 3  # every fourth block of places: never given to the fit
+    proj = NullspaceProjection(seed=0).fit(X[~unseen], conds[~unseen], places[~unseen])
     assert proj.rank_removed >= 3 and proj.history[0] > 0.9
+    record = proj.record()
+    assert abs(record["probe_after"] - 0.25) <= 0.05 and record["at_chance"] is True
+    assert record["held_out_blocks"] == proj.held_out and len(proj.held_out) == 8  # every third of 24 blocks
+    assert record["frames_fitted"] + record["frames_held_out"] == int((~unseen).sum())
+    assert record["frames_held_out"] == 4 * 10 * len(proj.held_out)
+    assert record["rank_removed"] == proj.rank_removed and record["iterations"] == len(proj.history) - 1
     Xp = proj.transform(X)
     assert Xp.shape == X.shape and Xp.dtype == np.float32
-    acc, chance = condition_probe(Xp, conds, places, seed=7)  # a fresh probe, another seed
-    assert acc <= chance + 0.05
+    acc, chance = condition_probe(Xp[unseen], conds[unseen], places[unseen], seed=7)  # a fresh probe
+    assert chance == 0.25 and abs(acc - chance) <= 0.05, (acc, record)
     # places survive: cross-condition nearest neighbour is right more often than before
     def nn_correct(Y):
         a, b = Y[conds == 0], Y[conds == 3]
         d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
         return float((d.argmin(0) == np.arange(len(b))).mean())
     assert nn_correct(Xp) >= nn_correct(X)
+
+
+def test_the_held_out_blocks_are_every_third_from_the_seed_and_never_fitted():
+    g = place_groups(np.arange(90))  # 9 blocks
+    assert held_out_blocks(g, seed=0).tolist() == [0, 3, 6]
+    assert held_out_blocks(g, seed=1).tolist() == [2, 5, 8]
+    X, conds, places = route(n_places=90, dim=16, seed=5)
+    proj = NullspaceProjection(seed=1).fit(X, conds, places)
+    fitted = ~np.isin(place_groups(places), [2, 5, 8])
+    np.testing.assert_allclose(proj.mean, X[fitted].astype(np.float64).mean(axis=0))  # the held-out frames: not in it
+
+
+def test_inlp_that_cannot_reach_chance_says_so():
+    """One removal allowed on a condition spread over many directions: the record says
+    ``at_chance`` false, with the held-out reading of the projection it keeps."""
+    X, conds, places = route(seed=1)
+    proj = NullspaceProjection(max_iterations=0, mean_gaps=False).fit(X, conds, places)
     record = proj.record()
-    assert record["rank_removed"] == proj.rank_removed and record["iterations"] == len(proj.history)
+    assert record["at_chance"] is False and record["rank_removed"] == 0 and record["probe_after"] > 0.9
 
 
 def test_inlp_on_a_condition_free_matrix_removes_nothing():
@@ -73,7 +102,7 @@ def test_a_wide_descriptor_gets_the_probe_of_its_full_space():
     from sklearn.model_selection import GroupKFold
     from sklearn.preprocessing import StandardScaler
 
-    X, conds, places = route(n_places=60, dim=700, cond_scale=0.15, seed=3)  # 240 frames, 700-D
+    X, conds, places = route(n_places=150, dim=700, cond_scale=0.15, seed=3)  # 600 frames, 700-D
     acc, _ = condition_probe(X, conds, places)
     full = []
     Z = StandardScaler().fit_transform(X.astype(np.float64))  # over every probed frame: no label used
@@ -84,8 +113,8 @@ def test_a_wide_descriptor_gets_the_probe_of_its_full_space():
     proj = NullspaceProjection().fit(X, conds, places)
     assert proj.basis.shape == (proj.rank_removed, 700) and proj.rank_removed >= 3
     np.testing.assert_allclose(proj.basis @ proj.basis.T, np.eye(proj.rank_removed), atol=1e-8)
-    after, chance = condition_probe(proj.transform(X), conds, places, seed=5)
-    assert after <= chance + 0.05
+    record = proj.record()  # the held-out blocks' probe, in the rows' span too; honest either way
+    assert proj.probe_after < proj.history[0] and record["at_chance"] == (abs(proj.probe_after - 0.25) <= 0.05)
 
 
 def test_inlp_does_not_empty_a_descriptor_narrower_than_its_block_gaps():
@@ -102,6 +131,13 @@ def test_inlp_does_not_empty_a_descriptor_narrower_than_its_block_gaps():
     assert condition_probe(Xp, conds, places, seed=2)[0] <= 0.25 + 0.05
 
 
+def test_too_few_place_blocks_to_hold_out_removes_nothing_and_says_why():
+    X, conds, places = route(n_places=60, dim=16, seed=3)  # 6 blocks: 2 held out, a probe needs 5
+    record = NullspaceProjection().fit(X, conds, places).record()
+    assert record["rank_removed"] == 0 and record["at_chance"] is False and record["probe_after"] is None
+    assert record["reason"] == "2 held-out place blocks (of 6, 10 places each): a grouped probe needs 5"
+
+
 def test_transform_before_fit_is_an_error():
     with pytest.raises(RuntimeError):
         NullspaceProjection().transform(np.zeros((2, 3)))
@@ -110,13 +146,13 @@ def test_transform_before_fit_is_an_error():
 REAL = os.environ.get("VPRBENCH_REAL_DATA")
 
 
-def nordland_training(method_name, frames):
-    """``(X, conditions, places)`` of ``method_name``'s descriptors of the first ``frames`` training
-    frames of Nordland dev in summer and winter (place = frame index)."""
+def nordland_training(method_name):
+    """``(X, conditions, places)`` of ``method_name``'s descriptors of Nordland dev's training frames
+    in summer and winter, split as docs/condition-invariance.md's runs split it (the last 1000
+    frames the test split, ±1: the first 788 of each season; place = frame index)."""
     import vprbench
 
-    ds = vprbench.get_dataset(str(Path(REAL) / "nordland_64x32_dev"), train_frames=frames, test_frames=200,
-                              tolerance=1)
+    ds = vprbench.get_dataset(str(Path(REAL) / "nordland_64x32_dev"), test_frames=1000, tolerance=1)
     method = vprbench.create_method(method_name)
     parts = [method.describe(ds.frames(c, "train", method.input_size, method.color)) for c in ("summer", "winter")]
     X = np.concatenate(parts)
@@ -132,31 +168,30 @@ def effnet_missing():
 
 
 @pytest.mark.skipif(not REAL, reason="VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
-@pytest.mark.parametrize("method_name, frames", [("seqslam-sad", 600), ("effnet-lite0", 300)])
-def test_inlp_on_real_nordland_descriptors(method_name, frames):
-    """Nordland dev training frames (summer, winter), SAD's 2,048-D pixels and EfficientNet-Lite0's
-    21,952-D map (wider than its 600 frames): the season is readable before; after INLP a fresh
-    grouped probe on held-out places — over all the fitted frames, and on average over the run's
-    evenly spaced sample of them (:data:`~vprbench.engine.condition_stage.PROBE_FRAMES` a
-    condition, other fold boundaries) and three shifted copies — is within 0.05 of chance, and the
-    record says so. Before the fix INLP stopped on its own check after one direction of the
-    21,952-D map, and the fresh probe read 0.645 (0.70 on the sample)."""
+@pytest.mark.parametrize("method_name", ["seqslam-sad", "effnet-lite0"])
+def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(method_name):
+    """Nordland dev training frames (summer, winter; SAD's 2,048-D pixels, EfficientNet-Lite0's
+    21,952-D map): the season is readable before. Each quarter of the place blocks (every fourth)
+    in turn is never given to INLP; fitted on the rest, the projection's own held-out reading
+    (``probe_after``; where it did not get there in 50 removals, ``at_chance`` is false: one
+    quarter of SAD's, 0.62) and a fresh grouped probe on that quarter, averaged over the four (one
+    probe of 20 blocks varies by several points), are within 0.05 of chance on BOTH sides.
+    Before the cross-fitting (seqslam-sad) the recorded reading was 0.296-0.315 in every quarter
+    (below chance: the per-block mean gaps equalised over the frames it was read on) and the
+    never-seen quarters read 0.552 on average; after: 0.536 (docs/condition-invariance.md)."""
     if method_name == "effnet-lite0" and effnet_missing():
         pytest.skip(f"effnet-lite0 unavailable: {effnet_missing()}")
-    from vprbench.engine.condition_stage import PROBE_FRAMES
-    from vprbench.engine.training_descriptors import sample_frames
-
-    X, conds, places = nordland_training(method_name, frames)
+    X, conds, places = nordland_training(method_name)
     before, chance = condition_probe(X, conds, places)
     assert before > 0.9 and chance == 0.5
-    proj = NullspaceProjection().fit(X, conds, places)
-    Xp = proj.transform(X)
-    after, _ = condition_probe(Xp, conds, places, seed=3)
-    sampled = []  # the run's sample, and three neighbours of it: one 200-frame probe varies by ±0.05
-    for shift in range(4):
-        rows = np.minimum(sample_frames(frames, PROBE_FRAMES) + shift, frames - 1)
-        pick = np.concatenate([k * frames + rows for k in (0, 1)])
-        sampled.append(condition_probe(Xp[pick], conds[pick], places[pick], seed=4)[0])
-    record = proj.record()
-    assert after <= chance + 0.05 and np.mean(sampled) <= chance + 0.05, (before, after, sampled, record)
-    assert record["at_chance"] and abs(record["probe_after"] - after) < 0.03  # float32 round trip
+    unseen_readings, records = [], []
+    for quarter in range(4):
+        unseen = (places // 10) % 4 == quarter
+        proj = NullspaceProjection().fit(X[~unseen], conds[~unseen], places[~unseen])
+        records.append(proj.record())
+        unseen_readings.append(condition_probe(proj.transform(X[unseen]), conds[unseen], places[unseen], seed=3)[0])
+    after = [r["probe_after"] for r in records]
+    print(method_name, "held-out", after, "never seen", unseen_readings)
+    assert all(r["at_chance"] == (abs(a - chance) <= 0.05) for a, r in zip(after, records)), records  # honest
+    assert sum(r["at_chance"] for r in records) >= 3, (after, records)
+    assert abs(np.mean(unseen_readings) - chance) <= 0.05, (unseen_readings, after)

@@ -89,16 +89,19 @@ def test_inlp_on_any_method_is_applied_by_the_engine_recorded_and_keyed_apart(ro
     plain, removed = methods["route/pixels-t"], methods["route/pixels-t[remove_condition=inlp]"]
     assert plain["diagnostics"]["condition_probe"] > 0.9 and "inlp" not in plain["diagnostics"]
     inlp = removed["diagnostics"]["inlp"]
-    assert inlp["rank_removed"] >= 1 and inlp["iterations"] == len(inlp["probe_history"]) >= 2
-    assert inlp["probe_history"][0] > 0.9 and inlp["probe_history"][-1] <= inlp["chance"] + 0.05
+    assert inlp["rank_removed"] >= 1 and inlp["iterations"] >= 1 and len(inlp["probe_history"]) >= 2
+    assert inlp["probe_history"][0] > 0.9 and abs(inlp["probe_after"] - inlp["chance"]) <= 0.05
     assert inlp["frames"] == 3 * 140  # every training frame, no test frame
+    # cross-fitted: every third block of 10 places (of 14) held out of the fit, its probe the stopping rule's
+    assert inlp["held_out_blocks"] == [0, 3, 6, 9, 12] and inlp["frames_held_out"] == 3 * 50
+    assert inlp["frames_fitted"] == 3 * 90
     after = removed["diagnostics"]
     assert after["condition_probe"] <= after["condition_probe_chance"] + 0.05  # a fresh probe, its own frames
     assert removed["label"] == "pixels-t [remove_condition=inlp]" and removed["fingerprint"] != plain["fingerprint"]
     sad = methods["route/seqslam-sad[remove_condition=inlp]"]["diagnostics"]["inlp"]
     assert set(sad) == {"rank_removed", "iterations", "probe_history", "chance", "probe_after", "at_chance",
-                        "frames", "fit_seconds"}
-    assert inlp["probe_after"] == inlp["probe_history"][-1] and inlp["at_chance"] is True
+                        "frames", "fit_seconds", "held_out_blocks", "frames_fitted", "frames_held_out"}
+    assert inlp["probe_after"] == inlp["probe_history"][inlp["iterations"]] and inlp["at_chance"] is True
     rows = pd.read_csv(summary.path / fmt.METRICS_CSV)
     assert set(rows["method"]) == set(names) and rows["auc"].notna().all()
     # the cache: an inlp entry of its own, beside (never instead of) the method's own descriptors

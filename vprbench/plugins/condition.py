@@ -5,12 +5,12 @@
   contiguous blocks of places, so neighbouring, near-identical frames never sit on both sides), with
   the chance level it must be read against (the share of the most frequent condition).
 * :class:`NullspaceProjection` — iterative nullspace projection (INLP; Ravfogel et al., *Null It Out*,
-  ACL 2020): run the probe above, project its classifiers' weight directions out of the
-  descriptors together with each place block's condition mean gaps, repeat until the probe itself
-  is within half of ``tolerance`` of chance. Fitted on training descriptors, applied to any
-  descriptors (``(N, D) -> (N, D)``, float32). The classifiers' directions alone are not enough on
-  wide descriptors: on EfficientNet-Lite0's 21,952-D map the season stays readable through the
-  many directions each fold's classifier did not need (docs/condition-invariance.md).
+  ACL 2020), cross-fitted: every third place block is held out; the probe's fold classifiers are
+  trained on the other blocks and their weight directions projected out (the first time with the
+  fitted frames' condition mean gaps), until the probe *on the held-out blocks* is within half of
+  ``tolerance`` of chance, on either side. Fitted on training descriptors, applied to any
+  descriptors (``(N, D) -> (N, D)``, float32). Why the mean gaps, and what the held-out reading
+  does and does not promise: docs/condition-invariance.md.
 
 A descriptor freed of the condition is the MDFL paper's idea; these let a benchmark test the idea for
 every descriptor, not only the one model that claims it.
@@ -25,9 +25,13 @@ import numpy as np
 #: apart, near-identical in one condition) fall in the same fold as the place itself.
 PLACE_BLOCK = 10
 
-#: Share of the place blocks' condition mean gaps (their squared norm) that each INLP removal
-#: takes out with the classifiers' directions.
-GAP_ENERGY = 0.9
+#: Every how many place blocks one is held out of INLP's fit (its stopping rule's probe reads them).
+HOLD_OUT_EVERY = 3
+
+#: Version of :class:`NullspaceProjection`'s fit, part of a ``remove_condition=inlp`` method's
+#: descriptor fingerprint: a projection (or projected descriptors) cached by an older fit is never
+#: read as this one's. 2: cross-fitted, held-out stopping rule, global mean gaps.
+INLP_VERSION = 2
 
 
 def place_groups(places: np.ndarray, block: int = PLACE_BLOCK) -> np.ndarray:
@@ -131,8 +135,9 @@ def _gram_basis(gram: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.nd
 
 def _mean_gaps(Z: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``(C - 1, D)``: each condition's mean row of ``(N, D)`` ``Z`` less the first condition's. With
-    these projected out every condition has the same mean, and no linear classifier reads the
-    condition better than chance in expectation (Belrose et al., LEACE, NeurIPS 2023)."""
+    these projected out every condition has the same mean over these rows, the condition of linear
+    guardedness (Belrose et al., LEACE, NeurIPS 2023): in the population they stand for, no linear
+    classifier reads the condition better than chance."""
     labels = np.unique(y)
     if len(labels) < 2:
         return np.zeros((0, Z.shape[1]))
@@ -140,44 +145,52 @@ def _mean_gaps(Z: np.ndarray, y: np.ndarray) -> np.ndarray:
     return means[1:] - means[:1]
 
 
-def _principal_rows(G: np.ndarray, energy: float = GAP_ENERGY) -> np.ndarray:
-    """``(k, D)``: the fewest leading right singular vectors of ``(m, D)`` ``G`` that carry
-    ``energy`` of its squared norm (the directions of most of the place blocks' mean gaps; not all
-    of them, so a descriptor narrower than its blocks is not emptied in one step)."""
-    if G.size == 0 or not np.any(G):
-        return np.zeros((0, G.shape[1]))
-    _, s, vt = np.linalg.svd(G, full_matrices=False)
-    share = np.cumsum(s ** 2) / np.sum(s ** 2)
-    return vt[: int(np.searchsorted(share, energy)) + 1]
-
-
-def _orthonormal_rows(W: np.ndarray, tol: float = 1e-10) -> np.ndarray:
-    """An orthonormal basis ``(k, D)`` of the row space of ``W``."""
+def _orthonormal_rows(W: np.ndarray, tol: float = 1e-8) -> np.ndarray:
+    """An orthonormal basis ``(k, D)`` of the row space of ``W``, leaving out directions whose
+    singular value is below ``tol`` (with unit rows given, what is left of a direction already
+    projected out is rounding)."""
     if W.size == 0:
         return np.zeros((0, W.shape[1]))
     _, s, vt = np.linalg.svd(W, full_matrices=False)
     return vt[s > tol * max(1.0, float(s.max()))]
 
 
+def held_out_blocks(groups: np.ndarray, seed: int = 0, every: int = HOLD_OUT_EVERY) -> np.ndarray:
+    """``(k,)`` sorted place blocks (of ``groups``, :func:`place_groups`) held out of INLP's fit:
+    every ``every``-th block in order along the route, starting at the ``seed % every``-th."""
+    blocks = np.unique(np.asarray(groups))
+    return blocks[(np.arange(len(blocks)) + int(seed)) % max(1, int(every)) == 0]
+
+
 @dataclass
 class NullspaceProjection:
-    """INLP: the condition's linear directions projected out of a descriptor space.
+    """INLP: the condition's linear directions projected out of a descriptor space, cross-fitted.
 
     Attributes:
-        max_iterations: removals at most (each removes the directions of the probe's fold
+        max_iterations: removals at most (each removes the directions of the fit's fold
             classifiers: up to ``folds × (n_conditions - 1)``, or ``folds`` for two conditions).
-        tolerance: a fresh probe must read within this of chance; the fit stops at half of it.
-        seed: the classifiers' and the sampling's seed.
+        tolerance: the held-out probe must read within this of chance, on either side.
+        stop: the fit stops once the held-out probe is within this of chance (tighter than
+            ``tolerance``: that reading is one noisy draw, and a fresh probe must still pass).
+        mean_gaps: the first removal also projects out the fitted frames' condition mean gaps
+            (:func:`_mean_gaps`, ``C - 1`` directions; a deviation from Ravfogel et al.; False:
+            the classifiers' directions only).
+        seed: the classifiers', the sampling's and the held-out blocks' seed.
         max_samples: training frames used (a seeded draw).
         basis: ``(k, D)`` orthonormal directions removed, in standardised units (after :meth:`fit`).
-        mean, scale: ``(D,)`` training mean and scale (the projection is about them).
-        history: the grouped probe's accuracy before each removal, and after the last one
-            (its last entry is :attr:`probe_after`).
-        chance: the probe's chance level on the fitted frames.
+        mean, scale: ``(D,)`` mean and scale of the fitted frames (the projection is about them).
+        history: the held-out probe's accuracy before each removal, and after the last one.
+        chance: the held-out probe's chance level.
+        held_out: the place blocks held out of the fit (:func:`held_out_blocks`).
+        frames_fitted, frames_held_out: training frames the directions were fitted on / held out.
+        chosen: removals in the projection kept (``history[chosen]`` is its held-out reading).
+        reason: why there is no held-out reading (too few place blocks), where there is none.
     """
 
     max_iterations: int = 50
     tolerance: float = 0.05
+    stop: float = 0.025
+    mean_gaps: bool = True
     seed: int = 0
     max_samples: int = 4000
     basis: np.ndarray | None = None
@@ -185,48 +198,63 @@ class NullspaceProjection:
     scale: np.ndarray | None = None
     history: list[float] = field(default_factory=list)
     chance: float = float("nan")
+    held_out: list[int] = field(default_factory=list)
+    frames_fitted: int = 0
+    frames_held_out: int = 0
+    chosen: int = 0
+    reason: str = ""
 
     def fit(self, descriptors: np.ndarray, conditions: np.ndarray, places: np.ndarray) -> "NullspaceProjection":
-        """Fit on ``(N, D)`` training descriptors with their conditions and places.
+        """Fit on ``(N, D)`` training descriptors with their conditions and places, cross-fitted.
 
-        Each iteration runs the probe of :func:`condition_probe` (the same definition: grouped
-        folds over place blocks, features standardised over the frames, the same classifier) on
-        the descriptors as :meth:`transform` would leave them; it stops when that probe is within
-        half of ``tolerance`` of chance (a margin for the probe's own sampling noise), else
-        projects out the weight directions of every fold's classifier and the leading directions
-        of the place blocks' condition mean gaps (:func:`_principal_rows` of :func:`_mean_gaps`:
-        :data:`GAP_ENERGY` of them; with the gaps gone, no fold of a grouped split over these blocks
-        sees a mean difference to learn), and
-        repeats. So the stopping check *is* the fresh probe, on the fitted frames;
-        :attr:`probe_after` is its last reading. Features are standardised once (the training
-        mean and scale) and the directions kept in those units.
+        The place blocks (:func:`place_groups`) are split: every :data:`HOLD_OUT_EVERY`-th is held
+        out (:func:`held_out_blocks`), and the projection never sees their frames — not their
+        mean, scale or classifiers. Each iteration runs the probe of :func:`condition_probe` (the
+        same definition: grouped folds over place blocks, features standardised over its frames,
+        the same classifier) on the **held-out** frames as :meth:`transform` leaves them; it stops
+        when that probe is within ``stop`` of chance on either side, else projects out the weight
+        directions of the probe's fold classifiers trained on the **fitted** frames (with
+        ``mean_gaps``, and the fitted frames' condition mean gaps: after the first removal they are
+        zero) and repeats. Where ``max_iterations`` run out first, the basis kept is the one whose held-out
+        reading was nearest chance (:attr:`probe_after` is that reading).
         """
         X = np.asarray(descriptors, dtype=np.float64)
         y, g = np.asarray(conditions), place_groups(places)
         pick = _sample(len(X), self.max_samples, self.seed)
         X, y, g = X[pick], y[pick], g[pick]
-        self.mean = X.mean(axis=0)
-        std = X.std(axis=0)
+        held = held_out_blocks(g, self.seed)
+        out = np.isin(g, held)
+        self.held_out = [int(b) for b in held]
+        self.frames_fitted, self.frames_held_out = int((~out).sum()), int(out.sum())
+        self.mean = X[~out].mean(axis=0) if (~out).any() else np.zeros(X.shape[1])
+        std = X[~out].std(axis=0) if (~out).any() else np.ones(X.shape[1])
         self.scale = np.where(std > 0, std, 1.0)
         Z = (X - self.mean) / self.scale
         del X
+        Zf, yf, gf, Zh, yh, gh = Z[~out], y[~out], g[~out], Z[out], y[out], g[out]
+        n_blocks = len(np.unique(g))
+        self.reason = (f"{len(held)} held-out place blocks (of {n_blocks}, {PLACE_BLOCK} places each): a grouped "
+                       "probe needs 5" if len(held) < 5 else f"the held-out frames have {len(np.unique(yh))} condition(s)")
         basis = np.zeros((0, Z.shape[1]))
-        self.history = []
+        ranks, self.history = [], []  # basis[:ranks[k]] is the projection read by history[k]
         for _ in range(self.max_iterations + 1):
-            # the probe standardises again: the same classifier reads Zp as it would read transform(X)
-            acc, self.chance, W = grouped_probe(self._project(Z, basis), y, g, seed=self.seed, directions=True)
+            acc, self.chance, _ = grouped_probe(self._project(Zh, basis), yh, gh, seed=self.seed)
             self.history.append(acc)
-            # half the tolerance: a fresh probe elsewhere (other frames, other fold boundaries) reads
-            # a few points either side of this one, and must still be within the tolerance
-            if not np.isfinite(acc) or acc <= self.chance + self.tolerance / 2 or len(self.history) > self.max_iterations:
+            ranks.append(len(basis))
+            if not np.isfinite(acc) or abs(acc - self.chance) <= self.stop or len(self.history) > self.max_iterations:
                 break
-            Zp = self._project(Z, basis)
-            gaps = _principal_rows(np.vstack([_mean_gaps(Zp[g == b], y[g == b]) for b in np.unique(g)]))
-            new = _orthonormal_rows(np.vstack([basis, self._project(np.vstack([gaps, W]), basis)]))
-            if len(new) == len(basis):  # nothing new to remove
+            Zp = self._project(Zf, basis)
+            _, _, W = grouped_probe(Zp, yf, gf, seed=self.seed, directions=True)
+            if self.mean_gaps:
+                W = np.vstack([_mean_gaps(Zp, yf), W])
+            W = W / np.maximum(np.linalg.norm(W, axis=1, keepdims=True), 1e-300)  # unit rows: gaps and weights alike
+            new = _orthonormal_rows(self._project(W, basis))
+            if not len(new):  # nothing new to remove
                 break
-            basis = new
-        self.basis = basis
+            basis = np.vstack([basis, new])
+        finite = [k for k, a in enumerate(self.history) if np.isfinite(a)]
+        self.chosen = min(finite, key=lambda k: (abs(self.history[k] - self.chance), k)) if finite else 0
+        self.basis = basis[: ranks[self.chosen]]
         return self
 
     @staticmethod
@@ -241,8 +269,8 @@ class NullspaceProjection:
 
     @property
     def probe_after(self) -> float:
-        """The grouped probe's accuracy on the fitted frames after the projection (NaN before fit)."""
-        return self.history[-1] if self.history else float("nan")
+        """The held-out probe's accuracy after the projection kept (NaN before fit)."""
+        return self.history[self.chosen] if self.history else float("nan")
 
     def transform(self, descriptors: np.ndarray) -> np.ndarray:
         """``(N, D)`` descriptors with the removed directions projected out, float32, in the
@@ -253,11 +281,19 @@ class NullspaceProjection:
         return (Z * self.scale + self.mean).astype(np.float32)
 
     def record(self) -> dict:
-        """What ``run.json`` records of the projection: rank removed, removals made, the probe's
-        history, its chance level, and ``probe_after`` (the grouped probe after the projection)
-        with ``at_chance`` (within ``tolerance`` of chance: False where ``max_iterations`` ran out)."""
+        """What ``run.json`` records of the projection: ``rank_removed``, ``iterations`` (removals
+        in the projection kept), ``probe_history`` (the held-out probe before each removal and
+        after the last), its ``chance``, ``probe_after`` (the held-out reading of the projection
+        kept) with ``at_chance`` (within ``tolerance`` of chance on either side), the
+        ``held_out_blocks`` (of :data:`PLACE_BLOCK` places) and ``frames_fitted`` / ``frames_held_out``."""
+        def num(a: float) -> float | None:  # JSON has no NaN (too few place blocks for a probe)
+            return round(float(a), 4) if np.isfinite(a) else None
+
         after = self.probe_after
-        return {"rank_removed": self.rank_removed, "iterations": len(self.history),
-                "probe_history": [round(a, 4) for a in self.history], "chance": round(self.chance, 4),
-                "probe_after": round(after, 4),
-                "at_chance": bool(np.isfinite(after) and after <= self.chance + self.tolerance)}
+        return {"rank_removed": self.rank_removed, "iterations": int(self.chosen),
+                "probe_history": [num(a) for a in self.history], "chance": num(self.chance),
+                "probe_after": num(after),
+                "at_chance": bool(np.isfinite(after) and abs(after - self.chance) <= self.tolerance),
+                "held_out_blocks": list(self.held_out), "frames_fitted": self.frames_fitted,
+                "frames_held_out": self.frames_held_out,
+                **({} if np.isfinite(after) else {"reason": self.reason})}

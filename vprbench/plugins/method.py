@@ -279,7 +279,10 @@ class Method:
             "code": code_identity(type(self)),
         }
         if self.remove_condition != "none" and "remove_condition" not in exclude:  # the default keeps its key
+            from vprbench.plugins.condition import INLP_VERSION
+
             payload["remove_condition"] = self.remove_condition
+            payload["remove_condition_version"] = INLP_VERSION  # a projection fitted by older code is not this one
         blob = json.dumps(payload, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
