@@ -90,9 +90,10 @@ class Removal:
     Attributes:
         described: the projected test descriptors (condition → ``(N, D)`` float32) and their
             files, with the raw ``describe`` timing.
-        record: ``run.json`` ``diagnostics.inlp``: rank removed, iterations, the grouped probe's
-            accuracy before each removal and after the last (``probe_after``, ``at_chance``), its
-            chance level, training frames and fit seconds.
+        record: ``run.json`` ``diagnostics.inlp``: rank removed, iterations, the held-out grouped
+            probe before each removal and after the last (``probe_after``, ``at_chance``: on place
+            blocks the fit never saw), its chance level, the held-out blocks, frames fitted / held
+            out, training frames and fit seconds (:meth:`NullspaceProjection.record`).
         transform: ``(n, D) -> (n, D)``, the projection (for the probe after removal).
     """
 
@@ -103,8 +104,9 @@ class Removal:
 
 def remove_condition(method: Method, dataset, raw: Described, *, checkpoint_tag: str = "", seed: int = 0) -> Removal:
     """``raw`` (the method's own test descriptors) with the condition removed by INLP
-    (:class:`~vprbench.plugins.condition.NullspaceProjection`) fitted on the method's descriptors
-    of every training frame (:func:`training_descriptors`), never on a test frame.
+    (:class:`~vprbench.plugins.condition.NullspaceProjection`) cross-fitted on the method's
+    descriptors of every training frame (:func:`training_descriptors`): two thirds of the place
+    blocks fitted, the rest held out for its stopping rule; never a test frame.
 
     Cache: the folder of the unit's descriptors *with* ``remove_condition`` in its fingerprint
     (:func:`~vprbench.engine.describing.descriptor_dir`; never a ``none`` entry) holds the
