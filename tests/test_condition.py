@@ -176,9 +176,10 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
     (``probe_after``; where it did not get there in 50 removals, ``at_chance`` is false: one
     quarter of SAD's, 0.62) and a fresh grouped probe on that quarter, averaged over the four (one
     probe of 20 blocks varies by several points), are within 0.05 of chance on BOTH sides.
-    Before the cross-fitting (seqslam-sad) the recorded reading was 0.296-0.315 in every quarter
-    (below chance: the per-block mean gaps equalised over the frames it was read on) and the
-    never-seen quarters read 0.552 on average; after: 0.536 (docs/condition-invariance.md)."""
+    Before the cross-fitting (seqslam-sad) the recorded reading was 0.315 (the quarter measured;
+    0.296 fitted on every frame): below chance, the per-block mean gaps equalised over the frames
+    it was read on; the never-seen quarters read 0.552 on average. After: held-out 0.62 (not at
+    chance, said so) / 0.52 / 0.46 / 0.51, never seen 0.52 / 0.64 / 0.43 / 0.57, mean 0.541."""
     if method_name == "effnet-lite0" and effnet_missing():
         pytest.skip(f"effnet-lite0 unavailable: {effnet_missing()}")
     X, conds, places = nordland_training(method_name)
@@ -191,7 +192,6 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
         records.append(proj.record())
         unseen_readings.append(condition_probe(proj.transform(X[unseen]), conds[unseen], places[unseen], seed=3)[0])
     after = [r["probe_after"] for r in records]
-    print(method_name, "held-out", after, "never seen", unseen_readings)
     assert all(r["at_chance"] == (abs(a - chance) <= 0.05) for a, r in zip(after, records)), records  # honest
     assert sum(r["at_chance"] for r in records) >= 3, (after, records)
     assert abs(np.mean(unseen_readings) - chance) <= 0.05, (unseen_readings, after)
