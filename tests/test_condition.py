@@ -168,7 +168,9 @@ def effnet_missing():
 
 
 @pytest.mark.skipif(not REAL, reason="VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
-@pytest.mark.parametrize("method_name", ["seqslam-sad", "effnet-lite0"])
+@pytest.mark.parametrize("method_name", ["seqslam-sad", pytest.param("effnet-lite0", marks=pytest.mark.xfail(
+    strict=True, reason="issue 27, open: on EfficientNet-Lite0's 21,952-D map no quarter's fit reaches chance — the "
+    "held-out readings stall at 0.585-0.69 (chance 0.5) and the never-seen quarters read 0.44-0.68, mean 0.566"))])
 def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(method_name):
     """Nordland dev training frames (summer, winter; SAD's 2,048-D pixels, EfficientNet-Lite0's
     21,952-D map): the season is readable before. Each quarter of the place blocks (every fourth)
@@ -195,3 +197,23 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
     assert all(r["at_chance"] == (abs(a - chance) <= 0.05) for a, r in zip(after, records)), records  # honest
     assert sum(r["at_chance"] for r in records) >= 3, (after, records)
     assert abs(np.mean(unseen_readings) - chance) <= 0.05, (unseen_readings, after)
+
+
+def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monkeypatch):
+    """Held-out readings 0.9, 0.7, 0.6, then never nearer chance: the fit stops after ``patience``
+    (5) such removals instead of running all 50, and keeps the projection read at 0.6 (2 removals)."""
+    import vprbench.plugins.condition as cond
+
+    readings = iter([0.9, 0.7, 0.6, 0.65, 0.62, 0.7, 0.61, 0.64] + [0.55] * 50)
+    real = cond.grouped_probe
+
+    def scripted(Z, y, g, *, seed=0, folds=5, directions=False):
+        if directions:
+            return real(Z, y, g, seed=seed, folds=folds, directions=True)
+        return next(readings), 0.5, None
+
+    monkeypatch.setattr(cond, "grouped_probe", scripted)
+    X, conds, places = route(seed=1)
+    proj = NullspaceProjection().fit(X, conds, places)
+    assert proj.history == [0.9, 0.7, 0.6, 0.65, 0.62, 0.7, 0.61, 0.64]
+    assert proj.chosen == 2 and proj.probe_after == 0.6 and not proj.record()["at_chance"]

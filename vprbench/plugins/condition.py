@@ -31,7 +31,7 @@ HOLD_OUT_EVERY = 3
 #: Version of :class:`NullspaceProjection`'s fit, part of a ``remove_condition=inlp`` method's
 #: descriptor fingerprint: a projection (or projected descriptors) cached by an older fit is never
 #: read as this one's. 2: cross-fitted, held-out stopping rule, global mean gaps.
-INLP_VERSION = 2
+INLP_VERSION = 3
 
 
 def place_groups(places: np.ndarray, block: int = PLACE_BLOCK) -> np.ndarray:
@@ -172,6 +172,9 @@ class NullspaceProjection:
         tolerance: the held-out probe must read within this of chance, on either side.
         stop: the fit stops once the held-out probe is within this of chance (tighter than
             ``tolerance``: that reading is one noisy draw, and a fresh probe must still pass).
+        patience: the fit also stops once this many removals in a row have not brought the
+            held-out reading nearer chance than the best so far (the best is kept either way: a
+            fit that cannot get there stops early instead of running out ``max_iterations``).
         mean_gaps: the first removal also projects out the fitted frames' condition mean gaps
             (:func:`_mean_gaps`, ``C - 1`` directions; a deviation from Ravfogel et al.; False:
             the classifiers' directions only).
@@ -190,6 +193,7 @@ class NullspaceProjection:
     max_iterations: int = 50
     tolerance: float = 0.05
     stop: float = 0.025
+    patience: int = 5
     mean_gaps: bool = True
     seed: int = 0
     max_samples: int = 4000
@@ -215,7 +219,8 @@ class NullspaceProjection:
         when that probe is within ``stop`` of chance on either side, else projects out the weight
         directions of the probe's fold classifiers trained on the **fitted** frames (with
         ``mean_gaps``, and the fitted frames' condition mean gaps: after the first removal they are
-        zero) and repeats. Where ``max_iterations`` run out first, the basis kept is the one whose held-out
+        zero) and repeats. Where ``patience`` removals in a row bring it no nearer chance, or
+        ``max_iterations`` run out first, the basis kept is the one whose held-out
         reading was nearest chance (:attr:`probe_after` is that reading).
         """
         X = np.asarray(descriptors, dtype=np.float64)
@@ -243,6 +248,9 @@ class NullspaceProjection:
             ranks.append(len(basis))
             if not np.isfinite(acc) or abs(acc - self.chance) <= self.stop or len(self.history) > self.max_iterations:
                 break
+            gaps = np.abs(np.asarray(self.history) - self.chance)
+            if len(gaps) > self.patience and gaps[-self.patience:].min() >= gaps[:-self.patience].min():
+                break  # no nearer chance in `patience` removals
             Zp = self._project(Zf, basis)
             _, _, W = grouped_probe(Zp, yf, gf, seed=self.seed, directions=True)
             if self.mean_gaps:
