@@ -18,12 +18,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from vprbench.engine.describing import Described, descriptor_dir
+from vprbench.engine.describing import Described, descriptor_dir, entry_lock
 from vprbench.engine.training_descriptors import training_descriptors
 from vprbench.plugins.condition import NullspaceProjection, condition_probe
 from vprbench.plugins.method import Method
 from vprbench.stages import stage
-from vprbench.store.atomic import atomic_write, locked
+from vprbench.store.atomic import atomic_write
 from vprbench.store.cache import cache_writable, load_array, save_array
 from vprbench.store.path_names import cache_component
 
@@ -115,10 +115,8 @@ def remove_condition(method: Method, dataset, raw: Described, *, checkpoint_tag:
         DatasetError: the dataset has no training frames (the preflight refuses that first).
     """
     folder = descriptor_dir(method, dataset, checkpoint_tag)
-    if cache_writable():
-        with locked(folder):
-            return _remove(method, dataset, raw, folder, checkpoint_tag, seed)
-    return _remove(method, dataset, raw, folder, checkpoint_tag, seed)
+    with entry_lock(folder):
+        return _remove(method, dataset, raw, folder, checkpoint_tag, seed)
 
 
 def _remove(method: Method, dataset, raw: Described, folder: Path, checkpoint_tag: str, seed: int) -> Removal:

@@ -11,6 +11,7 @@ on this run's device and thread count, and the sample size is recorded beside th
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,6 +62,12 @@ def descriptor_dir(method: Method, dataset, checkpoint_tag: str = "", *, raw: bo
             / f"{cache_component(method.name)}-{fp}{tag}")
 
 
+def entry_lock(folder: Path):
+    """The lock of one cache entry (two runs making the same entry take turns: the second waits and
+    reads what the first wrote); none where the cache is not writable."""
+    return locked(folder) if cache_writable() else nullcontext()
+
+
 def _inputs(method: Method, dataset, condition: str, limit: int | None = None):
     """What ``describe`` takes: the test frames, or their names for methods that look descriptors
     up by name (``reads_frames = False``: no frame is decoded or rendered).
@@ -79,55 +86,45 @@ def _timed_describe(method: Method, frames) -> tuple[np.ndarray, float]:
     return desc, time.perf_counter() - t0
 
 
-def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "", use_cache: bool = True) -> Described:
+def cached_rows(method: Method, folder: Path, rows: dict[str, int], inputs) -> Described:
+    """Descriptors of each condition of ``rows`` (condition → number of frames), read from
+    ``folder/<condition>.npy`` where that holds one finite row per frame, else described now from
+    ``inputs(condition)`` (frames or image names), validated and written there; the test and the
+    training descriptor stages both go through here (docs/architecture.md invariant 1)."""
+    out = Described({}, 0.0, 0, 0)
+    for c, n in rows.items():
+        path = folder / f"{cache_component(c)}.npy"
+        entry = load_array(path, rows=n, dtype=np.float32, finite=True)
+        if entry is not None and entry.ndim == 2 and entry.shape[1] > 0:
+            out.descriptors[c], out.files[c] = entry, path
+            out.from_cache.append(c)
+        else:
+            frames = inputs(c)
+            desc, dt = _timed_describe(method, frames)
+            out.descriptors[c] = check_descriptors(desc, len(frames), method.name)
+            out.seconds += dt
+            out.timed_frames += len(frames)
+            if save_array(path, out.descriptors[c]):
+                out.files[c] = path
+        out.n_frames += len(out.descriptors[c])
+    return out
+
+
+def describe_dataset(method: Method, dataset, *, checkpoint_tag: str = "") -> Described:
     """The method's own descriptors of every condition's test frames (validated: finite, ``(N, D)``,
     D > 0), before any ``remove_condition`` (:mod:`vprbench.engine.condition_stage`), in the
-    folder ``descriptor_dir(…, raw=True)``: never in a removal's.
-
-    Two runs describing the same entry at once take turns (a lock on the entry's folder): the
-    second waits and reads what the first wrote.
+    folder ``descriptor_dir(…, raw=True)``: never in a removal's (:func:`cached_rows`, under the
+    entry's lock).
     """
     folder = descriptor_dir(method, dataset, checkpoint_tag, raw=True)
-    if use_cache and cache_writable():
-        with locked(folder):
-            return _describe(method, dataset, folder, use_cache)
-    return _describe(method, dataset, folder, use_cache)
-
-
-def _describe(method: Method, dataset, folder: Path, use_cache: bool) -> Described:
-    out: dict[str, np.ndarray] = {}
-    seconds, timed, n = 0.0, 0, 0
-    cached: list[str] = []
-    files: dict[str, Path] = {}
-    for c in dataset.conditions:
-        n_test = len(dataset.indices(c, "test"))
-        path = folder / f"{cache_component(c)}.npy"
-        entry = load_array(path, rows=n_test, dtype=np.float32, finite=True) if use_cache else None
-        if entry is not None and entry.ndim == 2 and entry.shape[1] > 0:
-            out[c] = entry
-            cached.append(c)
-            files[c] = path
-        else:
-            frames = _inputs(method, dataset, c)
-            desc, dt = _timed_describe(method, frames)
-            out[c] = check_descriptors(desc, len(frames), method.name)
-            seconds += dt
-            timed += len(frames)
-            if use_cache and save_array(path, out[c]):
-                files[c] = path
-        n += len(out[c])
-    if timed == 0 and out:
+    with entry_lock(folder):
+        out = cached_rows(method, folder, {c: len(dataset.indices(c, "test")) for c in dataset.conditions},
+                          lambda c: _inputs(method, dataset, c))
+    if out.timed_frames == 0 and out.descriptors:
         # Everything came from the cache: measure describe() on a sample now, never reuse a timing.
-        seconds, timed = time_on_sample(method, dataset)
-    return Described(out, seconds, timed, n, cached, files)
-
-
-def time_on_sample(method: Method, dataset) -> tuple[float, int]:
-    """``describe()`` timed now on the first test frames of the first condition (at least one
-    batch, :data:`TIMING_SAMPLE`): ``(seconds, frames)``."""
-    sample = _inputs(method, dataset, dataset.conditions[0], limit=max(TIMING_SAMPLE, method.batch_size))
-    _, seconds = _timed_describe(method, sample)
-    return seconds, len(sample)
+        sample = _inputs(method, dataset, dataset.conditions[0], limit=max(TIMING_SAMPLE, method.batch_size))
+        out.seconds, out.timed_frames = _timed_describe(method, sample)[1], len(sample)
+    return out
 
 
 def degenerate_warnings(descriptors: dict[str, np.ndarray], metric: str) -> list[str]:

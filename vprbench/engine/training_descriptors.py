@@ -15,38 +15,29 @@ the cache's atomic writer (docs/architecture.md invariant 1).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from vprbench.plugins.method import Method, check_descriptors
-from vprbench.store.atomic import locked
-from vprbench.store.cache import cache_writable, load_array, save_array
-from vprbench.store.path_names import cache_component
+from vprbench.engine.describing import Described, cached_rows, descriptor_dir, entry_lock
+from vprbench.plugins.method import Method
 
 
 @dataclass
-class TrainingDescriptors:
-    """Descriptors of the training frames of every training condition of one unit.
+class TrainingDescriptors(Described):
+    """Descriptors of the training frames of every training condition of one unit (a
+    :class:`~vprbench.engine.describing.Described`: ``descriptors`` condition → ``(n_c, D)``
+    float32, row ``i`` for training frame ``frames[c][i]``; ``files``, ``from_cache``, ``seconds``).
 
     Attributes:
-        descriptors: condition → ``(n_c, D)`` float32, row ``i`` for training frame ``frames[c][i]``.
         places: condition → ``(n_c,)`` int64 place index of each row (its frame index along the
             route for index-aligned traversals, the dataset's place for datasets with positions).
         frames: condition → ``(n_c,)`` int64 index of each row within the condition's training split.
-        files: condition → its ``.npy`` in the cache (read or written now; none without a cache).
-        from_cache: conditions read from the cache.
-        seconds: wall time of the ``describe`` calls made now (0 where everything was cached).
     """
 
-    descriptors: dict[str, np.ndarray]
-    places: dict[str, np.ndarray]
-    frames: dict[str, np.ndarray]
-    files: dict[str, Path] = field(default_factory=dict)
-    from_cache: list[str] = field(default_factory=list)
-    seconds: float = 0.0
+    places: dict[str, np.ndarray] = field(default_factory=dict)
+    frames: dict[str, np.ndarray] = field(default_factory=dict)
 
     def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(X (N, D) float32, condition label (N,) int64 indexing the conditions in order, place (N,) int64)``."""
@@ -69,8 +60,8 @@ def training_folder(test_folder: Path, max_frames: int | None) -> Path:
     return test_folder / ("train" if max_frames is None else f"train-sample{int(max_frames)}")
 
 
-def training_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", max_frames: int | None = None,
-                         use_cache: bool = True) -> TrainingDescriptors:
+def training_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", max_frames: int | None = None
+                         ) -> TrainingDescriptors:
     """Descriptors of every training condition's training frames with the fitted ``method``.
 
     Args:
@@ -89,45 +80,25 @@ def training_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", m
         DatasetError: the dataset has no training frames.
         MethodError: the method's descriptors are not ``(n, D)`` finite values.
     """
-    from vprbench.engine.describing import descriptor_dir
     from vprbench.errors import DatasetError
 
     if not dataset.has_train():
         raise DatasetError(f"dataset {dataset.name!r} has no training frames; set test_frames/train_frames for it, "
                            "e.g. --set dataset.test_frames=1000")
     folder = training_folder(descriptor_dir(method, dataset, checkpoint_tag, raw=True), max_frames)
-    if use_cache and cache_writable():
-        with locked(folder):
-            return _describe(method, dataset, folder, max_frames, use_cache)
-    return _describe(method, dataset, folder, max_frames, use_cache)
-
-
-def _describe(method: Method, dataset, folder: Path, max_frames: int | None, use_cache: bool) -> TrainingDescriptors:
     conditions = dataset.train_conditions()
     aligned = all(dataset.positions(c) is None for c in conditions)
-    out = TrainingDescriptors({}, {}, {})
-    for c in conditions:
-        idx = dataset.indices(c, "train")
-        local = sample_frames(len(idx), max_frames)
-        places = dataset.train_places(c, idx[local]) if not aligned else None
-        out.frames[c] = local
-        out.places[c] = np.asarray(idx[local] if places is None else places, dtype=np.int64)
-        path = folder / f"{cache_component(c)}.npy"
-        entry = load_array(path, rows=len(local), dtype=np.float32, finite=True) if use_cache else None
-        if entry is not None and entry.ndim == 2 and entry.shape[1] > 0:
-            out.descriptors[c] = entry
-            out.from_cache.append(c)
-            out.files[c] = path
-            continue
-        t0 = time.perf_counter()
+    idx = {c: dataset.indices(c, "train") for c in conditions}
+    local = {c: sample_frames(len(idx[c]), max_frames) for c in conditions}
+
+    def inputs(c: str):
         if method.reads_frames:
-            frames = dataset.frames_at(c, "train", local, method.input_size, method.color)
-            desc = method.describe(frames)
-        else:
-            names = dataset.image_names(c, "train")
-            desc = method.describe_images([names[i] for i in local])
-        out.seconds += time.perf_counter() - t0
-        out.descriptors[c] = check_descriptors(desc, len(local), method.name)
-        if use_cache and save_array(path, out.descriptors[c]):
-            out.files[c] = path
-    return out
+            return dataset.frames_at(c, "train", local[c], method.input_size, method.color)
+        names = dataset.image_names(c, "train")
+        return [names[i] for i in local[c]]
+
+    with entry_lock(folder):
+        out = cached_rows(method, folder, {c: len(local[c]) for c in conditions}, inputs)
+    places = {c: None if aligned else dataset.train_places(c, idx[c][local[c]]) for c in conditions}
+    return TrainingDescriptors(**vars(out), frames=local, places={
+        c: np.asarray(idx[c][local[c]] if places[c] is None else places[c], dtype=np.int64) for c in conditions})
