@@ -28,7 +28,7 @@ from vprbench.plugins.epoch_loop import discard_partial
 
 @dataclass
 class FitOutcome:
-    """What fitting a method gave the runner to record.
+    """What fitting a method gave the runner to record (plain data: it crosses processes).
 
     Attributes:
         checkpoint: the cached checkpoint (learned methods), else ``None``.
@@ -37,6 +37,7 @@ class FitOutcome:
         provenance: how the weights were made (torch version, threads, device, fit seconds).
         log: one dict per epoch (written to the run's ``training/``).
         diagnostics: the fit's end-of-training diagnostics (:class:`~vprbench.plugins.method.FitReport`).
+        stages: the fit stage's :meth:`~vprbench.stages.StageClock.table` (wall and CPU seconds).
     """
 
     checkpoint: Path | None
@@ -45,6 +46,7 @@ class FitOutcome:
     provenance: dict[str, Any] = field(default_factory=dict)
     log: list[dict[str, float]] = field(default_factory=list)
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    stages: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def identity(self) -> str:

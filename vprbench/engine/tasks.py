@@ -43,7 +43,7 @@ from vprbench.store.atomic import OutputError
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
-
+    from vprbench.engine.fitting import FitOutcome
     from vprbench.plugins.method import Method
 
 
@@ -99,22 +99,7 @@ class TaskFailure:
     status: str
     reason: str
     trace: str = ""
-    fit: Any = None  # the unit's FitResult where its fit succeeded and its describe failed
-
-
-@dataclass
-class FitResult:
-    """What fitting one unit gave (``vprbench.engine.fitting.FitOutcome`` as plain data);
-    ``identity`` is the checkpoint's content hash (keys its descriptors)."""
-
-    checkpoint: str | None
-    from_cache: bool
-    fit_seconds: float | None
-    provenance: dict[str, Any]
-    log: list[dict[str, float]]
-    diagnostics: dict[str, Any]
-    identity: str
-    stages: dict[str, dict[str, float]] = field(default_factory=dict)  # StageClock.table(): wall and CPU seconds per stage
+    fit: Any = None  # the unit's FitOutcome where its fit succeeded and its describe failed
 
 
 @dataclass
@@ -140,7 +125,7 @@ class DescribeResult:
     n_conditions: int
     stages: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)  # the dataset's notes, where another process opened it
-    fit: FitResult | None = None  # the fit the descriptors were made with (its own stages)
+    fit: "FitOutcome | None" = None  # the fit the descriptors were made with (its own stages)
     files: dict[str, Path] = field(default_factory=dict)  # condition → descriptor file in the cache
     concurrent: bool = False  # ``stages`` ran in another process, beside this one
     #: Matchers learned on training descriptors (:mod:`~vprbench.engine.sequence_fitting`): matcher →
@@ -203,7 +188,7 @@ def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kw
 
 
 # ----------------------------------------------------------------------------------- tasks
-def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> FitResult:
+def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> "FitOutcome":
     """Fit ``method`` on ``dataset``'s training split, or load its cached checkpoint.
 
     Raises:
@@ -217,8 +202,8 @@ def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Metho
     with recording("fit") as clock:
         method.prepare()  # e.g. missing weights: skip before rendering or decoding any frame
         fit = ensure_fitted(method, dataset)
-    return FitResult(str(fit.checkpoint) if fit.checkpoint is not None else None, fit.from_cache, fit.fit_seconds,
-                     dict(fit.provenance), list(fit.log), dict(fit.diagnostics), fit.identity, clock.table())
+    fit.stages = clock.table()
+    return fit
 
 
 def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> Any:
@@ -240,7 +225,7 @@ def _fit_learned(ctx: TaskContext, unit: Unit, fit: Any, described: DescribeResu
     from vprbench.engine.sequence_fitting import fit_sequence_matchers
 
     seed = unit.seed_arg if unit.seed_arg is not None else ctx.cfg.seed
-    tag = fit.identity[:8] if isinstance(fit, FitResult) else ""
+    tag = fit.identity[:8] if not isinstance(fit, TaskFailure) else ""
     with recording("fit") as clock:
         learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, tag, described.descriptors)
     if isinstance(learned, TaskFailure):  # the method's own describe() failed on its training frames
@@ -259,7 +244,7 @@ def _learned_specs(cfg: RunConfig) -> list[Any]:
     return learned_matchers(cfg)
 
 
-def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dataset", method: "Method") -> DescribeResult:
+def describe_task(ctx: TaskContext, unit: Unit, fit: "FitOutcome", *, dataset: "Dataset", method: "Method") -> DescribeResult:
     """Describe every condition's test frames with the fitted ``method`` (descriptor cache first)."""
     import torch
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from vprbench.engine.preflight import Prepared, dataset_notes, describe_conditions, method_label
 from vprbench.engine.resume import inputs_fingerprint
-from vprbench.engine.tasks import CellResult, DatasetRef, DescribeResult, FitResult, TaskFailure, Unit
+from vprbench.engine.tasks import CellResult, DatasetRef, DescribeResult, TaskFailure, Unit
 from vprbench.engine.timings import RunTimings
 from vprbench.plugins.method_registry import method_source
 from vprbench.progress import say
@@ -31,6 +31,7 @@ from vprbench.store.run_writer import RunFolder
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
     from vprbench.engine.config import RunConfig
+    from vprbench.engine.fitting import FitOutcome
     from vprbench.plugins.method import Method
 
 
@@ -107,7 +108,7 @@ class Writer:
         return UnitState(ds, Unit(self.refs[ds.name], name, seed), method, key, base, tag, label,
                          inputs_fingerprint(self.inputs[key]), todo, ds.unavailable_matchers())
 
-    def fitted(self, u: UnitState, fit: FitResult, concurrent: bool) -> None:
+    def fitted(self, u: UnitState, fit: "FitOutcome", concurrent: bool) -> None:
         """The fit of the describe stage: its checkpoint, training log and diagnostics."""
         self.timings.add(u.key, fit.stages, concurrent=concurrent)
         with stage("writing"):
@@ -115,7 +116,7 @@ class Writer:
                 say(f"[{u.ds.name}] {u.tag}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
             entry = self.record["methods"][u.key]
             if fit.provenance:
-                entry["checkpoint"] = {"path": fit.checkpoint, "from_cache": fit.from_cache, **fit.provenance}
+                entry["checkpoint"] = {"path": fit.checkpoint and str(fit.checkpoint), "from_cache": fit.from_cache, **fit.provenance}
             self.folder.write_training_log(u.ds.name, u.unit.method, fit.log, u.unit.seed)
             self.folder.write_diagnostics(u.ds.name, u.unit.method, fit.diagnostics, u.unit.seed)
             if fit.diagnostics:  # what the validation slice of the training frames said (no test frame used)
