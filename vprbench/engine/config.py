@@ -327,6 +327,13 @@ def matcher_configs(cfg: RunConfig) -> tuple[tuple[str, Any], ...]:
                  if s.config is not None)
 
 
+def learned_matchers(cfg: RunConfig) -> list[Any]:
+    """The run's matchers that are learned on training descriptors (``seqnet``…; none by default)."""
+    from vprbench.scoring.registry import matcher_specs
+
+    return [s for s in matcher_specs(cfg.matchers or None) if s.fit is not None]
+
+
 def build_config(toml_path: str | None = None, overrides: list[str] | None = None, **cli: Any) -> RunConfig:
     """Defaults ← TOML file ← CLI options (``cli`` values that are not ``None``) ← ``--set``.
 

@@ -81,10 +81,10 @@ class LocalExecutor:
 
     def _here(self, kind: str, unit: Unit, *args: Any) -> Deferred:
         if kind == "frames":
-            return Deferred(frames_task, self.datasets[unit.dataset.name], *args)
+            return Deferred(frames_task, self.datasets[unit.dataset], *args)
         if kind == "describe":
-            return Deferred(describe_unit, self.ctx, unit, dataset=self.datasets[unit.dataset.name],
-                            method=self.methods.get(unit.method, unit.seed, unit.dataset.name))
+            return Deferred(describe_unit, self.ctx, unit, dataset=self.datasets[unit.dataset],
+                            method=self.methods.get(unit.method, unit.seed, unit.dataset))
         return Deferred(guarded, score_task, self.ctx, unit, *args)
 
     def _submit(self, kind: str, unit: Unit, *args: Any) -> Any:
@@ -99,7 +99,7 @@ class LocalExecutor:
 
     def _notes(self, unit: Unit) -> Callable[[Any], None]:
         def merge(result: Any) -> None:  # what the worker's copy of the dataset noted (e.g. mixed sizes)
-            notes = getattr(self.datasets[unit.dataset.name], "order_notes", None)
+            notes = getattr(self.datasets[unit.dataset], "order_notes", None)
             for note in getattr(result, "notes", []):
                 if notes is not None and note not in notes:
                     notes.append(note)
@@ -118,7 +118,7 @@ class LocalExecutor:
         tables = []
         for entry, call in zip(plan, pending):
             table = call.result()
-            tables.append(table if table is not None else frames_task(self.datasets[unit.dataset.name], *entry))
+            tables.append(table if table is not None else frames_task(self.datasets[unit.dataset], *entry))
         return tables
 
     def score(self, unit: Unit, described: Any, ref: str, query: str, metric: str, gt: GroundTruth,
@@ -173,14 +173,14 @@ class _Pooled:
         self.future.cancel()
 
 
-# ---------------------------------------------------------------------------- worker processes
-_WORKER: dict[str, Any] = {}
+# ------------------------------------------------------------- processes other than the runner's
+_WORKER: dict[str, Any] = {"ctx": None, "loaded": set()}
 
 
 def _init_worker(ctx: TaskContext, log: Path | None) -> None:
-    """A worker ignores Ctrl-C (the runner stops it), draws no progress bars, writes its lines
-    (a training's epochs) to the run's ``run.log`` as the runner does, and runs as the runner's
-    process does: its plugins, CPU policy, torch threads and seeds."""
+    """A ``--jobs`` worker ignores Ctrl-C (the runner stops it), draws no progress bars, writes its
+    lines (a training's epochs) to the run's ``run.log`` as the runner does, and runs as the
+    runner's process does (:func:`worker_setup`)."""
     from vprbench.progress import logging_to
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -189,47 +189,39 @@ def _init_worker(ctx: TaskContext, log: Path | None) -> None:
         _WORKER["log"] = logging_to(log)
         _WORKER["log"].__enter__()  # for the worker's life
     worker_setup(ctx)
-    _WORKER.update(ctx=ctx, datasets={}, methods=None)
 
 
-def worker_setup(ctx: TaskContext, loaded: set[str] | None = None) -> None:
-    """A process other than the runner's, before its calls: the run's plugins (those not in
-    ``loaded``), the allocator setting, the runner's torch threads and seeds."""
+def worker_setup(ctx: TaskContext) -> None:
+    """A process other than the runner's, before its calls: the run's plugins (each loaded once
+    per process), the allocator setting, the runner's torch threads and seeds; a new run's
+    datasets are opened and its methods built once per process (:func:`remote_call`)."""
     import numpy as np
     import torch
 
     from vprbench.engine.allocator import keep_large_blocks
+    from vprbench.engine.preflight import MethodCache
     from vprbench.plugins.method_registry import load_plugin
 
     keep_large_blocks()
     for plugin in ctx.cfg.plugins:
-        if loaded is None or plugin not in loaded:
+        if plugin not in _WORKER["loaded"]:
             load_plugin(plugin)
-            if loaded is not None:
-                loaded.add(plugin)
+            _WORKER["loaded"].add(plugin)
     torch.set_num_threads(ctx.threads)
     torch.manual_seed(ctx.cfg.seed)
     np.random.seed(ctx.cfg.seed)
+    if _WORKER["ctx"] != ctx:
+        _WORKER.update(ctx=ctx, datasets={}, methods=MethodCache(ctx.cfg))
 
 
 def open_dataset(cache: dict, unit: Unit):
     """The unit's dataset, opened once per process from its spec and typed parameters."""
     from vprbench.plugins.dataset_registry import get_dataset
 
-    if unit.dataset not in cache:
-        cache[unit.dataset] = get_dataset(unit.dataset.spec, **unit.dataset.params)
-    return cache[unit.dataset]
-
-
-def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
-    """One stage call in a worker: ``(result, pid, threads)``, ``threads`` naming those that are no
-    daemons and still run (plugin code's: the worker could not exit while they do)."""
-    import threading
-
-    result = _call(kind, unit, *args)
-    threads = [repr(t.name) for t in threading.enumerate()
-               if t is not threading.main_thread() and t.is_alive() and not t.daemon]
-    return result, os.getpid(), threads
+    key = (unit.spec, unit.dataset)
+    if key not in cache:
+        cache[key] = get_dataset(unit.spec, **unit.params)
+    return cache[key]
 
 
 def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> dict[str, dict[str, float]]:
@@ -241,37 +233,50 @@ def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> 
     return clock.table()
 
 
-def _call(kind: str, unit: Unit, *args: Any) -> Any:
-    ctx = _WORKER["ctx"]
+def remote_call(kind: str, unit: Unit, *args: Any) -> Any:
+    """One stage call in a process other than the runner's, after :func:`worker_setup`: ``frames``
+    (``None`` where it raised: the runner makes those frames again and reports the error),
+    ``describe`` (the dataset opened and the method built once per process) or ``score``. A
+    describe or score result is marked ``concurrent``, a describe's with the dataset's notes."""
+    import warnings
+
+    ctx, datasets = _WORKER["ctx"], _WORKER["datasets"]
     if kind == "frames":
         try:
-            return frames_task(open_dataset(_WORKER["datasets"], unit), *args)
+            return frames_task(open_dataset(datasets, unit), *args)
         except Exception:  # noqa: BLE001 - the runner's process makes these frames again, and reports its error
             return None
     if kind == "score":
-        return guarded(score_task, ctx, unit, *args, fatal_output=True)
-    from vprbench.engine.preflight import MethodCache
-
-    if _WORKER["methods"] is None:
-        _WORKER["methods"] = MethodCache(ctx.cfg)
-    ds = guarded(open_dataset, _WORKER["datasets"], unit, fatal_output=True)
-    if isinstance(ds, TaskFailure):
-        return ds
-    method = guarded(_WORKER["methods"].get, unit.method, unit.seed, unit.dataset.name, fatal_output=True)
-    result = method if isinstance(method, TaskFailure) else describe_unit(ctx, unit, dataset=ds, method=method)
-    return as_files(result, ds)
-
-
-def as_files(result: Any, ds: "Dataset") -> Any:
-    """A describe result ready to cross processes: descriptors replaced by their cache files
-    where the cache holds each one (read back by the score calls), the dataset's notes attached."""
-    if isinstance(result, DescribeResult):
+        with warnings.catch_warnings():  # Ray's zero-copy arrays are read-only; the distances only read them
+            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+            result = guarded(score_task, ctx, unit, *args, fatal_output=True)
+    else:
+        ds = guarded(open_dataset, datasets, unit, fatal_output=True)
+        if isinstance(ds, TaskFailure):
+            return ds
+        method = guarded(_WORKER["methods"].get, unit.method, unit.seed, unit.dataset, fatal_output=True)
+        result = method if isinstance(method, TaskFailure) else describe_unit(ctx, unit, dataset=ds, method=method)
+        if isinstance(result, DescribeResult):
+            result.notes = list(getattr(ds, "order_notes", []))
+    if not isinstance(result, TaskFailure):
         result.concurrent = True
-        result.notes = list(getattr(ds, "order_notes", []))
-        files = getattr(result, "files", None) or {}
-        if set(files) == set(result.descriptors) and all(Path(p).is_file() for p in files.values()):
-            result.descriptors = dict(files)
     return result
+
+
+def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
+    """One stage call on a ``--jobs`` worker: ``(result, pid, threads)``, ``threads`` naming those
+    that are no daemons and still run (plugin code's: the worker could not exit while they do).
+    A describe result's descriptors travel as their cache files where the cache holds each one
+    (read back by the score calls)."""
+    import threading
+
+    result = remote_call(kind, unit, *args)
+    files = getattr(result, "files", None) or {}
+    if files and set(files) == set(result.descriptors) and all(Path(p).is_file() for p in files.values()):
+        result.descriptors = dict(files)
+    threads = [repr(t.name) for t in threading.enumerate()
+               if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    return result, os.getpid(), threads
 
 
 def default_jobs(threads: int, device: str) -> int:

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vprbench.errors import ConfigError
-from vprbench.engine.executors import open_dataset, worker_setup
-from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, describe_unit, guarded, score_task
+from vprbench.engine.executors import remote_call, worker_setup
+from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, guarded
 from vprbench.scoring.ground_truth import GroundTruth
 
 if TYPE_CHECKING:
@@ -26,40 +26,21 @@ if TYPE_CHECKING:
 #: Times Ray reruns a task whose worker died (killed, out of memory, node lost).
 MAX_RETRIES = 3
 
-_LOADED_PLUGINS: set[str] = set()
-_DATASETS: dict = {}
 
+def _remote(ctx: TaskContext, kind: str, unit: Unit, *args: Any):
+    """In a Ray worker: :func:`~vprbench.engine.executors.remote_call` after the process is set up
+    for the run; a describe returns ``(summary, descriptors)``, the descriptors apart."""
+    def body(unit: Unit, *args: Any) -> Any:
+        worker_setup(ctx)
+        return remote_call(kind, unit, *args)
 
-def _remote_describe(ctx: TaskContext, unit: Unit):
-    """In a Ray worker: the describe stage; returns ``(summary, descriptors)``."""
-    from vprbench.engine.preflight import MethodCache
-
-    def body(ctx: TaskContext, unit: Unit):
-        worker_setup(ctx, _LOADED_PLUGINS)
-        ds, method = open_dataset(_DATASETS, unit), MethodCache(ctx.cfg).get(unit.method, unit.seed)
-        return describe_unit(ctx, unit, dataset=ds, method=method)
-
-    result = guarded(body, ctx, unit, fatal_output=True)
+    result = guarded(body, unit, *args, fatal_output=True)
+    if kind == "score":
+        return result
     if isinstance(result, TaskFailure):
         return result, result
-    result.concurrent = True
     descriptors, result.descriptors = result.descriptors, {}
     return result, descriptors
-
-
-def _remote_score(ctx: TaskContext, unit: Unit, descriptors, ref, query, metric, gt, skip):
-    def body(*args):
-        import warnings
-
-        worker_setup(ctx, _LOADED_PLUGINS)
-        with warnings.catch_warnings():  # Ray's zero-copy arrays are read-only; the distances only read them
-            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
-            return score_task(*args)
-
-    result = guarded(body, ctx, unit, descriptors, ref, query, metric, gt, skip, fatal_output=True)
-    if not isinstance(result, TaskFailure):
-        result.concurrent = True
-    return result
 
 
 def node_needs(ctx: TaskContext) -> list[str]:
@@ -138,8 +119,7 @@ class RayExecutor:
         self._ctx_ref = ray.put(ctx)
         self._check_nodes(ctx)
         opts = {"max_retries": self.max_retries, "retry_exceptions": False}
-        self._describe = ray.remote(**opts)(_remote_describe)
-        self._score = ray.remote(**opts)(_remote_score)
+        self._remote = ray.remote(**opts)(_remote)
 
     def _check_nodes(self, ctx: TaskContext) -> None:
         """Every alive node imports this vprbench and sees the run's dataset folders and plugin
@@ -178,14 +158,14 @@ class RayExecutor:
         """One Ray task; a GPU for a learned or torch method under ``--device cuda``."""
         method = self.methods.get(unit.method, unit.seed)
         gpu = self.ctx.cfg.device.startswith("cuda") and (method.learned or method.device_dependent)
-        summary, descriptors = self._describe.options(num_returns=2, num_cpus=1, num_gpus=1 if gpu else 0).remote(
-            self._ctx_ref, unit)
+        summary, descriptors = self._remote.options(num_returns=2, num_cpus=1, num_gpus=1 if gpu else 0).remote(
+            self._ctx_ref, "describe", unit)
         return self._track(_RayPending(self, summary, "describe", descriptors))
 
     def score(self, unit: Unit, described: _RayPending, ref: str, query: str, metric: str, gt: GroundTruth,
               skip: dict[str, str]) -> _RayPending:
-        obj = self._score.options(num_cpus=1).remote(self._ctx_ref, unit, described.descriptors, ref, query, metric,
-                                                     gt, skip)
+        obj = self._remote.options(num_cpus=1).remote(self._ctx_ref, "score", unit, described.descriptors, ref, query,
+                                                      metric, gt, skip)
         return self._track(_RayPending(self, obj, "score"))
 
     def close(self) -> None:

@@ -15,16 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from vprbench.engine.config import RunConfig, matcher_configs
+from vprbench.engine.config import RunConfig, learned_matchers, matcher_configs
 from vprbench.errors import VprbenchError
 from vprbench.stages import stage
-
-
-def learned_matchers(cfg: RunConfig) -> list[Any]:
-    """The run's matchers that are learned on training descriptors."""
-    from vprbench.scoring.registry import matcher_specs
-
-    return [s for s in matcher_specs(cfg.matchers or None) if s.fit is not None]
 
 
 def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, checkpoint_tag: str,
@@ -45,6 +38,7 @@ def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, 
     specs = learned_matchers(cfg)
     if not specs:
         return {}, {}, {}
+    from vprbench.engine.tasks import array_of
     from vprbench.engine.training_descriptors import training_descriptors
 
     configs = dict(matcher_configs(cfg))
@@ -64,7 +58,7 @@ def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, 
                 with stage("fit"):
                     fits[key] = spec.fit(X, labels, places, config, int(seed))
             fitted = fits[key]
-            learned[spec.name] = {c: np.asarray(fitted(_array(d)), dtype=np.float32) for c, d in descriptors.items()}
+            learned[spec.name] = {c: np.asarray(fitted(array_of(d)), dtype=np.float32) for c, d in descriptors.items()}
         except VprbenchError as exc:
             skip[spec.name] = f"matcher {spec.name!r}: {exc}"
             continue
@@ -72,6 +66,3 @@ def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, 
                              "history": getattr(fitted, "history", None)}
     return learned, skip, record
 
-
-def _array(d: np.ndarray | Path) -> np.ndarray:
-    return d if isinstance(d, np.ndarray) else np.load(d, allow_pickle=False)

@@ -11,7 +11,7 @@ Two stages run per (dataset, method, seed) unit (docs/architecture.md, "A run's 
 
 The runner (:mod:`vprbench.engine.runner`) alone writes the run folder; an executor
 (:mod:`vprbench.engine.executors`) decides where the calls run. A call in another process gets a
-:class:`TaskContext` and a :class:`DatasetRef` and opens the dataset itself (``get_dataset(spec,
+:class:`TaskContext` and a :class:`Unit` and opens the dataset itself (``get_dataset(spec,
 **params)``, the path the preflight checks took), so frames never travel between processes.
 
 A method's own failure is not raised out of a call: :func:`guarded` turns it into a
@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from vprbench.engine.config import RunConfig, matcher_configs
+from vprbench.engine.config import RunConfig, learned_matchers, matcher_configs
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import MethodError, MethodUnavailable, VprbenchError
 from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
@@ -48,16 +48,6 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
-class DatasetRef:
-    """How to open a dataset anywhere: its spec (name or folder) and typed parameters."""
-
-    spec: str
-    params: dict[str, Any] = field(compare=False, hash=False)  # the name is unique in a run
-    name: str = ""  # the dataset's name in results (keys the run folder)
-    recall_over: str = field(default="matchable", compare=False)  # recall@N's denominator on it (metrics.recall_over)
-
-
-@dataclass(frozen=True)
 class TaskContext:
     """What every task of a run needs besides its own arguments (plain, picklable data).
 
@@ -73,11 +63,15 @@ class TaskContext:
 
 @dataclass(frozen=True)
 class Unit:
-    """One (dataset, method, seed) of the grid: the fit → describe → score chain it runs."""
+    """One (dataset, method, seed) of the grid, as any process opens it: the dataset's ``spec``
+    (name or folder) and typed ``params``, its ``dataset`` name in results, the method and seed."""
 
-    dataset: DatasetRef
-    method: str
+    spec: str
+    params: dict[str, Any] = field(compare=False, hash=False)  # the name is unique in a run
+    dataset: str = ""
+    method: str = ""
     seed: str = ""
+    recall_over: str = field(default="matchable", compare=False)  # recall@N's denominator on it (metrics.recall_over)
 
     @property
     def seed_arg(self) -> int | None:
@@ -214,7 +208,7 @@ def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "
     described = guarded(describe_task, ctx, unit, fit, dataset=dataset, method=method)
     if not isinstance(fit, TaskFailure):
         described.fit = fit
-    if isinstance(described, DescribeResult) and _learned_specs(ctx.cfg):  # --matchers seqnet…: none by default
+    if isinstance(described, DescribeResult) and learned_matchers(ctx.cfg):  # --matchers seqnet…: none by default
         _fit_learned(ctx, unit, fit, described, dataset, method)
     return described
 
@@ -229,19 +223,13 @@ def _fit_learned(ctx: TaskContext, unit: Unit, fit: Any, described: DescribeResu
     with recording("fit") as clock:
         learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, tag, described.descriptors)
     if isinstance(learned, TaskFailure):  # the method's own describe() failed on its training frames
-        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in _learned_specs(ctx.cfg)}
+        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in learned_matchers(ctx.cfg)}
         return
     described.learned, described.learned_skip, described.learned_record = learned
     for kind, seconds in clock.table().items():
         held = described.stages.setdefault(kind, {})
         for name, value in seconds.items():
             held[name] = held.get(name, 0.0) + value
-
-
-def _learned_specs(cfg: RunConfig) -> list[Any]:
-    from vprbench.engine.sequence_fitting import learned_matchers
-
-    return learned_matchers(cfg)
 
 
 def describe_task(ctx: TaskContext, unit: Unit, fit: "FitOutcome", *, dataset: "Dataset", method: "Method") -> DescribeResult:
@@ -298,17 +286,19 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     """Score the cell ``ref → query`` of a described unit (``descriptors``: condition →
     ``(N, D)``, :attr:`DescribeResult.descriptors`) with every matcher of the run; ``learned``:
     :attr:`DescribeResult.learned` (the sequence descriptors of matchers fitted on training frames).
+    The cell's settings are made here, in the process that scores it, from the run's
+    configuration (a plugin matcher's config class is that process's own).
 
     Raises:
         MethodError: the distances have NaN/inf values (the method's descriptors are broken), on
             the dense and the tiled path alike.
     """
     cfg = ctx.cfg
-    r, q = _array(descriptors[ref]), _array(descriptors[query])
+    r, q = array_of(descriptors[ref]), array_of(descriptors[query])
     predictions: dict[str, MatchResult] = {}
     notes: list[str] = []
     t0 = time.perf_counter()
-    settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.dataset.recall_over,
+    settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.recall_over,
                             cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb, workers=_scoring_workers(cfg),
                             matchers=tuple(cfg.matchers) or None, matcher_configs=matcher_configs(cfg))
     with recording("metrics") as clock:
@@ -346,7 +336,7 @@ def _scoring_workers(cfg: RunConfig) -> int:
 CHECK_ROWS = 2048
 
 
-def _array(descriptors: np.ndarray | Path) -> np.ndarray:
+def array_of(descriptors: np.ndarray | Path) -> np.ndarray:
     """Descriptors as an array: given, or read back from the descriptor file the describe stage left."""
     return descriptors if isinstance(descriptors, np.ndarray) else np.load(descriptors, allow_pickle=False)
 

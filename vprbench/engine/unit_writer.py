@@ -16,7 +16,7 @@ import numpy as np
 
 from vprbench.engine.preflight import Prepared, dataset_notes, describe_conditions, method_label
 from vprbench.engine.resume import inputs_fingerprint
-from vprbench.engine.tasks import CellResult, DatasetRef, DescribeResult, TaskFailure, Unit
+from vprbench.engine.tasks import CellResult, DescribeResult, TaskFailure, Unit
 from vprbench.engine.timings import RunTimings
 from vprbench.plugins.method_registry import method_source
 from vprbench.progress import say
@@ -64,9 +64,7 @@ class Writer:
         self.timings, self.inputs = timings, inputs
         self.shown: dict[str, set[str]] = {d.name: set() for d in prep.datasets}
         self.clock = time.perf_counter()
-        specs = dict(zip((d.name for d in prep.datasets), cfg.datasets))
-        self.refs = {d.name: DatasetRef(specs[d.name], dict(cfg.dataset_config.get(specs[d.name], {})), d.name,
-                                        cfg.metrics.over_for(d)) for d in prep.datasets}
+        self.specs = dict(zip((d.name for d in prep.datasets), cfg.datasets))
         self.scored = {d.name: {pair: scored_ground_truth(gt, cfg.metrics.soft_ground_truth)
                                 for pair, gt in prep.truths[d.name].items()} for d in prep.datasets}
         self.placed: set[str] = set()  # datasets whose positions/ this segment of the run has seen to
@@ -105,7 +103,9 @@ class Writer:
                                        "metric": method.metric, "source": method_source(name)}
         if getattr(method, "choices", None):  # what chose the method's defaults (validation scores)
             self.record["methods"][key]["choices"] = dict(method.choices)
-        return UnitState(ds, Unit(self.refs[ds.name], name, seed), method, key, base, tag, label,
+        spec = self.specs[ds.name]
+        unit = Unit(spec, dict(self.cfg.dataset_config.get(spec, {})), ds.name, name, seed, self.cfg.metrics.over_for(ds))
+        return UnitState(ds, unit, method, key, base, tag, label,
                          inputs_fingerprint(self.inputs[key]), todo, ds.unavailable_matchers())
 
     def fitted(self, u: UnitState, fit: "FitOutcome", concurrent: bool) -> None:
