@@ -73,37 +73,24 @@ class LocalExecutor:
 
     def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
               log: Path | None = None) -> None:
-        """Ready to take calls; ``log``: the run's ``run.log``, where the workers' lines go too."""
-        self.ctx, self.datasets, self.methods = ctx, datasets, methods
+        """Ready to take calls; ``log``: the run's ``run.log``, where the workers' lines go too. The
+        calls made here use the runner's own datasets and methods (:func:`remote_call`)."""
+        self.datasets = datasets
+        _WORKER.update(ctx=ctx, datasets=dict(datasets), methods=methods)
         if self.parallel:
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_init_worker, initargs=(ctx, log))
 
-    def _here(self, kind: str, unit: Unit, *args: Any) -> Deferred:
-        if kind == "frames":
-            return Deferred(frames_task, self.datasets[unit.dataset], *args)
-        if kind == "describe":
-            return Deferred(describe_unit, self.ctx, unit, dataset=self.datasets[unit.dataset],
-                            method=self.methods.get(unit.method, unit.seed, unit.dataset))
-        return Deferred(guarded, score_task, self.ctx, unit, *args)
-
     def _submit(self, kind: str, unit: Unit, *args: Any) -> Any:
         if self._pool is None:
-            return self._here(kind, unit, *args)
+            return Deferred(remote_call, kind, unit, *args)
         try:
             future = self._pool.submit(_in_worker, kind, unit, *args)
         except (BrokenProcessPool, RuntimeError):  # a worker died earlier: the rest runs here
-            return self._here(kind, unit, *args)
+            return Deferred(remote_call, kind, unit, *args)
         self._futures.append(future)
-        return _Pooled(future, lambda: self._here(kind, unit, *args).result(), self._notes(unit), self.lingering)
-
-    def _notes(self, unit: Unit) -> Callable[[Any], None]:
-        def merge(result: Any) -> None:  # what the worker's copy of the dataset noted (e.g. mixed sizes)
-            notes = getattr(self.datasets[unit.dataset], "order_notes", None)
-            for note in getattr(result, "notes", []):
-                if notes is not None and note not in notes:
-                    notes.append(note)
-        return merge
+        return _Pooled(future, lambda: remote_call(kind, unit, *args), getattr(self.datasets[unit.dataset], "order_notes", None),
+                       self.lingering)
 
     def describe(self, unit: Unit) -> Any:
         return self._submit("describe", unit)
@@ -130,6 +117,7 @@ class LocalExecutor:
     def close(self) -> None:
         """Stop the workers: they exit once idle; one still running a call (an interrupted or
         failed run) or kept alive by a thread of plugin code is terminated, not waited for."""
+        _WORKER.update(ctx=None, datasets={}, methods=None)  # the run's datasets and methods are let go
         if self._pool is None:
             return
         processes = list((getattr(self._pool, "_processes", None) or {}).values())
@@ -150,11 +138,12 @@ class LocalExecutor:
 
 
 class _Pooled:
-    """A call on a worker process; ``fallback`` runs it here where the worker died."""
+    """A call on a worker process; ``fallback`` runs it here where the worker died; ``notes``: the
+    runner's copy of the dataset's notes, where the worker's copy adds its own (e.g. mixed sizes)."""
 
-    def __init__(self, future: Future, fallback: Callable[[], Any], merge: Callable[[Any], None],
+    def __init__(self, future: Future, fallback: Callable[[], Any], notes: list[str] | None,
                  lingering: dict[int, list[str]]) -> None:
-        self.future, self.fallback, self.merge, self.lingering = future, fallback, merge, lingering
+        self.future, self.fallback, self.notes, self.lingering = future, fallback, notes, lingering
         self.value, self.done = None, False
 
     def result(self) -> Any:
@@ -163,7 +152,9 @@ class _Pooled:
                 self.value, pid, threads = self.future.result()
                 if threads:
                     self.lingering[pid] = threads
-                self.merge(self.value)
+                for note in getattr(self.value, "notes", []) if self.notes is not None else []:
+                    if note not in self.notes:
+                        self.notes.append(note)
             except BrokenProcessPool:  # killed, out of memory: this call runs in this process
                 self.value = self.fallback()
             self.done = True
@@ -218,10 +209,9 @@ def open_dataset(cache: dict, unit: Unit):
     """The unit's dataset, opened once per process from its spec and typed parameters."""
     from vprbench.plugins.dataset_registry import get_dataset
 
-    key = (unit.spec, unit.dataset)
-    if key not in cache:
-        cache[key] = get_dataset(unit.spec, **unit.params)
-    return cache[key]
+    if unit.dataset not in cache:  # names are unique in a run; a new run starts a new cache
+        cache[unit.dataset] = get_dataset(unit.spec, **unit.params)
+    return cache[unit.dataset]
 
 
 def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> dict[str, dict[str, float]]:
@@ -236,8 +226,9 @@ def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> 
 def remote_call(kind: str, unit: Unit, *args: Any) -> Any:
     """One stage call in a process other than the runner's, after :func:`worker_setup`: ``frames``
     (``None`` where it raised: the runner makes those frames again and reports the error),
-    ``describe`` (the dataset opened and the method built once per process) or ``score``. A
-    describe or score result is marked ``concurrent``, a describe's with the dataset's notes."""
+    ``describe`` (the dataset opened and the method built once per process; its result carries
+    the dataset's notes) or ``score``. The runner's own process makes its calls here too, with its
+    own datasets and methods (:meth:`LocalExecutor.start`)."""
     import warnings
 
     ctx, datasets = _WORKER["ctx"], _WORKER["datasets"]
@@ -258,8 +249,6 @@ def remote_call(kind: str, unit: Unit, *args: Any) -> Any:
         result = method if isinstance(method, TaskFailure) else describe_unit(ctx, unit, dataset=ds, method=method)
         if isinstance(result, DescribeResult):
             result.notes = list(getattr(ds, "order_notes", []))
-    if not isinstance(result, TaskFailure):
-        result.concurrent = True
     return result
 
 
@@ -271,6 +260,8 @@ def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
     import threading
 
     result = remote_call(kind, unit, *args)
+    if hasattr(result, "concurrent"):  # its stages ran beside the runner's
+        result.concurrent = True
     files = getattr(result, "files", None) or {}
     if files and set(files) == set(result.descriptors) and all(Path(p).is_file() for p in files.values()):
         result.descriptors = dict(files)

@@ -128,10 +128,11 @@ def _unchanged_inputs(run: Path, key: str, stored: dict[str, Any] | None, ds: An
     Raises:
         RunFolderError: one changed since the run, so its descriptors would not be the run's.
     """
-    from vprbench.engine.resume import cell_inputs, inputs_fingerprint
+    from vprbench.engine.resume import cell_inputs
+    from vprbench.store.cache import fingerprint
 
     now = cell_inputs(ds, method)
-    if stored is not None and inputs_fingerprint(stored) != inputs_fingerprint(now):
+    if stored is not None and fingerprint(stored) != fingerprint(now):
         what = [part for part in ("dataset", "method", "runtime") if stored.get(part) != now.get(part)]
         raise RunFolderError(
             f"run {run}: the {' and '.join(what)} of {key} changed since the run (its "

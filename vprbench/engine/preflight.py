@@ -255,9 +255,8 @@ def pair_truths(cfg: RunConfig, datasets: list["Dataset"]) -> Truths:
             for ds in datasets}
 
 
-def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths | None = None) -> None:
+def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths) -> None:
     """Refuse ground truth that cannot separate methods: true matches covering most references."""
-    truths = truths or pair_truths(cfg, datasets)
     for ds in datasets:
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
             gt = truths[ds.name][(ref, query)]
@@ -353,7 +352,7 @@ def check_sequence_matchers(cfg: RunConfig, datasets: list["Dataset"]) -> None:
                                       "frames are in route order, declare it with --set dataset.ordered=true)")
 
 
-def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths | None = None) -> list[str]:
+def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths) -> list[str]:
     """Lines for the run log: which condition is the reference, in which order frames are taken."""
     pairs = ds.condition_pairs(cfg.ordered_pairs)
     labels = pair_labels(ds.conditions, pairs)
@@ -366,7 +365,7 @@ def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths | None = N
     lines = [f"[{ds.name}] {order}; pairs: " + ", ".join(f"{labels[p]} = {p[0]} → {p[1]}" for p in pairs)]
     lines += [f"[{ds.name}] {m}: n/a — {why}" for m, why in ds.unavailable_matchers().items()]
     for ref, query in pairs:
-        gt = truths[ds.name][(ref, query)] if truths else ds.ground_truth(ref, query)
+        gt = truths[ds.name][(ref, query)]
         missing = gt.n_query - int(gt.has_match.sum())
         if missing:
             lines.append(f"[{ds.name}] {labels[(ref, query)]}: {missing} of {gt.n_query} queries have no true match "

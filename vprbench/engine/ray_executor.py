@@ -35,10 +35,11 @@ def _remote(ctx: TaskContext, kind: str, unit: Unit, *args: Any):
         return remote_call(kind, unit, *args)
 
     result = guarded(body, unit, *args, fatal_output=True)
+    if isinstance(result, TaskFailure):
+        return result if kind == "score" else (result, result)
+    result.concurrent = True
     if kind == "score":
         return result
-    if isinstance(result, TaskFailure):
-        return result, result
     descriptors, result.descriptors = result.descriptors, {}
     return result, descriptors
 

@@ -33,10 +33,6 @@ def cell_inputs(dataset, method) -> dict[str, Any]:
     return {"dataset": dataset.fingerprint(), "method": method.fingerprint(), "runtime": method.runtime_identity()}
 
 
-def inputs_fingerprint(inputs: dict[str, Any]) -> str:
-    return fingerprint(inputs)
-
-
 def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
     if not isinstance(d, dict):
         return {prefix: d}
@@ -59,7 +55,7 @@ def differences(record: dict[str, Any], config: dict[str, Any], inputs: Inputs, 
             for r in folder.metrics}
     for key, stored in sorted(done.items()):
         now = inputs.get(key)
-        if now is None or stored == inputs_fingerprint(now):
+        if now is None or stored == fingerprint(now):
             continue
         before = old_inputs.get(key) or {}
         what = [label for part, label in INPUT_LABELS.items() if before and before.get(part) != now.get(part)]

@@ -247,10 +247,9 @@ def _soft_record(ds: "Dataset", cfg: RunConfig, prep: Prepared) -> dict[str, str
     return {"soft_ground_truth": cfg.metrics.soft_ground_truth} if soft else {}
 
 
-def seed_plan(names: list[str], cfg: RunConfig, methods: MethodCache | None = None) -> list[tuple[str, str]]:
+def seed_plan(names: list[str], cfg: RunConfig, methods: MethodCache) -> list[tuple[str, str]]:
     """``(method, seed)`` in run order: a learned method once per seed of ``cfg.run_seeds()``,
     a method that learns nothing once with seed ``""`` (its descriptors do not depend on it)."""
-    methods = methods or MethodCache(cfg)
     plan = []
     for name in names:
         plan += [(name, str(s)) for s in cfg.run_seeds()] if methods.get(name).learned else [(name, "")]

@@ -104,19 +104,15 @@ class DescribeResult:
         descriptors: condition → ``(N, D)`` float32 (or the ``.npy`` file holding it, where the
             result crossed processes and the descriptor cache has the entry).
         row: ``methods.csv`` fields measured here (timing, descriptor size, warnings, extra).
-        timing: ``run.json`` timings of the unit.
+        timing: ``run.json`` timings of the unit (``ms_per_image``: describe time per frame on this
+            run's device and threads; ``descriptors_from_cache``: the conditions read from the cache).
         warnings: why these descriptors cannot tell places apart (empty if they can).
-        from_cache: conditions whose descriptors came from the cache.
-        ms_per_image: describe time per frame (this run's device and threads).
     """
 
     descriptors: dict[str, np.ndarray | Path]
     row: dict[str, Any]
     timing: dict[str, Any]
     warnings: list[str]
-    from_cache: list[str]
-    ms_per_image: float
-    n_conditions: int
     stages: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)  # the dataset's notes, where another process opened it
     fit: "FitOutcome | None" = None  # the fit the descriptors were made with (its own stages)
@@ -256,8 +252,7 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: "FitOutcome", *, dataset: "
            "n_described": described.n_frames, "extra": extra, "warnings": "; ".join(warnings)}
     run_timing = {"fit_seconds": fit.fit_seconds, "fit_from_cache": fit.from_cache,
                   "describe_seconds": described.seconds, "descriptors_from_cache": described.from_cache, **timing}
-    return DescribeResult(described.descriptors, row, run_timing, warnings, list(described.from_cache),
-                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files),
+    return DescribeResult(described.descriptors, row, run_timing, warnings, clock.table(), files=dict(described.files),
                           condition=condition)
 
 

@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from vprbench.engine.preflight import Prepared, dataset_notes, describe_conditions, method_label
-from vprbench.engine.resume import inputs_fingerprint
 from vprbench.engine.tasks import CellResult, DescribeResult, TaskFailure, Unit
 from vprbench.engine.timings import RunTimings
 from vprbench.plugins.method_registry import method_source
@@ -24,6 +23,7 @@ from vprbench.scoring.pairs import pair_labels
 from vprbench.scoring.soft_ground_truth import scored_ground_truth
 from vprbench.stages import stage
 from vprbench.store.atomic import OutputError
+from vprbench.store.cache import fingerprint
 from vprbench.store.positions import POSITION_KINDS
 from vprbench.store.run_format import ERRORS_LOG, method_key
 from vprbench.store.run_writer import RunFolder
@@ -106,7 +106,7 @@ class Writer:
         spec = self.specs[ds.name]
         unit = Unit(spec, dict(self.cfg.dataset_config.get(spec, {})), ds.name, name, seed, self.cfg.metrics.over_for(ds))
         return UnitState(ds, unit, method, key, base, tag, label,
-                         inputs_fingerprint(self.inputs[key]), todo, ds.unavailable_matchers())
+                         fingerprint(self.inputs[key]), todo, ds.unavailable_matchers())
 
     def fitted(self, u: UnitState, fit: "FitOutcome", concurrent: bool) -> None:
         """The fit of the describe stage: its checkpoint, training log and diagnostics."""
@@ -190,11 +190,11 @@ class Writer:
             self.record["methods"][u.key]["status"] = "ok"
             finite = [a for a in u.seq_aucs if np.isfinite(a)]
             mean = f"mean sequence AUC {np.mean(finite):.3f} over {len(finite)} pairs, " if finite else ""
-            d = u.described
-            cached = " (descriptors from cache; describe timed on a sample)" if d.from_cache and \
-                len(d.from_cache) == d.n_conditions else ""
+            timing = u.described.timing
+            cached = " (descriptors from cache; describe timed on a sample)" if \
+                len(timing["descriptors_from_cache"]) == len(u.ds.conditions) else ""
             say(f"[{ds_name}] {u.label}{f' (seed {seed})' if u.tag != name else ''}: {mean}"
-                f"{d.ms_per_image:.2f} ms/image{cached}")
+                f"{timing['ms_per_image']:.2f} ms/image{cached}")
             self._notes(ds_name)
         self.write_record()
 
