@@ -2,8 +2,9 @@
 process with ``jobs = 1``, else on ``jobs`` worker processes) or ``ray`` (a Ray cluster,
 :mod:`vprbench.engine.ray_executor`).
 
-An executor maps stage calls: :meth:`describe` (one unit's fit and describe) and :meth:`score`
-(one cell) each return a pending call whose ``result()`` the runner takes **in run order**, so
+An executor maps stage calls: ``submit("describe", unit)`` (one unit's fit and describe) and
+``submit("score", unit, …)`` (one cell) each return a pending call whose ``result()`` the runner
+takes **in run order**, so
 the run folder is written the same way whichever executor computed it and however many workers
 it had. A pending call's result is the call's return value or a
 :class:`~vprbench.engine.tasks.TaskFailure` — never an exception of the method's.
@@ -27,7 +28,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from vprbench.errors import ConfigError
-from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.engine.tasks import DescribeResult, TaskContext, TaskFailure, Unit, describe_unit, guarded, score_task
 
 if TYPE_CHECKING:
@@ -81,7 +81,8 @@ class LocalExecutor:
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_init_worker, initargs=(ctx, log))
 
-    def _submit(self, kind: str, unit: Unit, *args: Any) -> Any:
+    def submit(self, kind: str, unit: Unit, *args: Any) -> Any:
+        """The stage call ``kind`` (``describe``, ``score``, ``frames``) of ``unit``, pending."""
         if self._pool is None:
             return Deferred(remote_call, kind, unit, *args)
         try:
@@ -89,11 +90,8 @@ class LocalExecutor:
         except (BrokenProcessPool, RuntimeError):  # a worker died earlier: the rest runs here
             return Deferred(remote_call, kind, unit, *args)
         self._futures.append(future)
-        return _Pooled(future, lambda: remote_call(kind, unit, *args), getattr(self.datasets[unit.dataset], "order_notes", None),
-                       self.lingering)
-
-    def describe(self, unit: Unit) -> Any:
-        return self._submit("describe", unit)
+        notes = getattr(self.datasets[unit.dataset], "order_notes", None)
+        return _Pooled(future, lambda: remote_call(kind, unit, *args), notes, self.lingering)
 
     def frames(self, unit: Unit, plan: list) -> list[dict[str, dict[str, float]]]:
         """The frames stage of ``unit``'s dataset on the workers: one call per entry of its
@@ -101,18 +99,12 @@ class LocalExecutor:
         into the frame cache, each file written atomically), all taken before this returns; each
         call's stage table, in plan order. A call whose worker died or raised runs again here (so a
         dataset's error is raised here, as under ``jobs = 1``)."""
-        pending = [self._submit("frames", unit, *entry) for entry in plan]
+        pending = [self.submit("frames", unit, *entry) for entry in plan]
         tables = []
         for entry, call in zip(plan, pending):
             table = call.result()
             tables.append(table if table is not None else frames_task(self.datasets[unit.dataset], *entry))
         return tables
-
-    def score(self, unit: Unit, described: Any, ref: str, query: str, metric: str, gt: GroundTruth,
-              skip: dict[str, str]) -> Any:
-        result = described.result()
-        return self._submit("score", unit, result.descriptors, ref, query, metric, gt,
-                            {**skip, **getattr(result, "learned_skip", {})}, getattr(result, "learned", None))
 
     def close(self) -> None:
         """Stop the workers: they exit once idle; one still running a call (an interrupted or

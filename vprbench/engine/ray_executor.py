@@ -1,10 +1,10 @@
 """``--executor ray``: the run's stage calls as Ray tasks, on a cluster or a local Ray instance.
 
-Each :meth:`RayExecutor.describe` is one Ray task (the unit's fit and describe, a GPU where the
-method is torch and the device CUDA) with two returns: the small summary for the runner and the
-descriptors for the score tasks only, so they never travel to the runner. Each
-:meth:`RayExecutor.score` is a Ray task whose input is that descriptors reference; Ray schedules
-the tasks as their inputs become ready, anywhere in the cluster. The runner takes results in run
+Each describe (:meth:`RayExecutor.submit`) is one Ray task (the unit's fit and describe, a GPU
+where the method is torch and the device CUDA) with two returns: the small summary for the runner and the
+descriptors for the score tasks only, so they never travel to the runner. Each score is a Ray
+task whose input is that descriptors reference; Ray schedules the tasks as their inputs become
+ready, anywhere in the cluster. The runner takes results in run
 order, as from the local executor (:mod:`vprbench.engine.executors`), so the run folder is the same.
 Workers that die are retried (:data:`MAX_RETRIES`); a method's own error is never retried (it is a
 :class:`~vprbench.engine.tasks.TaskFailure`).
@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any
 from vprbench.errors import ConfigError
 from vprbench.engine.executors import remote_call, worker_setup
 from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, guarded
-from vprbench.scoring.ground_truth import GroundTruth
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
@@ -155,19 +154,17 @@ class RayExecutor:
         self._pending.append(pending)
         return pending
 
-    def describe(self, unit: Unit) -> _RayPending:
-        """One Ray task; a GPU for a learned or torch method under ``--device cuda``."""
+    def submit(self, kind: str, unit: Unit, *args: Any) -> _RayPending:
+        """One Ray task; a describe gets a GPU for a learned or torch method under ``--device cuda``
+        and returns its descriptors apart (``pending.descriptors``, the score tasks' input)."""
+        if kind == "score":
+            return self._track(_RayPending(self, self._remote.options(num_cpus=1).remote(self._ctx_ref, kind, unit,
+                                                                                         *args), kind))
         method = self.methods.get(unit.method, unit.seed)
         gpu = self.ctx.cfg.device.startswith("cuda") and (method.learned or method.device_dependent)
         summary, descriptors = self._remote.options(num_returns=2, num_cpus=1, num_gpus=1 if gpu else 0).remote(
-            self._ctx_ref, "describe", unit)
-        return self._track(_RayPending(self, summary, "describe", descriptors))
-
-    def score(self, unit: Unit, described: _RayPending, ref: str, query: str, metric: str, gt: GroundTruth,
-              skip: dict[str, str]) -> _RayPending:
-        obj = self._remote.options(num_cpus=1).remote(self._ctx_ref, "score", unit, described.descriptors, ref, query,
-                                                      metric, gt, skip)
-        return self._track(_RayPending(self, obj, "score"))
+            self._ctx_ref, kind, unit)
+        return self._track(_RayPending(self, summary, kind, descriptors))
 
     def close(self) -> None:
         for pending in self._pending:

@@ -132,7 +132,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
             executor.start(TaskContext(cfg, torch.get_num_threads()), {d.name: d for d in prep.datasets},
                            prep.methods, folder.path / RUN_LOG)
             units = _open_units(cfg, prep, plan, writer, executor)
-            described = [(u, executor.describe(u.unit)) for u in units]
+            described = [(u, executor.submit("describe", u.unit)) for u in units]
             for u, pending in described:
                 _score_unit(executor, writer, u, pending)
         finally:
@@ -228,8 +228,10 @@ def _score_unit(executor: Any, writer: Writer, u: UnitState, described: Any) -> 
     if isinstance(result, TaskFailure):
         return writer.problem(u, result)
     writer.described(u, result)
-    cells = [executor.score(u.unit, described, ref, query, u.method.metric, writer.truth(u.ds, ref, query),
-                            u.skip) for ref, query in u.todo]
+    data = getattr(described, "descriptors", None)  # Ray: the descriptors' object, kept apart from the runner
+    data, skip = result.descriptors if data is None else data, {**u.skip, **result.learned_skip}
+    cells = [executor.submit("score", u.unit, data, ref, query, u.method.metric, writer.truth(u.ds, ref, query), skip,
+                             result.learned or None) for ref, query in u.todo]
     for pending in cells:
         cell = pending.result()
         if isinstance(cell, TaskFailure):

@@ -104,7 +104,8 @@ class Writer:
         if getattr(method, "choices", None):  # what chose the method's defaults (validation scores)
             self.record["methods"][key]["choices"] = dict(method.choices)
         spec = self.specs[ds.name]
-        unit = Unit(spec, dict(self.cfg.dataset_config.get(spec, {})), ds.name, name, seed, self.cfg.metrics.over_for(ds))
+        unit = Unit(spec, dict(self.cfg.dataset_config.get(spec, {})), ds.name, name, seed,
+                    self.cfg.metrics.over_for(ds))
         return UnitState(ds, unit, method, key, base, tag, label,
                          fingerprint(self.inputs[key]), todo, ds.unavailable_matchers())
 
@@ -116,7 +117,8 @@ class Writer:
                 say(f"[{u.ds.name}] {u.tag}: {'loaded' if fit.from_cache else 'trained'} checkpoint {fit.checkpoint}")
             entry = self.record["methods"][u.key]
             if fit.provenance:
-                entry["checkpoint"] = {"path": fit.checkpoint and str(fit.checkpoint), "from_cache": fit.from_cache, **fit.provenance}
+                entry["checkpoint"] = {"path": fit.checkpoint and str(fit.checkpoint), "from_cache": fit.from_cache,
+                                       **fit.provenance}
             self.folder.write_training_log(u.ds.name, u.unit.method, fit.log, u.unit.seed)
             self.folder.write_diagnostics(u.ds.name, u.unit.method, fit.diagnostics, u.unit.seed)
             if fit.diagnostics:  # what the validation slice of the training frames said (no test frame used)
