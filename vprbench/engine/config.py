@@ -149,9 +149,6 @@ class RunConfig:
         """The seeds a learned method runs with (``seeds``, or ``[seed]`` when none are given)."""
         return list(self.seeds) or [self.seed]
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
 
 SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "data_root", "executor", "ray_address",
            "jobs", "overlap")

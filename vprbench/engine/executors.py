@@ -32,7 +32,7 @@ from vprbench.engine.tasks import DescribeResult, TaskContext, TaskFailure, Unit
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
-    from vprbench.engine.preflight import MethodCache
+    from vprbench.engine.preflight import Prepared
 
 EXECUTORS = ("local", "ray")
 
@@ -71,12 +71,11 @@ class LocalExecutor:
         self._futures: list[Future] = []
         self.lingering: dict[int, list[str]] = {}  # worker pid → threads of plugin code still running there
 
-    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
-              log: Path | None = None) -> None:
+    def start(self, ctx: TaskContext, prep: "Prepared", log: Path | None = None) -> None:
         """Ready to take calls; ``log``: the run's ``run.log``, where the workers' lines go too. The
         calls made here use the runner's own datasets and methods (:func:`remote_call`)."""
-        self.datasets = datasets
-        _WORKER.update(ctx=ctx, datasets=dict(datasets), methods=methods)
+        self.datasets = {d.name: d for d in prep.datasets}
+        _WORKER.update(ctx=ctx, datasets=dict(self.datasets), methods=prep.methods)
         if self.parallel:
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_init_worker, initargs=(ctx, log))

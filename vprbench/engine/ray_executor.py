@@ -19,8 +19,7 @@ from vprbench.engine.executors import remote_call, worker_setup
 from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, guarded
 
 if TYPE_CHECKING:
-    from vprbench.datasets.base import Dataset
-    from vprbench.engine.preflight import MethodCache
+    from vprbench.engine.preflight import Prepared
 
 #: Times Ray reruns a task whose worker died (killed, out of memory, node lost).
 MAX_RETRIES = 3
@@ -103,8 +102,7 @@ class RayExecutor:
         self._owned = False
         self._pending: list[_RayPending] = []
 
-    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
-              log: Path | None = None) -> None:
+    def start(self, ctx: TaskContext, prep: "Prepared", log: Path | None = None) -> None:
         ray = self.ray  # (``log``: workers' lines reach the driver's console through Ray, not run.log)
         if not ray.is_initialized():
             kwargs = {"include_dashboard": False, "log_to_driver": True, **self.init_kwargs}
@@ -115,7 +113,7 @@ class RayExecutor:
                                   "`ray start --head` and pass its address (--address HOST:6379), or leave "
                                   "--address out for a local Ray instance") from None
             self._owned = True
-        self.ctx, self.methods = ctx, methods
+        self.ctx, self.methods = ctx, prep.methods
         self._ctx_ref = ray.put(ctx)
         self._check_nodes(ctx)
         opts = {"max_retries": self.max_retries, "retry_exceptions": False}

@@ -21,6 +21,7 @@ executor ran them; nothing is re-sorted afterwards.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
@@ -97,26 +98,16 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
 
-        config_dict = cfg.to_dict()
-        for key in EXECUTION_KEYS:  # where tasks run changes no number: a run resumes under either executor
-            config_dict.pop(key)
-        config_dict["matcher"].pop("memory_mb")  # nor does the tiled matcher's budget: recorded apart
-        for key in ("matchers", "matcher_config"):  # the default matchers: the record of runs before --matchers
-            if not config_dict[key]:
-                config_dict.pop(key)
-        config_dict["methods"] = prep.names
-        config_fp = fingerprint(config_dict)
+        config_dict = run_key(cfg, prep.names)
         plan = seed_plan(prep.names, cfg, prep.methods)
         inputs = {}
         for ds in prep.datasets:
             for n, s in plan:
                 with kept_process_state(f"method {n!r} (fingerprint)"):
                     inputs[method_key(ds.name, n, s)] = cell_inputs(ds, prep.methods.get(n, s))
-        sizes = {n: "{}×{} {}".format(*prep.methods.get(n, s).input_size, prep.methods.get(n, s).color) for n, s in plan}
         folder, resumed = open_run_folder(out_dir, run_id, resume, config_dict, inputs)
     record = _record(cfg, prep, folder.read_record() if resumed else {}, folder.run_id, command, config_dict,
-                     config_fp, inputs, jobs)
-    record["protocol"] = build_protocol(record, sizes)  # the protocol card (docs/results-format.md)
+                     inputs, jobs, plan)
     timings = RunTimings(record["timings"], clock, startup_seconds, executor.parallel, started)
     folder.write_record(record)
     write_protocol_csv(folder.path, record)
@@ -129,8 +120,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
             say("note: overlap = false (--no-overlap) is deprecated; it now means jobs = 1 (--jobs 1)")
         writer = Writer(cfg, prep, folder, record, summary, timings, inputs)
         try:
-            executor.start(TaskContext(cfg, torch.get_num_threads()), {d.name: d for d in prep.datasets},
-                           prep.methods, folder.path / RUN_LOG)
+            executor.start(TaskContext(cfg, torch.get_num_threads()), prep, folder.path / RUN_LOG)
             units = _open_units(cfg, prep, plan, writer, executor)
             described = [(u, executor.submit("describe", u.unit)) for u in units]
             for u, pending in described:
@@ -144,16 +134,32 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
     return summary
 
 
+def run_key(cfg: RunConfig, names: list[str]) -> dict[str, Any]:
+    """The configuration a run folder belongs to (``run.json`` ``config``, fingerprinted): ``cfg``
+    with the resolved method ``names``, without what changes no number."""
+    config_dict = dataclasses.asdict(cfg)
+    for key in EXECUTION_KEYS:  # where tasks run changes no number: a run resumes under either executor
+        config_dict.pop(key)
+    config_dict["matcher"].pop("memory_mb")  # nor does the tiled matcher's budget: recorded apart
+    for key in ("matchers", "matcher_config"):  # the default matchers: the record of runs before --matchers
+        if not config_dict[key]:
+            config_dict.pop(key)
+    config_dict["methods"] = names
+    return config_dict
+
+
 def _record(cfg: RunConfig, prep: Prepared, record: dict[str, Any], run_id: str, command: str,
-            config_dict: dict[str, Any], config_fp: str, inputs: dict[str, Any], jobs: int) -> dict[str, Any]:
-    """``run.json`` as the run starts (``record``: what a resumed run's folder holds)."""
+            config_dict: dict[str, Any], inputs: dict[str, Any], jobs: int, plan: list[tuple[str, str]]
+            ) -> dict[str, Any]:
+    """``run.json`` as the run starts (``record``: what a resumed run's folder holds), with the
+    protocol card (docs/results-format.md)."""
     record.update({
         "run_id": run_id,
         "created": record.get("created") or datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "status": "partial",
         "command": command,
         "config": config_dict,
-        "config_fingerprint": config_fp,
+        "config_fingerprint": fingerprint(config_dict),
         "seed": cfg.seed,
         "seeds": cfg.run_seeds(),
         "threads": torch.get_num_threads(),
@@ -173,6 +179,8 @@ def _record(cfg: RunConfig, prep: Prepared, record: dict[str, Any], run_id: str,
         "machine": machine(),
         "timings": record.get("timings") or {},
     })
+    sizes = {n: "{}×{} {}".format(*m.input_size, m.color) for n, s in plan for m in [prep.methods.get(n, s)]}
+    record["protocol"] = build_protocol(record, sizes)
     return record
 
 
