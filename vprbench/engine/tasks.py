@@ -38,7 +38,7 @@ from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult
 from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.metrics import PRCurve
-from vprbench.stages import recording, stage
+from vprbench.stages import add_stages, recording, stage
 from vprbench.store.atomic import OutputError
 
 if TYPE_CHECKING:
@@ -209,23 +209,21 @@ def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "
     return described
 
 
-def _fit_learned(ctx: TaskContext, unit: Unit, fit: Any, described: DescribeResult, dataset: "Dataset",
+def _fit_learned(ctx: TaskContext, unit: Unit, fit: "FitOutcome", described: DescribeResult, dataset: "Dataset",
                  method: "Method") -> None:
-    """:func:`~vprbench.engine.sequence_fitting.fit_sequence_matchers` into ``described``."""
+    """:func:`~vprbench.engine.sequence_fitting.fit_sequence_matchers` into ``described`` (whose
+    ``fit`` succeeded: a failed fit fails the describe too)."""
     from vprbench.engine.sequence_fitting import fit_sequence_matchers
 
     seed = unit.seed_arg if unit.seed_arg is not None else ctx.cfg.seed
-    tag = fit.identity[:8] if not isinstance(fit, TaskFailure) else ""
     with recording("fit") as clock:
-        learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, tag, described.descriptors)
+        learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, fit.identity[:8], described.descriptors)
     if isinstance(learned, TaskFailure):  # the method's own describe() failed on its training frames
         described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in learned_matchers(ctx.cfg)}
         return
     described.learned, described.learned_skip, described.learned_record = learned
     for kind, seconds in clock.table().items():
-        held = described.stages.setdefault(kind, {})
-        for name, value in seconds.items():
-            held[name] = held.get(name, 0.0) + value
+        described.stages[kind] = add_stages(described.stages.get(kind, {}), seconds)
 
 
 def describe_task(ctx: TaskContext, unit: Unit, fit: "FitOutcome", *, dataset: "Dataset", method: "Method") -> DescribeResult:
