@@ -173,18 +173,23 @@ def test_a_one_seed_run_builds_each_method_once_per_process(tmp_path, monkeypatc
     assert len(set(described.read_text().split())) == 2  # each dataset described by its own object
 
 
-def test_jobs_is_checked_and_no_overlap_is_a_deprecated_jobs_1(tmp_path, capsys, monkeypatch):
+def test_jobs_is_checked_and_the_removed_overlap_is_refused_naming_jobs_1(tmp_path, capsys, monkeypatch):
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
     monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
     args = ["run", "--methods", "seqslam-sad", "--datasets", str(route), "--set", "dataset.tolerance=1"]
     assert main([*args, "--out", str(tmp_path / "bad"), "--jobs", "-1"]) == 2
     err = capsys.readouterr().err
     assert "error:" in err and "jobs" in err and "Traceback" not in err
-    assert main([*args, "--out", str(tmp_path / "old"), "--no-overlap"]) == 0
-    (folder,) = (tmp_path / "old").iterdir()
-    record = json.loads((folder / "run.json").read_text())
-    assert record["executor"]["jobs"] == 1 and record["executor"]["overlap"] is False
-    assert "--no-overlap) is deprecated; it now means jobs = 1" in (folder / "run.log").read_text()
+    # overlap = false (--no-overlap) meant jobs = 1 since the describing-ahead process went; now
+    # it is one line naming its replacement, before any folder is made, from the CLI and from TOML.
+    toml = tmp_path / "old.toml"
+    toml.write_text("overlap = false\n")
+    for extra, where in ((["--no-overlap"], "command line"), (["--config", str(toml)], str(toml))):
+        assert main([*args, "--out", str(tmp_path / "old"), *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err
+        assert f"error: {where}: overlap (--no-overlap) was removed" in err and "use jobs = 1 (--jobs 1)" in err
+    assert not (tmp_path / "old").exists()
 
 
 def test_a_pairs_ground_truth_is_made_once_per_run(tmp_path, monkeypatch):

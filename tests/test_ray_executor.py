@@ -112,8 +112,7 @@ def test_ray_run_equals_the_local_run(tmp_path, caches, ray_instance, monkeypatc
     m = pd.read_csv(remote / "metrics.csv")
     assert set(m.method) == {"seqslam-sad", "toy-learned"} and len(m) == 3 * 2 * 3  # (1 + 2 seeds) × 3 pairs × 2
     rec = pd.read_json(remote / "run.json", typ="series")
-    assert rec["status"] == "complete" and rec["executor"] == {"executor": "ray", "ray_address": None, "jobs": None,
-                                                           "overlap": True}
+    assert rec["status"] == "complete" and rec["executor"] == {"executor": "ray", "ray_address": None, "jobs": None}
     # The learned method was trained by a Ray worker into the Ray run's cache, once per seed.
     assert len(list((caches[1] / "checkpoints").rglob("toy-learned-*.pt"))) == 2
     assert (remote / "training" / "route" / "toy-learned@seed1.csv").is_file()

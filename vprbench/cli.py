@@ -122,7 +122,7 @@ def _build_run(sub, help_text: str) -> None:
                        help="the Ray cluster for --executor ray (default: a local Ray instance on this machine)")
     p_run.add_argument("--no-resume", action="store_true", help="start a new run even if a partial one matches")
     p_run.add_argument("--no-overlap", dest="overlap", action="store_false", default=None,
-                       help="deprecated: the same as --jobs 1")
+                       help=argparse.SUPPRESS)  # removed: refused with a line naming --jobs 1
 
 
 def _build_report(sub, help_text: str) -> None:

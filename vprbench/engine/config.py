@@ -125,8 +125,6 @@ class RunConfig:
     #: count divided by ``threads`` (``1`` for a CUDA device), ``1`` = every stage call in this
     #: process. The same numbers for every value.
     jobs: int = param(0, ge=0, le=1024, doc="worker processes of the local executor (0 = the CPU count; 1 = this process only)")
-    #: Deprecated (``--no-overlap``): ``false`` is ``jobs = 1``; kept so older configs still load.
-    overlap: bool = True
     matcher: SeqSLAMConfig = field(default_factory=SeqSLAMConfig)
     #: The matchers every cell is scored with (``--matchers``; :mod:`vprbench.scoring.registry`);
     #: empty: the default ones (``seqslam``, ``single`` and every plugin's).
@@ -151,9 +149,12 @@ class RunConfig:
 
 
 SCALARS = ("seed", "threads", "device", "ordered_pairs", "single_confidence", "data_root", "executor", "ray_address",
-           "jobs", "overlap")
+           "jobs")
 #: Fields that say where a run executes, not what it computes (left out of its config fingerprint).
-EXECUTION_KEYS = ("executor", "ray_address", "jobs", "overlap")
+EXECUTION_KEYS = ("executor", "ray_address", "jobs")
+#: Keys that were removed, and what replaces them (one line naming it, not "unknown key").
+REMOVED = {"overlap": "overlap (--no-overlap) was removed with the describing-ahead process it turned off; use "
+                      "jobs = 1 (--jobs 1) to run every stage call in this process"}
 LISTS = ("methods", "datasets", "plugins", "matchers")
 DEVICE_PATTERN = re.compile(r"^(cpu|auto|cuda(:\d+)?)$")
 
@@ -237,6 +238,8 @@ def apply_mapping(cfg: RunConfig, data: dict[str, Any], source: str) -> None:
             setattr(cfg, key, _name_list(key, value, source))
         elif key in SCALARS:
             setattr(cfg, key, _scalar(key, value, source))
+        elif key in REMOVED:
+            raise ConfigError(f"{source}: {REMOVED[key]}")
         elif key == "matcher":
             table = dict(_table(key, value, source))
             for name in [k for k, v in table.items() if isinstance(v, dict)]:
@@ -340,7 +343,7 @@ def build_config(toml_path: str | None = None, overrides: list[str] | None = Non
     if toml_path:
         apply_mapping(cfg, load_toml(toml_path), str(toml_path))
     given = {k: v for k, v in cli.items() if v is not None}
-    unknown = sorted(set(given) - set(LISTS) - set(SCALARS) - {"seeds"})
+    unknown = sorted(set(given) - set(LISTS) - set(SCALARS) - set(REMOVED) - {"seeds"})
     if unknown:
         raise TypeError(f"build_config: unknown option(s) {', '.join(unknown)}")
     apply_mapping(cfg, {k: _split(v) if k in LISTS and isinstance(v, str) else v for k, v in given.items()},

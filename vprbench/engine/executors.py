@@ -272,11 +272,8 @@ def default_jobs(threads: int, device: str) -> int:
 
 
 def run_jobs(cfg: Any) -> int:
-    """The worker processes of a run: ``cfg.jobs``, or :func:`default_jobs` for ``0``; the
-    deprecated ``overlap = false`` (``--no-overlap``) with no ``jobs`` given is ``1``."""
-    if cfg.jobs:
-        return int(cfg.jobs)
-    return 1 if not cfg.overlap else default_jobs(cfg.threads, cfg.device)
+    """The worker processes of a run: ``cfg.jobs``, or :func:`default_jobs` for ``0``."""
+    return int(cfg.jobs) if cfg.jobs else default_jobs(cfg.threads, cfg.device)
 
 
 def make_executor(name: str, address: str | None = None, jobs: int = 1, **kwargs: Any):

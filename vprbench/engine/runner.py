@@ -116,8 +116,6 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         say(f"run {folder.run_id}: {command or 'vprbench run'}")
         if resumed:
             say(f"resuming run {folder.run_id} ({len(folder.done_cells())} cells already done)")
-        if not cfg.overlap:
-            say("note: overlap = false (--no-overlap) is deprecated; it now means jobs = 1 (--jobs 1)")
         writer = Writer(cfg, prep, folder, record, summary, timings, inputs)
         try:
             executor.start(TaskContext(cfg, torch.get_num_threads()), prep, folder.path / RUN_LOG)
