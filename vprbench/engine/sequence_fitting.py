@@ -15,17 +15,18 @@ from typing import Any
 
 import numpy as np
 
-from vprbench.engine.config import RunConfig, learned_matchers, matcher_configs
 from vprbench.errors import VprbenchError
 from vprbench.stages import stage
 
 
-def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, checkpoint_tag: str,
-                          descriptors: dict[str, np.ndarray | Path]
+def fit_sequence_matchers(specs: list[Any], configs: dict[str, Any], seed: int, method: Any, dataset: Any,
+                          checkpoint_tag: str, descriptors: dict[str, np.ndarray | Path]
                           ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, str], dict[str, Any]]:
     """Fit every learned matcher of the run for one unit and describe its test conditions.
 
     Args:
+        specs: the run's learned matchers (:func:`~vprbench.engine.config.learned_matchers`, not
+            empty); configs: matcher → its typed config (:func:`~vprbench.engine.config.matcher_configs`).
         seed: the unit's seed (the run's ``seed`` for a method that has none).
         method: the unit's fitted method; dataset: its dataset; checkpoint_tag: the checkpoint's
             identity (keys the training descriptors as the test ones).
@@ -35,13 +36,9 @@ def fit_sequence_matchers(cfg: RunConfig, seed: int, method: Any, dataset: Any, 
         ``(learned, skip, record)``: matcher → condition → ``(N, D')`` float32; matcher → why it
         has no descriptors; matcher → what its fit recorded (chosen epoch, per-epoch history).
     """
-    specs = learned_matchers(cfg)
-    if not specs:
-        return {}, {}, {}
     from vprbench.engine.tasks import array_of
     from vprbench.engine.training_descriptors import training_descriptors
 
-    configs = dict(matcher_configs(cfg))
     try:
         with stage("describe"):
             train = training_descriptors(method, dataset, checkpoint_tag=checkpoint_tag)

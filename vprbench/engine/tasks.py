@@ -216,10 +216,12 @@ def _fit_learned(ctx: TaskContext, unit: Unit, fit: "FitOutcome", described: Des
     from vprbench.engine.sequence_fitting import fit_sequence_matchers
 
     seed = unit.seed_arg if unit.seed_arg is not None else ctx.cfg.seed
+    specs, configs = learned_matchers(ctx.cfg), dict(matcher_configs(ctx.cfg))
     with recording("fit") as clock:
-        learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, fit.identity[:8], described.descriptors)
+        learned = guarded(fit_sequence_matchers, specs, configs, seed, method, dataset, fit.identity[:8],
+                          described.descriptors)
     if isinstance(learned, TaskFailure):  # the method's own describe() failed on its training frames
-        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in learned_matchers(ctx.cfg)}
+        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in specs}
         return
     described.learned, described.learned_skip, described.learned_record = learned
     for kind, seconds in clock.table().items():
