@@ -9,7 +9,7 @@ under which every method would look perfect. Nothing here decodes a frame or tra
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,6 +22,8 @@ from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import METHOD_OPTION_KEYS, Method, method_options
 from vprbench.scoring.matching import SeqSLAMConfig
 from vprbench.scoring.pairs import pair_labels
+from vprbench.scoring.soft_ground_truth import scored_ground_truth
+from vprbench.engine.tasks import Unit
 from vprbench.store.path_names import check_unique, name_component
 from vprbench.store.run_format import pair_file_names
 from vprbench.plugins.method_registry import create_method, list_methods, load_plugin, method_class
@@ -271,13 +273,28 @@ def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths
 
 @dataclass
 class Prepared:
-    """What :func:`prepare` checked and made: method names, datasets, the methods (each built
-    once), and every pair's ground truth (each made once)."""
+    """What :func:`prepare` checked and made, resolved once from the run's configuration: method
+    names, datasets, the methods (each built once), every pair's ground truth (each made once).
+
+    Attributes:
+        pairs: dataset → its condition pairs, in run order (``ordered_pairs`` applied).
+        scored: dataset → pair → the ground truth as metrics and predictions use it
+            (``metrics.soft_ground_truth`` applied).
+        units: dataset → how any process opens it (its spec and typed parameters) and recall@N's
+            denominator on it (``metrics.recall_over``); each unit adds its method and seed.
+        seeds: the seeds of the learned methods (:meth:`RunConfig.run_seeds`).
+        lines: dataset → the run log's lines about its conditions and pairs.
+    """
 
     names: list[str]
     datasets: list["Dataset"]
     methods: MethodCache
     truths: Truths
+    pairs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    scored: Truths = field(default_factory=dict)
+    units: dict[str, Unit] = field(default_factory=dict)
+    seeds: list[int] = field(default_factory=list)
+    lines: dict[str, list[str]] = field(default_factory=dict)
 
 
 def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
@@ -315,7 +332,14 @@ def prepare(cfg: RunConfig) -> Prepared:
     check_condition_removal(names, methods, datasets)
     truths = pair_truths(cfg, datasets)
     check_ground_truth(cfg, datasets, truths)
-    return Prepared(names, datasets, methods, truths)
+    soft = cfg.metrics.soft_ground_truth
+    return Prepared(names, datasets, methods, truths,
+                    pairs={d.name: d.condition_pairs(cfg.ordered_pairs) for d in datasets},
+                    scored={d.name: {pair: scored_ground_truth(gt, soft) for pair, gt in truths[d.name].items()}
+                            for d in datasets},
+                    units={d.name: Unit(spec, dict(cfg.dataset_config.get(spec, {})), d.name,
+                                        recall_over=cfg.metrics.over_for(d)) for spec, d in zip(cfg.datasets, datasets)},
+                    seeds=cfg.run_seeds(), lines={d.name: describe_conditions(d, cfg, truths) for d in datasets})
 
 
 def check_condition_removal(names: list[str], methods: MethodCache, datasets: list["Dataset"]) -> None:

@@ -116,7 +116,7 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         say(f"run {folder.run_id}: {command or 'vprbench run'}")
         if resumed:
             say(f"resuming run {folder.run_id} ({len(folder.done_cells())} cells already done)")
-        writer = Writer(cfg, prep, folder, record, summary, timings, inputs)
+        writer = Writer(prep, folder, record, summary, timings, inputs)
         try:
             executor.start(TaskContext(cfg, torch.get_num_threads()), prep, folder.path / RUN_LOG)
             units = _open_units(cfg, prep, plan, writer, executor)
@@ -165,7 +165,7 @@ def _record(cfg: RunConfig, prep: Prepared, record: dict[str, Any], run_id: str,
         "executor": {**{key: getattr(cfg, key) for key in EXECUTION_KEYS},
                      "jobs": jobs if cfg.executor == "local" else None},  # the worker processes it had
         "matcher_memory_mb": cfg.matcher.memory_mb,  # None: half the memory available as each tiled cell starts
-        "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in d.condition_pairs(cfg.ordered_pairs)],
+        "datasets": {d.name: {**d.info(), "pairs": [list(p) for p in prep.pairs[d.name]],
                               "recall_over": cfg.metrics.over_for(d), **_soft_record(d, cfg, prep)}
                      for d in prep.datasets},
         "scoring": scoring_record(cfg.matchers or None),

@@ -8,19 +8,19 @@ to ``metrics.csv`` last, so a cell counts as done only once all its files are th
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from vprbench.engine.preflight import Prepared, dataset_notes, describe_conditions, method_label
+from vprbench.engine.preflight import Prepared, dataset_notes, method_label
 from vprbench.engine.tasks import CellResult, DescribeResult, TaskFailure, Unit
 from vprbench.engine.timings import RunTimings
 from vprbench.plugins.method_registry import method_source
 from vprbench.progress import say
 from vprbench.scoring.pairs import pair_labels
-from vprbench.scoring.soft_ground_truth import scored_ground_truth
 from vprbench.stages import stage
 from vprbench.store.atomic import OutputError
 from vprbench.store.cache import fingerprint
@@ -30,7 +30,6 @@ from vprbench.store.run_writer import RunFolder
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
-    from vprbench.engine.config import RunConfig
     from vprbench.engine.fitting import FitOutcome
     from vprbench.plugins.method import Method
 
@@ -58,21 +57,18 @@ class UnitState:
 class Writer:
     """Writes each stage result of the run into its run folder and ``run.json`` record."""
 
-    def __init__(self, cfg: "RunConfig", prep: Prepared, folder: RunFolder, record: dict[str, Any], summary: Any,
+    def __init__(self, prep: Prepared, folder: RunFolder, record: dict[str, Any], summary: Any,
                  timings: RunTimings, inputs: dict[str, Any]) -> None:
-        self.cfg, self.prep, self.folder, self.record, self.summary = cfg, prep, folder, record, summary
+        self.prep, self.folder, self.record, self.summary = prep, folder, record, summary
         self.timings, self.inputs = timings, inputs
         self.shown: dict[str, set[str]] = {d.name: set() for d in prep.datasets}
         self.clock = time.perf_counter()
-        self.specs = dict(zip((d.name for d in prep.datasets), cfg.datasets))
-        self.scored = {d.name: {pair: scored_ground_truth(gt, cfg.metrics.soft_ground_truth)
-                                for pair, gt in prep.truths[d.name].items()} for d in prep.datasets}
         self.placed: set[str] = set()  # datasets whose positions/ this segment of the run has seen to
-        self.labels = {d.name: pair_labels(d.conditions, d.condition_pairs(cfg.ordered_pairs)) for d in prep.datasets}
+        self.labels = {d.name: pair_labels(d.conditions, prep.pairs[d.name]) for d in prep.datasets}
 
     def truth(self, ds: "Dataset", ref: str, query: str):
         """The cell's ground truth as its metrics and predictions use it (made once per pair)."""
-        return self.scored[ds.name][(ref, query)]
+        return self.prep.scored[ds.name][(ref, query)]
 
     def write_record(self) -> None:  # total_seconds adds up every segment of a resumed run
         with stage("writing"):
@@ -83,7 +79,7 @@ class Writer:
             self.folder.write_record(self.record)
 
     def dataset_lines(self, ds: "Dataset") -> None:
-        for line in describe_conditions(ds, self.cfg, self.prep.truths) + dataset_notes(ds, self.shown[ds.name]):
+        for line in self.prep.lines[ds.name] + dataset_notes(ds, self.shown[ds.name]):
             say(line)
 
     def open_unit(self, ds: "Dataset", name: str, seed: str) -> UnitState | None:
@@ -91,21 +87,19 @@ class Writer:
         key = method_key(ds.name, name, seed)
         done = self.folder.done_cells()
         prior = self.folder.method_row(ds.name, name, seed)
-        todo = [(r, q) for r, q in ds.condition_pairs(self.cfg.ordered_pairs) if (ds.name, name, seed, r, q) not in done]
+        todo = [(r, q) for r, q in self.prep.pairs[ds.name] if (ds.name, name, seed, r, q) not in done]
         if prior and prior.get("status") == "ok" and not todo:
             return None
         method = self.prep.methods.get(name, seed, ds.name)
         label = method_label(name, method)
         base = {"dataset": ds.name, "method": name, "method_label": label, "seed": seed, "learned": method.learned}
-        tag = f"{name} (seed {seed})" if seed and len(self.cfg.run_seeds()) > 1 else name
+        tag = f"{name} (seed {seed})" if seed and len(self.prep.seeds) > 1 else name
         self.record["methods"][key] = {"status": "running", "reason": None, "label": label, "learned": method.learned,
                                        "config": method.config_dict(), "fingerprint": method.fingerprint(),
                                        "metric": method.metric, "source": method_source(name)}
         if getattr(method, "choices", None):  # what chose the method's defaults (validation scores)
             self.record["methods"][key]["choices"] = dict(method.choices)
-        spec = self.specs[ds.name]
-        unit = Unit(spec, dict(self.cfg.dataset_config.get(spec, {})), ds.name, name, seed,
-                    self.cfg.metrics.over_for(ds))
+        unit = dataclasses.replace(self.prep.units[ds.name], method=name, seed=seed)
         return UnitState(ds, unit, method, key, base, tag, label,
                          fingerprint(self.inputs[key]), todo, ds.unavailable_matchers())
 
