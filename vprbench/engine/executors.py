@@ -4,9 +4,8 @@ process with ``jobs = 1``, else on ``jobs`` worker processes) or ``ray`` (a Ray 
 
 An executor maps stage calls: ``submit("describe", unit)`` (one unit's fit and describe) and
 ``submit("score", unit, …)`` (one cell) each return a pending call whose ``result()`` the runner
-takes **in run order**, so
-the run folder is written the same way whichever executor computed it and however many workers
-it had. A pending call's result is the call's return value or a
+takes **in run order**, so the run folder is written the same way whichever executor computed it
+and however many workers it had. A pending call's result is the call's return value or a
 :class:`~vprbench.engine.tasks.TaskFailure` — never an exception of the method's.
 
 The worker processes (issue 28: all cores for independent work) each run one torch thread

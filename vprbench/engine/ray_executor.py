@@ -1,11 +1,11 @@
 """``--executor ray``: the run's stage calls as Ray tasks, on a cluster or a local Ray instance.
 
 Each describe (:meth:`RayExecutor.submit`) is one Ray task (the unit's fit and describe, a GPU
-where the method is torch and the device CUDA) with two returns: the small summary for the runner and the
-descriptors for the score tasks only, so they never travel to the runner. Each score is a Ray
-task whose input is that descriptors reference; Ray schedules the tasks as their inputs become
-ready, anywhere in the cluster. The runner takes results in run
-order, as from the local executor (:mod:`vprbench.engine.executors`), so the run folder is the same.
+where the method is torch and the device CUDA) with two returns: the small summary for the runner
+and the descriptors for the score tasks only, so they never travel to the runner. Each score is a
+Ray task whose input is that descriptors reference; Ray schedules the tasks as their inputs become
+ready, anywhere in the cluster. The runner takes results in run order, as from the local executor
+(:mod:`vprbench.engine.executors`), so the run folder is the same.
 Workers that die are retried (:data:`MAX_RETRIES`); a method's own error is never retried (it is a
 :class:`~vprbench.engine.tasks.TaskFailure`).
 """
