@@ -274,17 +274,11 @@ def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths
 @dataclass
 class Prepared:
     """What :func:`prepare` checked and made, resolved once from the run's configuration: method
-    names, datasets, the methods (each built once), every pair's ground truth (each made once).
-
-    Attributes:
-        pairs: dataset → its condition pairs, in run order (``ordered_pairs`` applied).
-        scored: dataset → pair → the ground truth as metrics and predictions use it
-            (``metrics.soft_ground_truth`` applied).
-        units: dataset → how any process opens it (its spec and typed parameters) and recall@N's
-            denominator on it (``metrics.recall_over``); each unit adds its method and seed.
-        seeds: the seeds of the learned methods (:meth:`RunConfig.run_seeds`).
-        lines: dataset → the run log's lines about its conditions and pairs.
-    """
+    names, datasets, the methods (each built once), per dataset its condition ``pairs`` in run
+    order, every pair's ground truth (``truths``, made once; ``scored``: with
+    ``metrics.soft_ground_truth`` applied), the ``units`` template (spec, typed parameters,
+    recall@N's denominator; each unit adds its method and seed), the learned methods' ``seeds``
+    and the run log's ``lines`` about its conditions and pairs."""
 
     names: list[str]
     datasets: list["Dataset"]
