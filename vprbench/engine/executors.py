@@ -2,10 +2,10 @@
 process with ``jobs = 1``, else on ``jobs`` worker processes) or ``ray`` (a Ray cluster,
 :mod:`vprbench.engine.ray_executor`).
 
-An executor maps stage calls: :meth:`describe` (one unit's fit and describe) and :meth:`score`
-(one cell) each return a pending call whose ``result()`` the runner takes **in run order**, so
-the run folder is written the same way whichever executor computed it and however many workers
-it had. A pending call's result is the call's return value or a
+An executor maps stage calls: ``submit("describe", unit)`` (one unit's fit and describe) and
+``submit("score", unit, …)`` (one cell) each return a pending call whose ``result()`` the runner
+takes **in run order**, so the run folder is written the same way whichever executor computed it
+and however many workers it had. A pending call's result is the call's return value or a
 :class:`~vprbench.engine.tasks.TaskFailure` — never an exception of the method's.
 
 The worker processes (issue 28: all cores for independent work) each run one torch thread
@@ -27,12 +27,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from vprbench.errors import ConfigError
-from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.engine.tasks import DescribeResult, TaskContext, TaskFailure, Unit, describe_unit, guarded, score_task
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
-    from vprbench.engine.preflight import MethodCache
+    from vprbench.engine.preflight import Prepared
 
 EXECUTORS = ("local", "ray")
 
@@ -71,42 +70,26 @@ class LocalExecutor:
         self._futures: list[Future] = []
         self.lingering: dict[int, list[str]] = {}  # worker pid → threads of plugin code still running there
 
-    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
-              log: Path | None = None) -> None:
-        """Ready to take calls; ``log``: the run's ``run.log``, where the workers' lines go too."""
-        self.ctx, self.datasets, self.methods = ctx, datasets, methods
+    def start(self, ctx: TaskContext, prep: "Prepared", log: Path | None = None) -> None:
+        """Ready to take calls; ``log``: the run's ``run.log``, where the workers' lines go too. The
+        calls made here use the runner's own datasets and methods (:func:`remote_call`)."""
+        self.datasets = {d.name: d for d in prep.datasets}
+        _WORKER.update(ctx=ctx, datasets=dict(self.datasets), methods=prep.methods)
         if self.parallel:
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_init_worker, initargs=(ctx, log))
 
-    def _here(self, kind: str, unit: Unit, *args: Any) -> Deferred:
-        if kind == "frames":
-            return Deferred(frames_task, self.datasets[unit.dataset.name], *args)
-        if kind == "describe":
-            return Deferred(describe_unit, self.ctx, unit, dataset=self.datasets[unit.dataset.name],
-                            method=self.methods.get(unit.method, unit.seed, unit.dataset.name))
-        return Deferred(guarded, score_task, self.ctx, unit, *args)
-
-    def _submit(self, kind: str, unit: Unit, *args: Any) -> Any:
+    def submit(self, kind: str, unit: Unit, *args: Any) -> Any:
+        """The stage call ``kind`` (``describe``, ``score``, ``frames``) of ``unit``, pending."""
         if self._pool is None:
-            return self._here(kind, unit, *args)
+            return Deferred(remote_call, kind, unit, *args)
         try:
             future = self._pool.submit(_in_worker, kind, unit, *args)
         except (BrokenProcessPool, RuntimeError):  # a worker died earlier: the rest runs here
-            return self._here(kind, unit, *args)
+            return Deferred(remote_call, kind, unit, *args)
         self._futures.append(future)
-        return _Pooled(future, lambda: self._here(kind, unit, *args).result(), self._notes(unit), self.lingering)
-
-    def _notes(self, unit: Unit) -> Callable[[Any], None]:
-        def merge(result: Any) -> None:  # what the worker's copy of the dataset noted (e.g. mixed sizes)
-            notes = getattr(self.datasets[unit.dataset.name], "order_notes", None)
-            for note in getattr(result, "notes", []):
-                if notes is not None and note not in notes:
-                    notes.append(note)
-        return merge
-
-    def describe(self, unit: Unit) -> Any:
-        return self._submit("describe", unit)
+        notes = getattr(self.datasets[unit.dataset], "order_notes", None)
+        return _Pooled(future, lambda: remote_call(kind, unit, *args), notes, self.lingering)
 
     def frames(self, unit: Unit, plan: list) -> list[dict[str, dict[str, float]]]:
         """The frames stage of ``unit``'s dataset on the workers: one call per entry of its
@@ -114,22 +97,17 @@ class LocalExecutor:
         into the frame cache, each file written atomically), all taken before this returns; each
         call's stage table, in plan order. A call whose worker died or raised runs again here (so a
         dataset's error is raised here, as under ``jobs = 1``)."""
-        pending = [self._submit("frames", unit, *entry) for entry in plan]
+        pending = [self.submit("frames", unit, *entry) for entry in plan]
         tables = []
         for entry, call in zip(plan, pending):
             table = call.result()
-            tables.append(table if table is not None else frames_task(self.datasets[unit.dataset.name], *entry))
+            tables.append(table if table is not None else frames_task(self.datasets[unit.dataset], *entry))
         return tables
-
-    def score(self, unit: Unit, described: Any, ref: str, query: str, metric: str, gt: GroundTruth,
-              skip: dict[str, str]) -> Any:
-        result = described.result()
-        return self._submit("score", unit, result.descriptors, ref, query, metric, gt,
-                            {**skip, **getattr(result, "learned_skip", {})}, getattr(result, "learned", None))
 
     def close(self) -> None:
         """Stop the workers: they exit once idle; one still running a call (an interrupted or
         failed run) or kept alive by a thread of plugin code is terminated, not waited for."""
+        _WORKER.update(ctx=None, datasets={}, methods=None)  # the run's datasets and methods are let go
         if self._pool is None:
             return
         processes = list((getattr(self._pool, "_processes", None) or {}).values())
@@ -150,11 +128,12 @@ class LocalExecutor:
 
 
 class _Pooled:
-    """A call on a worker process; ``fallback`` runs it here where the worker died."""
+    """A call on a worker process; ``fallback`` runs it here where the worker died; ``notes``: the
+    runner's copy of the dataset's notes, where the worker's copy adds its own (e.g. mixed sizes)."""
 
-    def __init__(self, future: Future, fallback: Callable[[], Any], merge: Callable[[Any], None],
+    def __init__(self, future: Future, fallback: Callable[[], Any], notes: list[str] | None,
                  lingering: dict[int, list[str]]) -> None:
-        self.future, self.fallback, self.merge, self.lingering = future, fallback, merge, lingering
+        self.future, self.fallback, self.notes, self.lingering = future, fallback, notes, lingering
         self.value, self.done = None, False
 
     def result(self) -> Any:
@@ -163,7 +142,9 @@ class _Pooled:
                 self.value, pid, threads = self.future.result()
                 if threads:
                     self.lingering[pid] = threads
-                self.merge(self.value)
+                for note in getattr(self.value, "notes", []) if self.notes is not None else []:
+                    if note not in self.notes:
+                        self.notes.append(note)
             except BrokenProcessPool:  # killed, out of memory: this call runs in this process
                 self.value = self.fallback()
             self.done = True
@@ -173,14 +154,14 @@ class _Pooled:
         self.future.cancel()
 
 
-# ---------------------------------------------------------------------------- worker processes
-_WORKER: dict[str, Any] = {}
+# ------------------------------------------------------------- processes other than the runner's
+_WORKER: dict[str, Any] = {"ctx": None, "loaded": set()}
 
 
 def _init_worker(ctx: TaskContext, log: Path | None) -> None:
-    """A worker ignores Ctrl-C (the runner stops it), draws no progress bars, writes its lines
-    (a training's epochs) to the run's ``run.log`` as the runner does, and runs as the runner's
-    process does: its plugins, CPU policy, torch threads and seeds."""
+    """A ``--jobs`` worker ignores Ctrl-C (the runner stops it), draws no progress bars, writes its
+    lines (a training's epochs) to the run's ``run.log`` as the runner does, and runs as the
+    runner's process does (:func:`worker_setup`)."""
     from vprbench.progress import logging_to
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -189,47 +170,38 @@ def _init_worker(ctx: TaskContext, log: Path | None) -> None:
         _WORKER["log"] = logging_to(log)
         _WORKER["log"].__enter__()  # for the worker's life
     worker_setup(ctx)
-    _WORKER.update(ctx=ctx, datasets={}, methods=None)
 
 
-def worker_setup(ctx: TaskContext, loaded: set[str] | None = None) -> None:
-    """A process other than the runner's, before its calls: the run's plugins (those not in
-    ``loaded``), the allocator setting, the runner's torch threads and seeds."""
+def worker_setup(ctx: TaskContext) -> None:
+    """A process other than the runner's, before its calls: the run's plugins (each loaded once
+    per process), the allocator setting, the runner's torch threads and seeds; a new run's
+    datasets are opened and its methods built once per process (:func:`remote_call`)."""
     import numpy as np
     import torch
 
     from vprbench.engine.allocator import keep_large_blocks
+    from vprbench.engine.preflight import MethodCache
     from vprbench.plugins.method_registry import load_plugin
 
     keep_large_blocks()
     for plugin in ctx.cfg.plugins:
-        if loaded is None or plugin not in loaded:
+        if plugin not in _WORKER["loaded"]:
             load_plugin(plugin)
-            if loaded is not None:
-                loaded.add(plugin)
+            _WORKER["loaded"].add(plugin)
     torch.set_num_threads(ctx.threads)
     torch.manual_seed(ctx.cfg.seed)
     np.random.seed(ctx.cfg.seed)
+    if _WORKER["ctx"] != ctx:
+        _WORKER.update(ctx=ctx, datasets={}, methods=MethodCache(ctx.cfg))
 
 
 def open_dataset(cache: dict, unit: Unit):
     """The unit's dataset, opened once per process from its spec and typed parameters."""
     from vprbench.plugins.dataset_registry import get_dataset
 
-    if unit.dataset not in cache:
-        cache[unit.dataset] = get_dataset(unit.dataset.spec, **unit.dataset.params)
+    if unit.dataset not in cache:  # names are unique in a run; a new run starts a new cache
+        cache[unit.dataset] = get_dataset(unit.spec, **unit.params)
     return cache[unit.dataset]
-
-
-def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
-    """One stage call in a worker: ``(result, pid, threads)``, ``threads`` naming those that are no
-    daemons and still run (plugin code's: the worker could not exit while they do)."""
-    import threading
-
-    result = _call(kind, unit, *args)
-    threads = [repr(t.name) for t in threading.enumerate()
-               if t is not threading.main_thread() and t.is_alive() and not t.daemon]
-    return result, os.getpid(), threads
 
 
 def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> dict[str, dict[str, float]]:
@@ -241,37 +213,51 @@ def frames_task(dataset: "Dataset", condition: str, split: str, group: list) -> 
     return clock.table()
 
 
-def _call(kind: str, unit: Unit, *args: Any) -> Any:
-    ctx = _WORKER["ctx"]
+def remote_call(kind: str, unit: Unit, *args: Any) -> Any:
+    """One stage call in a process other than the runner's, after :func:`worker_setup`: ``frames``
+    (``None`` where it raised: the runner makes those frames again and reports the error),
+    ``describe`` (the dataset opened and the method built once per process; its result carries
+    the dataset's notes) or ``score``. The runner's own process makes its calls here too, with its
+    own datasets and methods (:meth:`LocalExecutor.start`)."""
+    import warnings
+
+    ctx, datasets = _WORKER["ctx"], _WORKER["datasets"]
     if kind == "frames":
         try:
-            return frames_task(open_dataset(_WORKER["datasets"], unit), *args)
+            return frames_task(open_dataset(datasets, unit), *args)
         except Exception:  # noqa: BLE001 - the runner's process makes these frames again, and reports its error
             return None
     if kind == "score":
-        return guarded(score_task, ctx, unit, *args, fatal_output=True)
-    from vprbench.engine.preflight import MethodCache
-
-    if _WORKER["methods"] is None:
-        _WORKER["methods"] = MethodCache(ctx.cfg)
-    ds = guarded(open_dataset, _WORKER["datasets"], unit, fatal_output=True)
-    if isinstance(ds, TaskFailure):
-        return ds
-    method = guarded(_WORKER["methods"].get, unit.method, unit.seed, unit.dataset.name, fatal_output=True)
-    result = method if isinstance(method, TaskFailure) else describe_unit(ctx, unit, dataset=ds, method=method)
-    return as_files(result, ds)
-
-
-def as_files(result: Any, ds: "Dataset") -> Any:
-    """A describe result ready to cross processes: descriptors replaced by their cache files
-    where the cache holds each one (read back by the score calls), the dataset's notes attached."""
-    if isinstance(result, DescribeResult):
-        result.concurrent = True
-        result.notes = list(getattr(ds, "order_notes", []))
-        files = getattr(result, "files", None) or {}
-        if set(files) == set(result.descriptors) and all(Path(p).is_file() for p in files.values()):
-            result.descriptors = dict(files)
+        with warnings.catch_warnings():  # Ray's zero-copy arrays are read-only; the distances only read them
+            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+            result = guarded(score_task, ctx, unit, *args, fatal_output=True)
+    else:
+        ds = guarded(open_dataset, datasets, unit, fatal_output=True)
+        if isinstance(ds, TaskFailure):
+            return ds
+        method = guarded(_WORKER["methods"].get, unit.method, unit.seed, unit.dataset, fatal_output=True)
+        result = method if isinstance(method, TaskFailure) else describe_unit(ctx, unit, dataset=ds, method=method)
+        if isinstance(result, DescribeResult):
+            result.notes = list(getattr(ds, "order_notes", []))
     return result
+
+
+def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
+    """One stage call on a ``--jobs`` worker: ``(result, pid, threads)``, ``threads`` naming those
+    that are no daemons and still run (plugin code's: the worker could not exit while they do).
+    A describe result's descriptors travel as their cache files where the cache holds each one
+    (read back by the score calls)."""
+    import threading
+
+    result = remote_call(kind, unit, *args)
+    if hasattr(result, "concurrent"):  # its stages ran beside the runner's
+        result.concurrent = True
+    files = getattr(result, "files", None) or {}
+    if files and set(files) == set(result.descriptors) and all(Path(p).is_file() for p in files.values()):
+        result.descriptors = dict(files)
+    threads = [repr(t.name) for t in threading.enumerate()
+               if t is not threading.main_thread() and t.is_alive() and not t.daemon]
+    return result, os.getpid(), threads
 
 
 def default_jobs(threads: int, device: str) -> int:
@@ -285,11 +271,8 @@ def default_jobs(threads: int, device: str) -> int:
 
 
 def run_jobs(cfg: Any) -> int:
-    """The worker processes of a run: ``cfg.jobs``, or :func:`default_jobs` for ``0``; the
-    deprecated ``overlap = false`` (``--no-overlap``) with no ``jobs`` given is ``1``."""
-    if cfg.jobs:
-        return int(cfg.jobs)
-    return 1 if not cfg.overlap else default_jobs(cfg.threads, cfg.device)
+    """The worker processes of a run: ``cfg.jobs``, or :func:`default_jobs` for ``0``."""
+    return int(cfg.jobs) if cfg.jobs else default_jobs(cfg.threads, cfg.device)
 
 
 def make_executor(name: str, address: str | None = None, jobs: int = 1, **kwargs: Any):

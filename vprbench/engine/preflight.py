@@ -9,7 +9,7 @@ under which every method would look perfect. Nothing here decodes a frame or tra
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,6 +22,8 @@ from vprbench.plugins.containment import kept_process_state, stop_exception
 from vprbench.plugins.method import METHOD_OPTION_KEYS, Method, method_options
 from vprbench.scoring.matching import SeqSLAMConfig
 from vprbench.scoring.pairs import pair_labels
+from vprbench.scoring.soft_ground_truth import scored_ground_truth
+from vprbench.engine.tasks import Unit
 from vprbench.store.path_names import check_unique, name_component
 from vprbench.store.run_format import pair_file_names
 from vprbench.plugins.method_registry import create_method, list_methods, load_plugin, method_class
@@ -255,9 +257,8 @@ def pair_truths(cfg: RunConfig, datasets: list["Dataset"]) -> Truths:
             for ds in datasets}
 
 
-def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths | None = None) -> None:
+def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths) -> None:
     """Refuse ground truth that cannot separate methods: true matches covering most references."""
-    truths = truths or pair_truths(cfg, datasets)
     for ds in datasets:
         for ref, query in ds.condition_pairs(cfg.ordered_pairs):
             gt = truths[ds.name][(ref, query)]
@@ -272,13 +273,22 @@ def check_ground_truth(cfg: RunConfig, datasets: list["Dataset"], truths: Truths
 
 @dataclass
 class Prepared:
-    """What :func:`prepare` checked and made: method names, datasets, the methods (each built
-    once), and every pair's ground truth (each made once)."""
+    """What :func:`prepare` checked and made, resolved once from the run's configuration: method
+    names, datasets, the methods (each built once), per dataset its condition ``pairs`` in run
+    order, every pair's ground truth (``truths``, made once; ``scored``: with
+    ``metrics.soft_ground_truth`` applied), the ``units`` template (spec, typed parameters,
+    recall@N's denominator; each unit adds its method and seed), the learned methods' ``seeds``
+    and the run log's ``lines`` about its conditions and pairs."""
 
     names: list[str]
     datasets: list["Dataset"]
     methods: MethodCache
     truths: Truths
+    pairs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    scored: Truths = field(default_factory=dict)
+    units: dict[str, Unit] = field(default_factory=dict)
+    seeds: list[int] = field(default_factory=list)
+    lines: dict[str, list[str]] = field(default_factory=dict)
 
 
 def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
@@ -316,7 +326,14 @@ def prepare(cfg: RunConfig) -> Prepared:
     check_condition_removal(names, methods, datasets)
     truths = pair_truths(cfg, datasets)
     check_ground_truth(cfg, datasets, truths)
-    return Prepared(names, datasets, methods, truths)
+    soft = cfg.metrics.soft_ground_truth
+    return Prepared(names, datasets, methods, truths,
+                    pairs={d.name: d.condition_pairs(cfg.ordered_pairs) for d in datasets},
+                    scored={d.name: {pair: scored_ground_truth(gt, soft) for pair, gt in truths[d.name].items()}
+                            for d in datasets},
+                    units={d.name: Unit(spec, dict(cfg.dataset_config.get(spec, {})), d.name,
+                                        recall_over=cfg.metrics.over_for(d)) for spec, d in zip(cfg.datasets, datasets)},
+                    seeds=cfg.run_seeds(), lines={d.name: describe_conditions(d, cfg, truths) for d in datasets})
 
 
 def check_condition_removal(names: list[str], methods: MethodCache, datasets: list["Dataset"]) -> None:
@@ -353,7 +370,7 @@ def check_sequence_matchers(cfg: RunConfig, datasets: list["Dataset"]) -> None:
                                       "frames are in route order, declare it with --set dataset.ordered=true)")
 
 
-def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths | None = None) -> list[str]:
+def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths) -> list[str]:
     """Lines for the run log: which condition is the reference, in which order frames are taken."""
     pairs = ds.condition_pairs(cfg.ordered_pairs)
     labels = pair_labels(ds.conditions, pairs)
@@ -366,7 +383,7 @@ def describe_conditions(ds: "Dataset", cfg: RunConfig, truths: Truths | None = N
     lines = [f"[{ds.name}] {order}; pairs: " + ", ".join(f"{labels[p]} = {p[0]} → {p[1]}" for p in pairs)]
     lines += [f"[{ds.name}] {m}: n/a — {why}" for m, why in ds.unavailable_matchers().items()]
     for ref, query in pairs:
-        gt = truths[ds.name][(ref, query)] if truths else ds.ground_truth(ref, query)
+        gt = truths[ds.name][(ref, query)]
         missing = gt.n_query - int(gt.has_match.sum())
         if missing:
             lines.append(f"[{ds.name}] {labels[(ref, query)]}: {missing} of {gt.n_query} queries have no true match "

@@ -1,11 +1,11 @@
 """``--executor ray``: the run's stage calls as Ray tasks, on a cluster or a local Ray instance.
 
-Each :meth:`RayExecutor.describe` is one Ray task (the unit's fit and describe, a GPU where the
-method is torch and the device CUDA) with two returns: the small summary for the runner and the
-descriptors for the score tasks only, so they never travel to the runner. Each
-:meth:`RayExecutor.score` is a Ray task whose input is that descriptors reference; Ray schedules
-the tasks as their inputs become ready, anywhere in the cluster. The runner takes results in run
-order, as from the local executor (:mod:`vprbench.engine.executors`), so the run folder is the same.
+Each describe (:meth:`RayExecutor.submit`) is one Ray task (the unit's fit and describe, a GPU
+where the method is torch and the device CUDA) with two returns: the small summary for the runner
+and the descriptors for the score tasks only, so they never travel to the runner. Each score is a
+Ray task whose input is that descriptors reference; Ray schedules the tasks as their inputs become
+ready, anywhere in the cluster. The runner takes results in run order, as from the local executor
+(:mod:`vprbench.engine.executors`), so the run folder is the same.
 Workers that die are retried (:data:`MAX_RETRIES`); a method's own error is never retried (it is a
 :class:`~vprbench.engine.tasks.TaskFailure`).
 """
@@ -15,51 +15,31 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vprbench.errors import ConfigError
-from vprbench.engine.executors import open_dataset, worker_setup
-from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, describe_unit, guarded, score_task
-from vprbench.scoring.ground_truth import GroundTruth
+from vprbench.engine.executors import remote_call, worker_setup
+from vprbench.engine.tasks import TaskContext, TaskFailure, Unit, guarded
 
 if TYPE_CHECKING:
-    from vprbench.datasets.base import Dataset
-    from vprbench.engine.preflight import MethodCache
+    from vprbench.engine.preflight import Prepared
 
 #: Times Ray reruns a task whose worker died (killed, out of memory, node lost).
 MAX_RETRIES = 3
 
-_LOADED_PLUGINS: set[str] = set()
-_DATASETS: dict = {}
 
+def _remote(ctx: TaskContext, kind: str, unit: Unit, *args: Any):
+    """In a Ray worker: :func:`~vprbench.engine.executors.remote_call` after the process is set up
+    for the run; a describe returns ``(summary, descriptors)``, the descriptors apart."""
+    def body(unit: Unit, *args: Any) -> Any:
+        worker_setup(ctx)
+        return remote_call(kind, unit, *args)
 
-def _remote_describe(ctx: TaskContext, unit: Unit):
-    """In a Ray worker: the describe stage; returns ``(summary, descriptors)``."""
-    from vprbench.engine.preflight import MethodCache
-
-    def body(ctx: TaskContext, unit: Unit):
-        worker_setup(ctx, _LOADED_PLUGINS)
-        ds, method = open_dataset(_DATASETS, unit), MethodCache(ctx.cfg).get(unit.method, unit.seed)
-        return describe_unit(ctx, unit, dataset=ds, method=method)
-
-    result = guarded(body, ctx, unit, fatal_output=True)
+    result = guarded(body, unit, *args, fatal_output=True)
     if isinstance(result, TaskFailure):
-        return result, result
+        return result if kind == "score" else (result, result)
     result.concurrent = True
+    if kind == "score":
+        return result
     descriptors, result.descriptors = result.descriptors, {}
     return result, descriptors
-
-
-def _remote_score(ctx: TaskContext, unit: Unit, descriptors, ref, query, metric, gt, skip):
-    def body(*args):
-        import warnings
-
-        worker_setup(ctx, _LOADED_PLUGINS)
-        with warnings.catch_warnings():  # Ray's zero-copy arrays are read-only; the distances only read them
-            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
-            return score_task(*args)
-
-    result = guarded(body, ctx, unit, descriptors, ref, query, metric, gt, skip, fatal_output=True)
-    if not isinstance(result, TaskFailure):
-        result.concurrent = True
-    return result
 
 
 def node_needs(ctx: TaskContext) -> list[str]:
@@ -122,8 +102,7 @@ class RayExecutor:
         self._owned = False
         self._pending: list[_RayPending] = []
 
-    def start(self, ctx: TaskContext, datasets: dict[str, "Dataset"], methods: "MethodCache",
-              log: Path | None = None) -> None:
+    def start(self, ctx: TaskContext, prep: "Prepared", log: Path | None = None) -> None:
         ray = self.ray  # (``log``: workers' lines reach the driver's console through Ray, not run.log)
         if not ray.is_initialized():
             kwargs = {"include_dashboard": False, "log_to_driver": True, **self.init_kwargs}
@@ -134,12 +113,11 @@ class RayExecutor:
                                   "`ray start --head` and pass its address (--address HOST:6379), or leave "
                                   "--address out for a local Ray instance") from None
             self._owned = True
-        self.ctx, self.methods = ctx, methods
+        self.ctx, self.methods = ctx, prep.methods
         self._ctx_ref = ray.put(ctx)
         self._check_nodes(ctx)
         opts = {"max_retries": self.max_retries, "retry_exceptions": False}
-        self._describe = ray.remote(**opts)(_remote_describe)
-        self._score = ray.remote(**opts)(_remote_score)
+        self._remote = ray.remote(**opts)(_remote)
 
     def _check_nodes(self, ctx: TaskContext) -> None:
         """Every alive node imports this vprbench and sees the run's dataset folders and plugin
@@ -174,19 +152,17 @@ class RayExecutor:
         self._pending.append(pending)
         return pending
 
-    def describe(self, unit: Unit) -> _RayPending:
-        """One Ray task; a GPU for a learned or torch method under ``--device cuda``."""
+    def submit(self, kind: str, unit: Unit, *args: Any) -> _RayPending:
+        """One Ray task; a describe gets a GPU for a learned or torch method under ``--device cuda``
+        and returns its descriptors apart (``pending.descriptors``, the score tasks' input)."""
+        if kind == "score":
+            return self._track(_RayPending(self, self._remote.options(num_cpus=1).remote(self._ctx_ref, kind, unit,
+                                                                                         *args), kind))
         method = self.methods.get(unit.method, unit.seed)
         gpu = self.ctx.cfg.device.startswith("cuda") and (method.learned or method.device_dependent)
-        summary, descriptors = self._describe.options(num_returns=2, num_cpus=1, num_gpus=1 if gpu else 0).remote(
-            self._ctx_ref, unit)
-        return self._track(_RayPending(self, summary, "describe", descriptors))
-
-    def score(self, unit: Unit, described: _RayPending, ref: str, query: str, metric: str, gt: GroundTruth,
-              skip: dict[str, str]) -> _RayPending:
-        obj = self._score.options(num_cpus=1).remote(self._ctx_ref, unit, described.descriptors, ref, query, metric,
-                                                     gt, skip)
-        return self._track(_RayPending(self, obj, "score"))
+        summary, descriptors = self._remote.options(num_returns=2, num_cpus=1, num_gpus=1 if gpu else 0).remote(
+            self._ctx_ref, kind, unit)
+        return self._track(_RayPending(self, summary, kind, descriptors))
 
     def close(self) -> None:
         for pending in self._pending:

@@ -11,7 +11,7 @@ Two stages run per (dataset, method, seed) unit (docs/architecture.md, "A run's 
 
 The runner (:mod:`vprbench.engine.runner`) alone writes the run folder; an executor
 (:mod:`vprbench.engine.executors`) decides where the calls run. A call in another process gets a
-:class:`TaskContext` and a :class:`DatasetRef` and opens the dataset itself (``get_dataset(spec,
+:class:`TaskContext` and a :class:`Unit` and opens the dataset itself (``get_dataset(spec,
 **params)``, the path the preflight checks took), so frames never travel between processes.
 
 A method's own failure is not raised out of a call: :func:`guarded` turns it into a
@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from vprbench.engine.config import RunConfig, matcher_configs
+from vprbench.engine.config import RunConfig, learned_matchers, matcher_configs
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import MethodError, MethodUnavailable, VprbenchError
 from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
@@ -38,23 +38,13 @@ from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult
 from vprbench.scoring.settings import CellSettings
 from vprbench.scoring.metrics import PRCurve
-from vprbench.stages import recording, stage
+from vprbench.stages import add_stages, recording, stage
 from vprbench.store.atomic import OutputError
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
-
+    from vprbench.engine.fitting import FitOutcome
     from vprbench.plugins.method import Method
-
-
-@dataclass(frozen=True)
-class DatasetRef:
-    """How to open a dataset anywhere: its spec (name or folder) and typed parameters."""
-
-    spec: str
-    params: dict[str, Any] = field(compare=False, hash=False)  # the name is unique in a run
-    name: str = ""  # the dataset's name in results (keys the run folder)
-    recall_over: str = field(default="matchable", compare=False)  # recall@N's denominator on it (metrics.recall_over)
 
 
 @dataclass(frozen=True)
@@ -73,11 +63,15 @@ class TaskContext:
 
 @dataclass(frozen=True)
 class Unit:
-    """One (dataset, method, seed) of the grid: the fit → describe → score chain it runs."""
+    """One (dataset, method, seed) of the grid, as any process opens it: the dataset's ``spec``
+    (name or folder) and typed ``params``, its ``dataset`` name in results, the method and seed."""
 
-    dataset: DatasetRef
-    method: str
+    spec: str
+    params: dict[str, Any] = field(compare=False, hash=False)  # the name is unique in a run
+    dataset: str = ""
+    method: str = ""
     seed: str = ""
+    recall_over: str = field(default="matchable", compare=False)  # recall@N's denominator on it (metrics.recall_over)
 
     @property
     def seed_arg(self) -> int | None:
@@ -99,22 +93,7 @@ class TaskFailure:
     status: str
     reason: str
     trace: str = ""
-    fit: Any = None  # the unit's FitResult where its fit succeeded and its describe failed
-
-
-@dataclass
-class FitResult:
-    """What fitting one unit gave (``vprbench.engine.fitting.FitOutcome`` as plain data);
-    ``identity`` is the checkpoint's content hash (keys its descriptors)."""
-
-    checkpoint: str | None
-    from_cache: bool
-    fit_seconds: float | None
-    provenance: dict[str, Any]
-    log: list[dict[str, float]]
-    diagnostics: dict[str, Any]
-    identity: str
-    stages: dict[str, dict[str, float]] = field(default_factory=dict)  # StageClock.table(): wall and CPU seconds per stage
+    fit: Any = None  # the unit's FitOutcome where its fit succeeded and its describe failed
 
 
 @dataclass
@@ -125,22 +104,18 @@ class DescribeResult:
         descriptors: condition → ``(N, D)`` float32 (or the ``.npy`` file holding it, where the
             result crossed processes and the descriptor cache has the entry).
         row: ``methods.csv`` fields measured here (timing, descriptor size, warnings, extra).
-        timing: ``run.json`` timings of the unit.
+        timing: ``run.json`` timings of the unit (``ms_per_image``: describe time per frame on this
+            run's device and threads; ``descriptors_from_cache``: the conditions read from the cache).
         warnings: why these descriptors cannot tell places apart (empty if they can).
-        from_cache: conditions whose descriptors came from the cache.
-        ms_per_image: describe time per frame (this run's device and threads).
     """
 
     descriptors: dict[str, np.ndarray | Path]
     row: dict[str, Any]
     timing: dict[str, Any]
     warnings: list[str]
-    from_cache: list[str]
-    ms_per_image: float
-    n_conditions: int
     stages: dict[str, dict[str, float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)  # the dataset's notes, where another process opened it
-    fit: FitResult | None = None  # the fit the descriptors were made with (its own stages)
+    fit: "FitOutcome | None" = None  # the fit the descriptors were made with (its own stages)
     files: dict[str, Path] = field(default_factory=dict)  # condition → descriptor file in the cache
     concurrent: bool = False  # ``stages`` ran in another process, beside this one
     #: Matchers learned on training descriptors (:mod:`~vprbench.engine.sequence_fitting`): matcher →
@@ -203,7 +178,7 @@ def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kw
 
 
 # ----------------------------------------------------------------------------------- tasks
-def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> FitResult:
+def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> "FitOutcome":
     """Fit ``method`` on ``dataset``'s training split, or load its cached checkpoint.
 
     Raises:
@@ -217,8 +192,8 @@ def fit_task(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Metho
     with recording("fit") as clock:
         method.prepare()  # e.g. missing weights: skip before rendering or decoding any frame
         fit = ensure_fitted(method, dataset)
-    return FitResult(str(fit.checkpoint) if fit.checkpoint is not None else None, fit.from_cache, fit.fit_seconds,
-                     dict(fit.provenance), list(fit.log), dict(fit.diagnostics), fit.identity, clock.table())
+    fit.stages = clock.table()
+    return fit
 
 
 def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "Method") -> Any:
@@ -229,37 +204,31 @@ def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "
     described = guarded(describe_task, ctx, unit, fit, dataset=dataset, method=method)
     if not isinstance(fit, TaskFailure):
         described.fit = fit
-    if isinstance(described, DescribeResult) and _learned_specs(ctx.cfg):  # --matchers seqnet…: none by default
+    if isinstance(described, DescribeResult) and learned_matchers(ctx.cfg):  # --matchers seqnet…: none by default
         _fit_learned(ctx, unit, fit, described, dataset, method)
     return described
 
 
-def _fit_learned(ctx: TaskContext, unit: Unit, fit: Any, described: DescribeResult, dataset: "Dataset",
+def _fit_learned(ctx: TaskContext, unit: Unit, fit: "FitOutcome", described: DescribeResult, dataset: "Dataset",
                  method: "Method") -> None:
-    """:func:`~vprbench.engine.sequence_fitting.fit_sequence_matchers` into ``described``."""
+    """:func:`~vprbench.engine.sequence_fitting.fit_sequence_matchers` into ``described`` (whose
+    ``fit`` succeeded: a failed fit fails the describe too)."""
     from vprbench.engine.sequence_fitting import fit_sequence_matchers
 
     seed = unit.seed_arg if unit.seed_arg is not None else ctx.cfg.seed
-    tag = fit.identity[:8] if isinstance(fit, FitResult) else ""
+    specs, configs = learned_matchers(ctx.cfg), dict(matcher_configs(ctx.cfg))
     with recording("fit") as clock:
-        learned = guarded(fit_sequence_matchers, ctx.cfg, seed, method, dataset, tag, described.descriptors)
+        learned = guarded(fit_sequence_matchers, specs, configs, seed, method, dataset, fit.identity[:8],
+                          described.descriptors)
     if isinstance(learned, TaskFailure):  # the method's own describe() failed on its training frames
-        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in _learned_specs(ctx.cfg)}
+        described.learned_skip = {s.name: f"matcher {s.name!r}: {learned.reason}" for s in specs}
         return
     described.learned, described.learned_skip, described.learned_record = learned
     for kind, seconds in clock.table().items():
-        held = described.stages.setdefault(kind, {})
-        for name, value in seconds.items():
-            held[name] = held.get(name, 0.0) + value
+        described.stages[kind] = add_stages(described.stages.get(kind, {}), seconds)
 
 
-def _learned_specs(cfg: RunConfig) -> list[Any]:
-    from vprbench.engine.sequence_fitting import learned_matchers
-
-    return learned_matchers(cfg)
-
-
-def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dataset", method: "Method") -> DescribeResult:
+def describe_task(ctx: TaskContext, unit: Unit, fit: "FitOutcome", *, dataset: "Dataset", method: "Method") -> DescribeResult:
     """Describe every condition's test frames with the fitted ``method`` (descriptor cache first)."""
     import torch
 
@@ -283,8 +252,7 @@ def describe_task(ctx: TaskContext, unit: Unit, fit: FitResult, *, dataset: "Dat
            "n_described": described.n_frames, "extra": extra, "warnings": "; ".join(warnings)}
     run_timing = {"fit_seconds": fit.fit_seconds, "fit_from_cache": fit.from_cache,
                   "describe_seconds": described.seconds, "descriptors_from_cache": described.from_cache, **timing}
-    return DescribeResult(described.descriptors, row, run_timing, warnings, list(described.from_cache),
-                          described.ms_per_image, len(dataset.conditions), clock.table(), files=dict(described.files),
+    return DescribeResult(described.descriptors, row, run_timing, warnings, clock.table(), files=dict(described.files),
                           condition=condition)
 
 
@@ -313,17 +281,19 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     """Score the cell ``ref → query`` of a described unit (``descriptors``: condition →
     ``(N, D)``, :attr:`DescribeResult.descriptors`) with every matcher of the run; ``learned``:
     :attr:`DescribeResult.learned` (the sequence descriptors of matchers fitted on training frames).
+    The cell's settings are made here, in the process that scores it, from the run's
+    configuration (a plugin matcher's config class is that process's own).
 
     Raises:
         MethodError: the distances have NaN/inf values (the method's descriptors are broken), on
             the dense and the tiled path alike.
     """
     cfg = ctx.cfg
-    r, q = _array(descriptors[ref]), _array(descriptors[query])
+    r, q = array_of(descriptors[ref]), array_of(descriptors[query])
     predictions: dict[str, MatchResult] = {}
     notes: list[str] = []
     t0 = time.perf_counter()
-    settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.dataset.recall_over,
+    settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.recall_over,
                             cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb, workers=_scoring_workers(cfg),
                             matchers=tuple(cfg.matchers) or None, matcher_configs=matcher_configs(cfg))
     with recording("metrics") as clock:
@@ -361,7 +331,7 @@ def _scoring_workers(cfg: RunConfig) -> int:
 CHECK_ROWS = 2048
 
 
-def _array(descriptors: np.ndarray | Path) -> np.ndarray:
+def array_of(descriptors: np.ndarray | Path) -> np.ndarray:
     """Descriptors as an array: given, or read back from the descriptor file the describe stage left."""
     return descriptors if isinstance(descriptors, np.ndarray) else np.load(descriptors, allow_pickle=False)
 
