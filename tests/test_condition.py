@@ -201,10 +201,10 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
 
 def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monkeypatch):
     """Held-out readings 0.9, 0.7, 0.6, then never nearer chance: the fit stops after ``patience``
-    (5) such removals instead of running all 50, and keeps the projection read at 0.6 (2 removals)."""
+    (10) such removals instead of running all 50, and keeps the projection read at 0.6 (2 removals)."""
     import vprbench.plugins.condition as cond
 
-    readings = iter([0.9, 0.7, 0.6, 0.65, 0.62, 0.7, 0.61, 0.64] + [0.55] * 50)
+    readings = iter([0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2 + [0.55] * 50)
     real = cond.grouped_probe
 
     def scripted(Z, y, g, *, seed=0, folds=5, directions=False):
@@ -215,5 +215,5 @@ def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monke
     monkeypatch.setattr(cond, "grouped_probe", scripted)
     X, conds, places = route(seed=1)
     proj = NullspaceProjection().fit(X, conds, places)
-    assert proj.history == [0.9, 0.7, 0.6, 0.65, 0.62, 0.7, 0.61, 0.64]
+    assert proj.history == [0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2
     assert proj.chosen == 2 and proj.probe_after == 0.6 and not proj.record()["at_chance"]

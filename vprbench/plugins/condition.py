@@ -83,7 +83,18 @@ def condition_probe(descriptors: np.ndarray, conditions: np.ndarray, places: np.
 
 
 def grouped_probe(X: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: int = 0, folds: int = 5,
-                  directions: bool = False) -> tuple[float, float, np.ndarray | None]:
+                  directions: bool = False):
+    """See :func:`_grouped_probe`; on one BLAS thread, so the same frames give the same bytes on
+    any machine (the classifier's sums depend on the thread count: an INLP fit read 0.3467 on one
+    thread and 0.3867 on two, and stopped at different removals)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _grouped_probe(X, y, groups, seed=seed, folds=folds, directions=directions)
+
+
+def _grouped_probe(X: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: int = 0, folds: int = 5,
+                   directions: bool = False) -> tuple[float, float, np.ndarray | None]:
     """The probe of :func:`condition_probe` on every row of ``(N, D)`` ``X`` (fold ``groups`` given):
     ``(accuracy, chance, W)``. ``W``: with ``directions``, ``(k, D)`` weight directions of every
     fold's classifier in ``X``'s own coordinates (``W @ x`` is what the classifiers read; ``k`` is
@@ -193,7 +204,7 @@ class NullspaceProjection:
     max_iterations: int = 50
     tolerance: float = 0.05
     stop: float = 0.025
-    patience: int = 5
+    patience: int = 10
     mean_gaps: bool = True
     seed: int = 0
     max_samples: int = 4000
@@ -223,6 +234,12 @@ class NullspaceProjection:
         ``max_iterations`` run out first, the basis kept is the one whose held-out
         reading was nearest chance (:attr:`probe_after` is that reading).
         """
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):  # the same bytes on any machine (see grouped_probe)
+            return self._fit(descriptors, conditions, places)
+
+    def _fit(self, descriptors: np.ndarray, conditions: np.ndarray, places: np.ndarray) -> "NullspaceProjection":
         X = np.asarray(descriptors, dtype=np.float64)
         y, g = np.asarray(conditions), place_groups(places)
         pick = _sample(len(X), self.max_samples, self.seed)
