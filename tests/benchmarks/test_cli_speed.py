@@ -27,6 +27,11 @@ def child_cpu(argv: list[str]) -> float:
 
 @pytest.mark.parametrize("args", [["--help"], ["list"], ["datasets", "--help"]], ids=lambda a: " ".join(a))
 def test_instant_command_cpu(benchmark, args):
+    # A timing, so only under --benchmark-enable: on a loaded machine `list` read 0.57 s in the plain
+    # suite (CI, exit 1). What keeps these commands instant in every run is deterministic:
+    # tests/test_imports.py checks they import none of pandas, SciPy, torch or matplotlib.
+    if benchmark.disabled:
+        pytest.skip("a timing: run with --benchmark-enable")
     argv = [sys.executable, "-m", "vprbench.cli", *args]
     floor = min(child_cpu([sys.executable, "-c", "import numpy"]) for _ in range(3))
     cpu = benchmark.pedantic(lambda: min(child_cpu(argv) for _ in range(3)), rounds=3, iterations=1)
