@@ -90,3 +90,15 @@ def test_no_comment_cites_a_document_outside_the_repository():
              for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1)
              if "DESIGN" + ".md" in line]
     assert cites == [], f"cite docs/architecture.md instead: {cites}"
+
+
+def test_no_file_keeps_a_merge_conflict():
+    """A merge left ``<<<<<<<``/``>>>>>>>`` rows in docs/condition-invariance.md once (two versions of a
+    measured row, both printed); no tracked text file may keep a conflict's markers."""
+    import subprocess
+
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    marker = re.compile(r"^(<{7} |>{7} |={7}$)", re.M)
+    kept = [f for f in files if f.endswith((".py", ".md", ".toml", ".txt", ".csv", ".json", ".cfg", ".yml"))
+            and (ROOT / f).is_file() and marker.search((ROOT / f).read_text(errors="replace"))]
+    assert kept == [], f"resolve the merge conflict in {kept}"
