@@ -21,6 +21,8 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -165,11 +167,21 @@ def _init_worker(ctx: TaskContext, log: Path | None) -> None:
     from vprbench.progress import logging_to
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_runner, args=(os.getppid(),), name="vprbench-runner-watch", daemon=True).start()
     os.environ["VPRBENCH_PROGRESS"] = "0"
     if log is not None:
         _WORKER["log"] = logging_to(log)
         _WORKER["log"].__enter__()  # for the worker's life
     worker_setup(ctx)
+
+
+def _exit_with_runner(runner: int) -> None:
+    """A worker whose runner died without stopping it (``kill -9``, an unhandled SIGTERM) exits
+    within a second instead of computing on for nobody: orphaned, it is re-parented and its
+    ``getppid`` changes. (A killed 27,592-frame route's two workers went on holding 4 GB.)"""
+    while os.getppid() == runner:
+        time.sleep(1.0)
+    os._exit(1)
 
 
 def worker_setup(ctx: TaskContext) -> None:
