@@ -1,5 +1,7 @@
-"""Shared fixtures: an isolated cache folder, and the real-data path from $VPRBENCH_REAL_DATA."""
+"""Shared fixtures: an isolated cache folder, the registries put back after a test, and the real-data
+path from $VPRBENCH_REAL_DATA."""
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -25,6 +27,25 @@ def _one_job_unless_asked(monkeypatch):
     import vprbench.engine.executors as executors
 
     monkeypatch.setattr(executors, "default_jobs", lambda threads, device: 1)
+
+
+#: Module names of the plugin files and packages tests load (forgotten again after each test).
+PLUGIN_MODULES = ("vprbench_plugin_", "vprbench_hog", "vprbench_demo_", "vprbench_ext_")
+
+
+@pytest.fixture
+def registries():
+    """Every registry (methods, metrics, matchers, layouts) as it was before the test, and the plugin
+    modules the test imported forgotten (a later test's ``all`` leaves its plugins out); yields
+    :mod:`vprbench.plugins.method_registry`."""
+    from vprbench.plugins import method_registry
+
+    saved, modules = method_registry.snapshot(), set(sys.modules)
+    yield method_registry
+    method_registry.restore(saved)
+    for mod in set(sys.modules) - modules:
+        if mod.startswith(PLUGIN_MODULES):
+            del sys.modules[mod]
 
 
 @pytest.fixture(scope="session")

@@ -21,18 +21,6 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "extending"
 
 
-@pytest.fixture
-def sandbox():
-    """Every registry (methods, metrics, matchers, layouts) put back after the test."""
-    saved = registry.snapshot()
-    modules = set(sys.modules)
-    yield
-    registry.restore(saved)
-    for mod in set(sys.modules) - modules:
-        if mod.startswith(("vprbench_plugin_", "vprbench_ext_")):
-            del sys.modules[mod]
-
-
 def make_route(root: Path, conditions=("dawn", "noon", "dusk"), n=30, seed=0) -> Path:
     """n places, each a random texture; each condition darkens and adds noise."""
     rng = np.random.default_rng(seed)
@@ -52,7 +40,7 @@ def run(tmp_path: Path, out: str, *extra: str) -> Path:
     return folder
 
 
-def test_a_plugin_metric_and_matcher_are_columns_and_rows_of_metrics_csv(tmp_path, sandbox):
+def test_a_plugin_metric_and_matcher_are_columns_and_rows_of_metrics_csv(tmp_path, registries):
     route = make_route(tmp_path / "route")
     folder = run(tmp_path, "out", "--plugin", str(EXAMPLES / "my_metric.py"), "--plugin",
                  str(EXAMPLES / "my_matcher.py"), "--datasets", str(route))
@@ -100,7 +88,7 @@ def _before_plugins():
     _SAVED_BEFORE_PLUGINS.update(registry.snapshot())
 
 
-def test_a_plugin_layout_opens_its_folders(tmp_path, sandbox):
+def test_a_plugin_layout_opens_its_folders(tmp_path, registries):
     root = tmp_path / "listed"
     make_route(root / "images", conditions=("summer", "winter", "autumn"))
     (root / "conditions.txt").write_text("winter\nsummer\n")  # the reference first; autumn left out
@@ -119,7 +107,7 @@ def test_a_plugin_layout_opens_its_folders(tmp_path, sandbox):
         get_dataset(str(root), tolerance=-1)
 
 
-def test_a_plugin_method_runs(tmp_path, sandbox):
+def test_a_plugin_method_runs(tmp_path, registries):
     route = make_route(tmp_path / "route", conditions=("a", "b"))
     assert main(["run", "--plugin", str(EXAMPLES / "my_method.py"), "--methods", "tiny-thumb", "--datasets",
                  str(route), "--set", "matcher.ds=6", "--out", str(tmp_path / "out")]) == 0
@@ -128,7 +116,7 @@ def test_a_plugin_method_runs(tmp_path, sandbox):
     assert set(m["method"]) == {"tiny-thumb"} and (m.loc[m.matcher == "single", "r_at_1"] > 0.5).all()
 
 
-def test_a_plugin_that_registers_nothing_says_what_it_may_register(tmp_path, sandbox):
+def test_a_plugin_that_registers_nothing_says_what_it_may_register(tmp_path, registries):
     empty = tmp_path / "empty.py"
     empty.write_text("x = 1\n")
     with pytest.raises(MethodError, match="registered nothing; .*@register_metric.*@register_matcher.*register_layout"):
@@ -146,7 +134,7 @@ def test_a_plugin_that_registers_nothing_says_what_it_may_register(tmp_path, san
     ("vprbench.register_layout('folder', recognise=bool, open=print, config=vprbench.SeqSLAMConfig)\n",
      "layout 'folder' is registered twice"),
 ])
-def test_a_bad_registration_is_one_line_naming_the_plugin(tmp_path, sandbox, source, message):
+def test_a_bad_registration_is_one_line_naming_the_plugin(tmp_path, registries, source, message):
     bad = tmp_path / "bad.py"
     bad.write_text("import vprbench\n" + source)
     with pytest.raises(MethodError, match=message) as info:
@@ -154,7 +142,7 @@ def test_a_bad_registration_is_one_line_naming_the_plugin(tmp_path, sandbox, sou
     assert str(info.value).startswith("plugin ") and "\n" not in str(info.value)
 
 
-def test_a_plugin_metric_or_matcher_with_bad_output_is_refused_by_name(sandbox):
+def test_a_plugin_metric_or_matcher_with_bad_output_is_refused_by_name(registries):
     import vprbench
     from vprbench.scoring.cell_scoring import evaluate_cell
     from vprbench.scoring.ground_truth import GroundTruth
@@ -170,7 +158,7 @@ def test_a_plugin_metric_or_matcher_with_bad_output_is_refused_by_name(sandbox):
         evaluate_cell(D, gt)
 
 
-def test_a_plugin_matcher_is_refused_on_a_cell_too_large_for_a_dense_matrix(sandbox, monkeypatch):
+def test_a_plugin_matcher_is_refused_on_a_cell_too_large_for_a_dense_matrix(registries, monkeypatch):
     import vprbench
     from vprbench.scoring import cell_scoring as cell_mod
     from vprbench.scoring.ground_truth import GroundTruth
@@ -183,7 +171,7 @@ def test_a_plugin_matcher_is_refused_on_a_cell_too_large_for_a_dense_matrix(sand
     assert rows["single"]["status"] == "ok" and rows["single"]["r_at_1"] == 1.0
 
 
-def test_soft_ground_truth_masks_a_plugin_matcher_as_single_image_matching(sandbox):
+def test_soft_ground_truth_masks_a_plugin_matcher_as_single_image_matching(registries):
     """Under metrics.soft_ground_truth=mask a plugin matcher sees D with soft-only references at
     +inf, like single-image matching: its output equals single-image matching's."""
     import vprbench
@@ -210,7 +198,7 @@ def test_soft_ground_truth_masks_a_plugin_matcher_as_single_image_matching(sandb
     assert rows["nn-distance"]["auc"] == rows["single"]["auc"]
 
 
-def test_entry_point_groups_load_metrics_and_matchers_and_report_a_broken_one(tmp_path, sandbox, monkeypatch):
+def test_entry_point_groups_load_metrics_and_matchers_and_report_a_broken_one(tmp_path, registries, monkeypatch):
     (tmp_path / "vprbench_ext_good.py").write_text(
         "import vprbench\n@vprbench.register_metric('ep_metric', label='EP metric')\ndef m(cell): return 0.5\n")
     info = tmp_path / "vprbench_ext-0.1.dist-info"

@@ -22,7 +22,6 @@ from test_runner import make_route
 
 import vprbench.engine.runner as runner_mod
 import vprbench.engine.tasks as tasks_mod
-from vprbench.plugins import method_registry as registry
 from vprbench.cli import main
 from vprbench.engine.config import build_config
 from vprbench.errors import ConfigError
@@ -43,11 +42,7 @@ def cache(tmp_path, monkeypatch):
     return path
 
 
-@pytest.fixture(autouse=True)
-def _registry():
-    saved = registry.snapshot()
-    yield
-    registry.restore(saved)
+pytestmark = pytest.mark.usefixtures("registries")  # every registry put back after each test (tests/conftest.py)
 
 
 def cfg(route, methods=("seqslam-sad",), overrides=(), plugins=()):

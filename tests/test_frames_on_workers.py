@@ -10,18 +10,13 @@ import vprbench.engine.executors as executors_mod
 import vprbench.engine.runner as runner_mod
 from vprbench.datasets.synthetic.dataset import SyntheticRoute
 from vprbench.engine.config import build_config
-from vprbench.plugins import method_registry as registry
 
 TOY = str(Path(__file__).with_name("toy_learned.py"))
 ROUTE = ["dataset.train_frames=12", "dataset.test_frames=10", "dataset.gap=0", "dataset.width=64",
          "dataset.height=32", "toy-learned.epochs=1", "matcher.ds=4"]
 
 
-@pytest.fixture(autouse=True)
-def _registry():
-    saved = registry.snapshot()
-    yield
-    registry.restore(saved)
+pytestmark = pytest.mark.usefixtures("registries")  # every registry put back after each test (tests/conftest.py)
 
 
 @pytest.fixture

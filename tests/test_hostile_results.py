@@ -16,14 +16,11 @@ from test_runner import make_route
 
 from vprbench import Method, register_method
 from vprbench.cli import main
-from vprbench.plugins import method_registry as registry
 
 
 @pytest.fixture
-def temp_methods():
-    saved = registry.snapshot()
-    yield lambda name, cls: register_method(name)(cls)
-    registry.restore(saved)
+def temp_methods(registries):
+    return lambda name, cls: register_method(name)(cls)
 
 
 def run(route, out, *extra, methods="seqslam-sad", run_id="r"):

@@ -27,20 +27,11 @@ from test_runner import make_route
 
 from vprbench.cli import main
 from vprbench.datasets.downloads import install
-from vprbench.plugins import method_registry as registry
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def _registry():
-    saved = registry.snapshot()
-    modules = set(sys.modules)
-    yield
-    registry.restore(saved)
-    for mod in set(sys.modules) - modules:
-        if mod.startswith("vprbench_plugin_"):
-            del sys.modules[mod]
+pytestmark = pytest.mark.usefixtures("registries")  # every registry put back after each test (tests/conftest.py)
 
 
 @pytest.fixture

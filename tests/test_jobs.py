@@ -13,7 +13,6 @@ import vprbench.engine.executors as executors_mod
 import vprbench.engine.runner as runner_mod
 from vprbench.cli import main
 from vprbench.engine.config import build_config
-from vprbench.plugins import method_registry as registry
 
 TOY = str(Path(__file__).with_name("toy_learned.py"))
 FIXED = '''
@@ -73,12 +72,7 @@ NUMBERS = ("metrics.csv", "pr", "predictions", "training")
 TIMING = ["ms_per_image", "fit_seconds", "match_ms_per_query", "timed_frames"]
 
 
-@pytest.fixture(autouse=True)
-def _registry():
-    """The plugins these tests load are forgotten after each (later tests' ``all`` leaves them out)."""
-    saved = registry.snapshot()
-    yield
-    registry.restore(saved)
+pytestmark = pytest.mark.usefixtures("registries")  # every registry put back after each test (tests/conftest.py)
 
 
 @pytest.fixture

@@ -10,19 +10,11 @@ import pandas as pd
 import pytest
 
 from layout_fixtures import EAST0, NORTH0, gt_matrix_layout, utm_layout, utm_name
-from vprbench.plugins import method_registry as registry
 from vprbench.cli import main
 from vprbench.datasets import get_dataset
 from vprbench.errors import DatasetError
 
 TOY = str(Path(__file__).with_name("toy_learned.py"))
-
-
-@pytest.fixture
-def restore_registry():
-    saved = registry.snapshot()
-    yield
-    registry.restore(saved)
 
 
 # ------------------------------------------------------------------------ VPR-datasets-downloader
@@ -172,7 +164,7 @@ def test_every_built_in_layout_opens_its_fixture(tmp_path):
 
 
 # -------------------------------------------------------------------------- end to end: run + report
-def test_both_layouts_run_and_report_end_to_end(tmp_path, restore_registry, capsys):
+def test_both_layouts_run_and_report_end_to_end(tmp_path, registries, capsys):
     utm = utm_layout(tmp_path / "pitts")
     tut = gt_matrix_layout(tmp_path / "stlucia")
     out = tmp_path / "results"

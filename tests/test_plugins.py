@@ -1,6 +1,6 @@
 """Plugins: a ``--plugin FILE.py``, a ``module:Class``, entry points (fake dist-info and the real one).
 
-The registry is module-global state; the ``registry_sandbox`` fixture gives every test private
+The registry is module-global state; the ``registries`` fixture gives every test private
 copies of it, so plugins loaded here never leak into other tests.
 """
 from __future__ import annotations
@@ -22,18 +22,6 @@ EXAMPLES = ROOT / "examples"
 HOG_SRC = EXAMPLES / "plugin_example" / "src"
 
 
-@pytest.fixture
-def registry_sandbox(monkeypatch):
-    """Private copies of the registry's globals, restored after the test."""
-    saved = registry.snapshot()
-    modules_before = set(sys.modules)
-    yield registry
-    registry.restore(saved)
-    for mod in set(sys.modules) - modules_before:  # plugin modules imported by the test
-        if mod.startswith(("vprbench_plugin_", "vprbench_hog", "vprbench_demo_")):
-            del sys.modules[mod]
-
-
 def write_dist_info(root: Path, dist: str, entries: dict[str, str]) -> None:
     """A minimal installed distribution that ``importlib.metadata`` finds on ``sys.path`` (no pip)."""
     info = root / f"{dist}-0.1.dist-info"
@@ -48,7 +36,7 @@ def rgb(n: int, w: int, h: int) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------- --plugin FILE
-def test_file_plugin_registers_its_method(registry_sandbox):
+def test_file_plugin_registers_its_method(registries):
     assert "hsv-hist" not in registry.list_methods()
     added = registry.load_plugin(str(EXAMPLES / "my_method.py"))
     assert added == ["hsv-hist"]
@@ -59,7 +47,7 @@ def test_file_plugin_registers_its_method(registry_sandbox):
     np.testing.assert_allclose(d.reshape(3, 4, -1).sum(-1), 1.0, rtol=1e-5)
 
 
-def test_hsv_hist_puts_pure_red_in_the_first_hue_bin(registry_sandbox):
+def test_hsv_hist_puts_pure_red_in_the_first_hue_bin(registries):
     registry.load_plugin(str(EXAMPLES / "my_method.py"))
     m = registry.create_method("hsv-hist", {"grid": 1})
     red = np.zeros((1, 64, 128, 3), np.uint8)
@@ -68,12 +56,12 @@ def test_hsv_hist_puts_pure_red_in_the_first_hue_bin(registry_sandbox):
     assert hist[0, 3] == pytest.approx(1.0)
 
 
-def test_relative_file_plugin_path(registry_sandbox, monkeypatch):
+def test_relative_file_plugin_path(registries, monkeypatch):
     monkeypatch.chdir(ROOT)
     assert registry.load_plugin("examples/my_method.py") == ["hsv-hist"]
 
 
-def test_broken_file_plugin_names_the_plugin_and_hides_nothing(registry_sandbox, tmp_path):
+def test_broken_file_plugin_names_the_plugin_and_hides_nothing(registries, tmp_path):
     bad = tmp_path / "broken_plugin.py"
     bad.write_text("import numpy\nraise RuntimeError('boom at import')\n")
     with pytest.raises(MethodError) as info:
@@ -85,7 +73,7 @@ def test_broken_file_plugin_names_the_plugin_and_hides_nothing(registry_sandbox,
 
 
 # -------------------------------------------------------------------------- --plugin module:Class
-def test_module_class_plugin(registry_sandbox, monkeypatch):
+def test_module_class_plugin(registries, monkeypatch):
     monkeypatch.syspath_prepend(str(HOG_SRC))
     from vprbench_hog import HOG
 
@@ -103,7 +91,7 @@ def test_module_class_plugin(registry_sandbox, monkeypatch):
         HOG({"cell": 7})
 
 
-def test_hog_orientation_bins(registry_sandbox, monkeypatch):
+def test_hog_orientation_bins(registries, monkeypatch):
     monkeypatch.syspath_prepend(str(HOG_SRC))
     from vprbench_hog import hog_descriptors
 
@@ -115,7 +103,7 @@ def test_hog_orientation_bins(registry_sandbox, monkeypatch):
     assert h[1, 4] / h[1].sum() == pytest.approx(1.0, abs=1e-5)  # 90° is the centre of bin 4 (80-100°)
 
 
-def test_module_class_plugin_that_is_not_a_method(registry_sandbox, tmp_path, monkeypatch):
+def test_module_class_plugin_that_is_not_a_method(registries, tmp_path, monkeypatch):
     (tmp_path / "vprbench_demo_notmethod.py").write_text("class Thing:\n    pass\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     with pytest.raises(MethodError, match="Thing.*not a vprbench.Method"):
@@ -145,7 +133,7 @@ def helper():
 """
 
 
-def test_entry_point_without_pip(registry_sandbox, tmp_path, monkeypatch):
+def test_entry_point_without_pip(registries, tmp_path, monkeypatch):
     (tmp_path / "vprbench_demo_ep.py").write_text(textwrap.dedent(DEMO_MODULE))
     write_dist_info(
         tmp_path,
@@ -175,7 +163,7 @@ def test_entry_point_without_pip(registry_sandbox, tmp_path, monkeypatch):
         registry.create_method("demo-missing")  # unknown; the hint lists the failed plugins
 
 
-def test_effnet_lite0_comes_from_the_projects_own_entry_point(registry_sandbox):
+def test_effnet_lite0_comes_from_the_projects_own_entry_point(registries):
     from vprbench.methods.effnet_lite0 import EffNetLite0
 
     eps = {ep.name: ep.value for ep in entry_points(group=registry.ENTRY_POINT_GROUP)}

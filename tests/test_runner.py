@@ -13,7 +13,6 @@ from vprbench import Method, MethodUnavailable, register_method
 from vprbench.cli import main
 from vprbench.engine.config import build_config
 from vprbench.errors import MethodError
-from vprbench.plugins import method_registry as registry
 
 
 def make_route(root, conditions=("dawn", "noon", "dusk"), n=40, seed=0):
@@ -34,14 +33,8 @@ def route(tmp_path):
 
 
 @pytest.fixture
-def temp_methods():
-    saved = registry.snapshot()
-
-    def add(name, cls):
-        return register_method(name)(cls)
-
-    yield add
-    registry.restore(saved)
+def temp_methods(registries):
+    return lambda name, cls: register_method(name)(cls)
 
 
 def config(route, methods, **kw):

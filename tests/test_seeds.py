@@ -23,11 +23,8 @@ TOY = str(Path(__file__).resolve().parent / "toy_learned.py")
 
 
 @pytest.fixture(autouse=True)
-def _isolated(tmp_path, monkeypatch):
+def _isolated(tmp_path, monkeypatch, registries):
     monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
-    saved = registry.snapshot()
-    yield
-    registry.restore(saved)
 
 
 @pytest.fixture(scope="module")

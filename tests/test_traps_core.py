@@ -35,10 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
-def temp_methods():
-    saved = registry.snapshot()
-    yield lambda name, cls: register_method(name)(cls)
-    registry.restore(saved)
+def temp_methods(registries):
+    return lambda name, cls: register_method(name)(cls)
 
 
 def run_cfg(route, methods, overrides=(), **kw):
@@ -230,16 +228,6 @@ def test_sequence_table_has_no_single_image_column(tmp_path):
 
 
 # ------------------------------------------------- 9. config examples of README.md and docs/
-@pytest.fixture
-def registries():
-    """The examples load plugins (a metric, a matcher, a layout): put every registry back after each."""
-    from vprbench.plugins import method_registry
-
-    saved = method_registry.snapshot()
-    yield
-    method_registry.restore(saved)
-
-
 def test_docs_have_config_examples():
     assert toml_blocks() and len(command_lines()) >= 5
 
