@@ -23,7 +23,7 @@ from vprbench.engine.training_descriptors import training_descriptors
 from vprbench.plugins.condition import condition_probe
 from vprbench.report.cli import generate
 from vprbench.store import run_format as fmt
-from vprbench.store.descriptor_files import read_descriptors
+from vprbench.store.descriptor_files import open_descriptors
 
 SPLIT = ["dataset.test_frames=60", "dataset.train_frames=140"]
 
@@ -122,7 +122,7 @@ def test_inlp_on_any_method_is_applied_by_the_engine_recorded_and_keyed_apart(ro
         (descriptor_dir(inlp_m, ds) / f"{c}.npy").unlink()
     exported = export_run(summary.path, tmp_path / "export")
     path = next(p for p in exported.descriptor_files if "remove_condition" in p.name)
-    np.testing.assert_array_equal(read_descriptors(path).descriptors[:60], projected)
+    np.testing.assert_array_equal(open_descriptors(path).rows(np.arange(60)), projected)
     np.testing.assert_array_equal(np.load(descriptor_dir(none_m, ds) / "dawn.npy"), raw)  # its own entry untouched
 
 

@@ -81,15 +81,15 @@ def test_a_matcher_budget_too_small_for_the_route_names_the_key_and_the_fix():
 
 def test_a_budget_too_small_for_a_tiled_cell_is_refused_before_any_work():
     """The preflight (before any frame or training) refuses a budget a 6000 × 6000 cell cannot fit."""
-    from vprbench.engine.preflight import prepare_run
+    from vprbench.engine.preflight import prepare
     from vprbench.errors import ConfigError
 
     sets = ["dataset.test_frames=6000", "dataset.train_frames=10"]
-    prepare_run(build_config(None, [*sets, "matcher.memory_mb=5"], methods=["seqslam-sad"]))  # fits: no error
+    prepare(build_config(None, [*sets, "matcher.memory_mb=5"], methods=["seqslam-sad"]))  # fits: no error
     cfg = build_config(None, [*sets, "matcher.memory_mb=1"], methods=["seqslam-sad"])
     with pytest.raises(ConfigError, match=r"dataset 'synthetic-seasons': matcher\.memory_mb=1 is too small for SeqSLAM "
                                           r"over 6000 references.*--set matcher\.memory_mb=5\)"):
-        prepare_run(cfg)
+        prepare(cfg)
 
 
 @pytest.mark.parametrize("tiled", [False, True])

@@ -24,6 +24,7 @@ import vprbench.engine.runner as runner_mod
 import vprbench.engine.tasks as tasks_mod
 from vprbench.cli import main
 from vprbench.engine.config import build_config
+from vprbench.engine.preflight import load_datasets
 from vprbench.errors import ConfigError
 from vprbench.store.run_reader import RunFolderError
 from vprbench.store.run_reader import load_runs
@@ -133,13 +134,13 @@ def test_frame_cache_follows_file_content_not_names_and_sizes(tmp_path, cache, m
 
 def test_frame_cache_notices_a_copy_that_keeps_the_mtime(tmp_path, cache):
     route = bmp_route(tmp_path / "route")
-    ds = runner_mod.load_datasets(cfg(route))[0]
+    ds = load_datasets(cfg(route))[0]
     before = ds.fingerprint()
     target = route / "b" / "0003.bmp"
     st = target.stat()
     swap_frames(route / "b")
     os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns))  # like cp -p / rsync -t
-    assert runner_mod.load_datasets(cfg(route))[0].fingerprint() != before
+    assert load_datasets(cfg(route))[0].fingerprint() != before
 
 
 def test_descriptor_cache_follows_the_plugin_code(tmp_path, cache, monkeypatch):

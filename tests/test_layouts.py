@@ -250,7 +250,7 @@ def test_sequence_length_is_not_checked_where_seqslam_does_not_run(tmp_path):
     from vprbench.errors import ConfigError
 
     root = utm_layout(tmp_path / "p", train=False)  # 10 queries: too few for SeqSLAM's default ds=10
-    runner_mod.prepare_run(build_config(None, [], methods=["seqslam-sad"], datasets=[str(root)]))
+    runner_mod.prepare(build_config(None, [], methods=["seqslam-sad"], datasets=[str(root)]))
     with pytest.raises(ConfigError, match="needs at least 11"):
-        runner_mod.prepare_run(build_config(None, ["dataset.ordered=true"], methods=["seqslam-sad"],
+        runner_mod.prepare(build_config(None, ["dataset.ordered=true"], methods=["seqslam-sad"],
                                             datasets=[str(root)]))

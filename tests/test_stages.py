@@ -7,6 +7,7 @@ import pytest
 from test_runner import make_route
 
 import vprbench.engine.runner as runner_mod
+from vprbench.engine.unit_writer import Writer
 from vprbench import stages
 from vprbench.engine.config import build_config
 from vprbench.report.cli import generate
@@ -97,7 +98,7 @@ def test_the_run_records_its_stage_table_and_metrics_csv_holds_no_timing(tmp_pat
 def test_a_resumed_run_adds_up_its_segments(tmp_path, monkeypatch):
     route = make_route(tmp_path / "route")
     cfg = build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad"], datasets=[str(route)])
-    real = runner_mod._Writer.cell
+    real = Writer.cell
     calls = []
 
     def stop_after_one(self, *a, **k):
@@ -106,11 +107,11 @@ def test_a_resumed_run_adds_up_its_segments(tmp_path, monkeypatch):
         calls.append(1)
         return real(self, *a, **k)
 
-    monkeypatch.setattr(runner_mod._Writer, "cell", stop_after_one)
+    monkeypatch.setattr(Writer, "cell", stop_after_one)
     with pytest.raises(KeyboardInterrupt):
         runner_mod.run(cfg, tmp_path / "out", run_id="r")
     first = json.loads((tmp_path / "out" / "r" / "run.json").read_text())["timings"]["stages"]
-    monkeypatch.setattr(runner_mod._Writer, "cell", real)
+    monkeypatch.setattr(Writer, "cell", real)
     runner_mod.run(build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad"], datasets=[str(route)]),
                    tmp_path / "out", run_id="r")
     second = json.loads((tmp_path / "out" / "r" / "run.json").read_text())["timings"]["stages"]

@@ -240,7 +240,7 @@ def test_doc_toml_examples_configure_a_valid_run(page, text, tmp_path, monkeypat
     f.write_text(text.replace("../shared/data", str(real_data_or_none or "../shared/data")))
     tomllib.loads(f.read_text())
     cfg = build_config(str(f))
-    runner_mod.prepare_run(cfg)  # every check a run does before work: methods, datasets, matcher
+    runner_mod.prepare(cfg)  # every check a run does before work: methods, datasets, matcher
 
 
 @pytest.mark.parametrize("page,command", command_lines(), ids=lambda v: v if v.endswith(".md") else v[:60])
@@ -268,7 +268,7 @@ def test_doc_command_lines_configure_a_valid_run(page, command, tmp_path, real_d
     if needs_gpu or needs_data or plugin_missing or args.config:
         pytest.skip("example needs a GPU, user data or a file of the user's; its options parsed and typed")
     try:
-        runner_mod.prepare_run(cfg)
+        runner_mod.prepare(cfg)
     except (ConfigError, DatasetError) as exc:
         if "not downloaded" in str(exc) or "vprbench datasets download" in str(exc):
             pytest.skip(f"example needs a downloaded dataset: {exc}")
@@ -351,10 +351,10 @@ def test_device_choices(device, ok, tmp_path):
     import torch
 
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
-    cfg_call = lambda: runner_mod.prepare_run(run_cfg(route, ["seqslam-sad"], device=device))  # noqa: E731
+    cfg_call = lambda: runner_mod.prepare(run_cfg(route, ["seqslam-sad"], device=device))  # noqa: E731
     if ok:
         cfg = run_cfg(route, ["seqslam-sad"], device=device)
-        runner_mod.prepare_run(cfg)
+        runner_mod.prepare(cfg)
         assert cfg.device == ("cuda" if torch.cuda.is_available() else "cpu") or device == "cpu"
     else:
         with pytest.raises(ConfigError, match="device"):
@@ -415,7 +415,7 @@ def test_set_seed_abc_is_one_line(capsys, tmp_path):
 def test_parameters_of_unselected_methods_are_checked(tmp_path):
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
     with pytest.raises(ConfigError, match="mdfl"):
-        runner_mod.prepare_run(run_cfg(route, ["seqslam-sad"], ["mdfl.epochs=abc"]))
+        runner_mod.prepare(run_cfg(route, ["seqslam-sad"], ["mdfl.epochs=abc"]))
 
 
 def test_config_errors_do_not_wait_for_torch():
@@ -491,14 +491,14 @@ def test_parameters_for_a_dataset_the_run_does_not_use_are_refused(tmp_path):
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
     # A typo in the section name would leave the dataset silently at its defaults.
     with pytest.raises(ConfigError, match="rout, which this run does not use"):
-        runner_mod.prepare_run(run_cfg(route, ["seqslam-sad"], ["dataset.rout.test_frames=20"]))
-    runner_mod.prepare_run(run_cfg(route, ["seqslam-sad"], ["dataset.route.test_frames=20"]))
+        runner_mod.prepare(run_cfg(route, ["seqslam-sad"], ["dataset.rout.test_frames=20"]))
+    runner_mod.prepare(run_cfg(route, ["seqslam-sad"], ["dataset.route.test_frames=20"]))
 
 
 def test_ground_truth_wide_enough_to_match_everything_is_refused(tmp_path):
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
     with pytest.raises(ConfigError, match="near-perfectly"):
-        runner_mod.prepare_run(run_cfg(route, ["seqslam-sad"], ["dataset.tolerance=20"]))
+        runner_mod.prepare(run_cfg(route, ["seqslam-sad"], ["dataset.tolerance=20"]))
 
 
 def test_descriptors_that_overflow_float32_fail_the_method(tmp_path, temp_methods):

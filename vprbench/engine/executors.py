@@ -35,8 +35,6 @@ if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
     from vprbench.engine.preflight import Prepared
 
-EXECUTORS = ("local", "ray")
-
 #: Seconds an idle worker gets to exit at the end of a run before it is terminated.
 WORKER_EXIT_SECONDS = 60
 
@@ -288,14 +286,13 @@ def run_jobs(cfg: Any) -> int:
 
 
 def make_executor(name: str, address: str | None = None, jobs: int = 1, **kwargs: Any):
-    """The executor called ``name`` (``local`` with ``jobs`` workers, or ``ray``)."""
+    """The executor called ``name`` (``local`` with ``jobs`` workers, or ``ray``: the only values
+    ``RunConfig.executor`` takes)."""
     if name == "local":
         if address:
             raise ConfigError("--address is for --executor ray (the Ray cluster to run on); leave it out or add "
                               "--executor ray")
         return LocalExecutor(jobs)
-    if name == "ray":
-        from vprbench.engine.ray_executor import RayExecutor
+    from vprbench.engine.ray_executor import RayExecutor
 
-        return RayExecutor(address, **kwargs)
-    raise ConfigError(f"unknown executor {name!r}; use one of {', '.join(EXECUTORS)}")
+    return RayExecutor(address, **kwargs)

@@ -73,7 +73,7 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
     from vprbench.store.descriptor_files import write_descriptors
     from vprbench.engine.condition_stage import scored_descriptors
     from vprbench.engine.fitting import ensure_fitted
-    from vprbench.engine.preflight import make_method, prepare_run
+    from vprbench.engine.preflight import make_method, prepare
     from vprbench.progress import say
     from vprbench.store.run_reader import load_run
     from vprbench.store.run_format import method_folder, method_key
@@ -87,7 +87,7 @@ def export_run(run: str | Path, out: str | Path | None = None, *, top_k: int = 1
     cfg = config_from_record(record.get("config") or {})
     folder = Path(os.path.abspath(Path(out) if out is not None else loaded.path / "export"))  # before any plugin code
     anchor_cache_root()
-    _, datasets = prepare_run(cfg)
+    datasets = prepare(cfg).datasets
     summary = ExportSummary(folder)
     ok = loaded.methods[loaded.methods["status"] == "ok"]
     for ds in datasets:

@@ -1,7 +1,7 @@
 """Everything a run checks before it starts work (docs/architecture.md invariant 5: wrong input fails before
 work starts, in one line that names the thing and the fix).
 
-:func:`prepare_run` loads plugins, resolves the device, builds every selected method and every
+:func:`prepare` loads plugins, resolves the device, builds every selected method and every
 method given parameters (so a bad value of an unselected method is still caught), loads the
 datasets, and refuses a matcher that cannot score any query of a test split or ground truth
 under which every method would look perfect. Nothing here decodes a frame or trains a model.
@@ -289,12 +289,6 @@ class Prepared:
     units: dict[str, Unit] = field(default_factory=dict)
     seeds: list[int] = field(default_factory=list)
     lines: dict[str, list[str]] = field(default_factory=dict)
-
-
-def prepare_run(cfg: RunConfig) -> tuple[list[str], list["Dataset"]]:
-    """:func:`prepare`'s method names and loaded datasets."""
-    prepared = prepare(cfg)
-    return prepared.names, prepared.datasets
 
 
 def prepare(cfg: RunConfig) -> Prepared:

@@ -10,7 +10,7 @@ A run is stages that hand each other files (docs/architecture.md, "A run's data 
    descriptor file per condition) — :func:`~vprbench.engine.tasks.describe_unit`;
 4. **score**, per condition pair of the unit not yet in ``metrics.csv``: distances, matchers,
    metrics, predictions — :func:`~vprbench.engine.tasks.score_task`;
-5. the unit's results written to the run folder (:class:`_Writer`): rows appended.
+5. the unit's results written to the run folder (:class:`~vprbench.engine.unit_writer.Writer`): rows appended.
 
 A stage whose output is complete is skipped: a cached checkpoint is loaded, a cached descriptor
 file read, a cell already in ``metrics.csv`` (a resumed run) not scored again. The executor
@@ -36,7 +36,7 @@ from vprbench.store.cache import anchor_cache_root, fingerprint
 from vprbench.engine.config import EXECUTION_KEYS, RunConfig
 from vprbench.engine.executors import make_executor, run_jobs
 from vprbench.scoring.soft_ground_truth import has_soft
-from vprbench.engine.preflight import MethodCache, Prepared, load_datasets, prepare, prepare_run
+from vprbench.engine.preflight import MethodCache, Prepared, prepare
 from vprbench.progress import logging_to, say
 from vprbench.store.path_names import check_run_id
 from vprbench.store.provenance import git_commit, machine, source_info, versions
@@ -53,10 +53,6 @@ from vprbench.stages import StageClock, recording, stage
 
 if TYPE_CHECKING:
     from vprbench.datasets.base import Dataset
-
-__all__ = ["RunSummary", "load_datasets", "prepare_run", "run", "seed_plan"]
-
-_Writer = Writer  # the run folder's writer of unit results (tests patch its methods)
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Descriptor files other tools can read and write: HDF5 (``vprbench export``, hloc) and ``.npy``.
 
-Layouts read by :func:`read_descriptors` (and so by the ``precomputed`` method):
+Layouts read by :func:`open_descriptors` (and so by the ``precomputed`` method):
 
 * **matrix** (what :func:`write_descriptors` writes): root datasets ``names`` ``(N,)`` UTF-8
   strings and ``descriptors`` ``(N, D)`` float32, row ``i`` belonging to ``names[i]``; file
@@ -21,7 +21,7 @@ h5py is imported only when an HDF5 file is read or written.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -35,31 +35,15 @@ HLOC_KEY = "global_descriptor"
 
 
 @dataclass
-class DescriptorFile:
-    """Descriptors read from a file.
-
-    Attributes:
-        names: ``N`` image names, unique.
-        descriptors: ``(N, D)`` float32.
-        attrs: the file's attributes (``metric``, ``method``, … where it has them).
-        layout: ``"matrix"``, ``"hloc"`` or ``"npy"``.
-    """
-
-    names: list[str]
-    descriptors: np.ndarray
-    attrs: dict[str, Any] = field(default_factory=dict)
-    layout: str = "matrix"
-
-
-@dataclass
 class DescriptorRows:
-    """A descriptor file opened for reading rows on demand: its names and attributes are read and
-    checked as :func:`read_descriptors` checks them, its matrix only where :meth:`rows` asks.
+    """A descriptor file opened for reading rows on demand: its names and attributes read and
+    checked (:func:`_check`), its matrix only where :meth:`rows` asks.
 
     Attributes:
         names: ``N`` image names, unique.
         dim: ``D``, the descriptor size.
-        attrs: the file's attributes; layout: as :class:`DescriptorFile`'s.
+        attrs: the file's attributes (``metric``, ``method``, … where it has them).
+        layout: ``"matrix"``, ``"hloc"`` or ``"npy"``.
     """
 
     names: list[str]
@@ -78,46 +62,60 @@ class DescriptorRows:
 
 
 def open_descriptors(path: str | Path, names_file: str | Path | None = None) -> DescriptorRows:
-    """Open any layout of the module docstring for :meth:`DescriptorRows.rows`, checked as
-    :func:`read_descriptors` checks it (the same errors), without reading its matrix: a matrix
-    HDF5 file is read a requested run of rows at a time, an ``.npy`` file is memory-mapped; the
-    hloc layout (one small dataset per image) is read whole.
+    """Open any layout of the module docstring (by suffix and content) for :meth:`DescriptorRows.rows`,
+    checked, without reading its matrix: a matrix HDF5 file is read a requested run of rows at a
+    time, an ``.npy`` file is memory-mapped; the hloc layout (one small dataset per image) is read
+    whole.
 
     Raises:
-        ConfigError: as :func:`read_descriptors`.
+        ConfigError: the file is missing, unreadable, of none of these layouts, or its names and
+            rows disagree (the message names the file and the fix).
     """
-    path = Path(path).expanduser()
-    if path.suffix.lower() in HDF5_SUFFIXES and path.is_file():
-        import h5py
+    path = _existing(path)
+    if path.suffix.lower() == ".npy":
+        return _open_npy(path, names_file)
+    if path.suffix.lower() not in HDF5_SUFFIXES:
+        raise ConfigError(f"descriptor file {path}: unknown type {path.suffix!r}; use .h5/.hdf5 or .npy")
+    import h5py
 
-        try:
-            with h5py.File(path, "r") as f:
-                matrix = isinstance(f.get("names"), h5py.Dataset) and isinstance(f.get("descriptors"), h5py.Dataset)
-                if matrix:
-                    attrs = _attrs(f)
-                    names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["names"][()]]
-                    shape, dtype = f["descriptors"].shape, f["descriptors"].dtype
-        except OSError as exc:
-            raise ConfigError(f"descriptor file {path} is not a readable HDF5 file ({exc})") from None
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"descriptor file {path}: its image names are not UTF-8 ({exc}); write them as UTF-8 "
-                              "strings") from None
-        if matrix:
-            _check(names, shape, dtype, f"{path}")
-            return DescriptorRows(names, int(shape[1]), attrs, "matrix", lambda rows: _hdf5_rows(path, rows))
-    elif path.suffix.lower() == ".npy" and path.is_file():
-        found = _read_npy(path, names_file, mmap=True)
-        return DescriptorRows(found.names, int(found.descriptors.shape[1]), {}, "npy",
-                              lambda rows, array=found.descriptors: array[rows])
-    found = read_descriptors(path, names_file)
-    return DescriptorRows(found.names, int(found.descriptors.shape[1]), found.attrs, found.layout,
-                          lambda rows, array=found.descriptors: array[rows])
+    found: dict[str, np.ndarray] = {}
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = _attrs(f)
+            matrix = isinstance(f.get("names"), h5py.Dataset) and isinstance(f.get("descriptors"), h5py.Dataset)
+            if matrix:
+                names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["names"][()]]
+                shape, dtype = f["descriptors"].shape, f["descriptors"].dtype
+            else:
+                def visit(name: str, obj: Any) -> None:
+                    if isinstance(obj, h5py.Dataset) and name.rsplit("/", 1)[-1] == HLOC_KEY:
+                        found[name.rsplit("/", 1)[0] if "/" in name else ""] = np.asarray(obj[()]).reshape(-1)
+
+                f.visititems(visit)
+    except OSError as exc:
+        raise ConfigError(f"descriptor file {path} is not a readable HDF5 file ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"descriptor file {path}: its image names are not UTF-8 ({exc}); write them as UTF-8 "
+                          "strings") from None
+    if matrix:
+        _check(names, shape, dtype, f"{path}")
+        return DescriptorRows(names, int(shape[1]), attrs, "matrix", lambda rows: _hdf5_rows(path, rows))
+    if not found:
+        raise ConfigError(f"descriptor file {path} holds neither 'names' + 'descriptors' datasets "
+                          f"(vprbench export) nor '{HLOC_KEY}' datasets (hloc global features)")
+    dims = {v.shape[0] for v in found.values()}
+    if len(dims) != 1:
+        raise ConfigError(f"descriptor file {path}: the {HLOC_KEY} datasets have different lengths "
+                          f"({', '.join(map(str, sorted(dims)))}); one descriptor size per file")
+    array = np.stack(list(found.values()))
+    _check(list(found), array.shape, array.dtype, f"{path}")
+    return DescriptorRows(list(found), int(array.shape[1]), attrs, "hloc", lambda rows: array[rows])
 
 
 def _hdf5_rows(path: Path, rows: np.ndarray) -> np.ndarray:
     """Rows ``rows`` (sorted, unique) of the ``descriptors`` matrix of ``path``: ``(n, D)`` float32,
     each run of consecutive rows one read (float32 straight into the result; another type through
-    NumPy's conversion, as :func:`read_descriptors` converts it)."""
+    NumPy's conversion to float32)."""
     import h5py
 
     with h5py.File(path, "r") as f:
@@ -148,50 +146,6 @@ def write_descriptors(path: Path, names: list[str], descriptors: np.ndarray, att
             for key, value in (attrs or {}).items():
                 f.attrs[key] = value
     return path
-
-
-def read_descriptors(path: str | Path, names_file: str | Path | None = None) -> DescriptorFile:
-    """Read any layout of the module docstring (by suffix and content).
-
-    Raises:
-        ConfigError: the file is missing, unreadable, of none of these layouts, or its names and
-            rows disagree (the message names the file and the fix).
-    """
-    path = _existing(path)
-    if path.suffix.lower() == ".npy":
-        return _read_npy(path, names_file)
-    if path.suffix.lower() not in HDF5_SUFFIXES:
-        raise ConfigError(f"descriptor file {path}: unknown type {path.suffix!r}; use .h5/.hdf5 or .npy")
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            attrs = _attrs(f)
-            if isinstance(f.get("names"), h5py.Dataset) and isinstance(f.get("descriptors"), h5py.Dataset):
-                names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["names"][()]]
-                out = DescriptorFile(names, np.asarray(f["descriptors"][()]), attrs, "matrix")
-            else:
-                found: dict[str, np.ndarray] = {}
-
-                def visit(name: str, obj: Any) -> None:
-                    if isinstance(obj, h5py.Dataset) and name.rsplit("/", 1)[-1] == HLOC_KEY:
-                        found[name.rsplit("/", 1)[0] if "/" in name else ""] = np.asarray(obj[()]).reshape(-1)
-
-                f.visititems(visit)
-                if not found:
-                    raise ConfigError(f"descriptor file {path} holds neither 'names' + 'descriptors' datasets "
-                                      f"(vprbench export) nor '{HLOC_KEY}' datasets (hloc global features)")
-                dims = {v.shape[0] for v in found.values()}
-                if len(dims) != 1:
-                    raise ConfigError(f"descriptor file {path}: the {HLOC_KEY} datasets have different lengths "
-                                      f"({', '.join(map(str, sorted(dims)))}); one descriptor size per file")
-                out = DescriptorFile(list(found), np.stack(list(found.values())), attrs, "hloc")
-    except OSError as exc:
-        raise ConfigError(f"descriptor file {path} is not a readable HDF5 file ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"descriptor file {path}: its image names are not UTF-8 ({exc}); write them as UTF-8 "
-                          "strings") from None
-    return _checked(out, path)
 
 
 def read_attrs(path: str | Path) -> dict[str, Any]:
@@ -225,13 +179,13 @@ def _attrs(f: Any) -> dict[str, Any]:
     return {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
 
 
-def _read_npy(path: Path, names_file: str | Path | None, mmap: bool = False) -> DescriptorFile:
+def _open_npy(path: Path, names_file: str | Path | None) -> DescriptorRows:
     names_path = Path(names_file).expanduser() if names_file else path.with_suffix(".txt")
     if not names_path.is_file():
         raise ConfigError(f"descriptor file {path} is .npy and needs its image names, one per line: {names_path} "
                           "does not exist; give it with --set precomputed.names=NAMES.txt")
     try:
-        array = np.load(path, allow_pickle=False, mmap_mode="r" if mmap else None)
+        array = np.load(path, allow_pickle=False, mmap_mode="r")
     except (OSError, ValueError) as exc:
         raise ConfigError(f"descriptor file {path} is not a readable .npy array ({exc})") from None
     try:  # utf-8-sig: a byte-order mark (Windows editors) is no part of the first image's name
@@ -240,18 +194,8 @@ def _read_npy(path: Path, names_file: str | Path | None, mmap: bool = False) -> 
         raise ConfigError(f"image names {names_path} (for {path}) are not readable UTF-8 text ({exc}); save them "
                           "as UTF-8, one name per line") from None
     names = [line.strip() for line in text.splitlines() if line.strip()]
-    found = DescriptorFile(names, array, {}, "npy")
-    if mmap:
-        _check(names, array.shape, array.dtype, f"{path} with names {names_path}")
-        return found
-    return _checked(found, path, names_path)
-
-
-def _checked(out: DescriptorFile, path: Path, names_path: Path | None = None) -> DescriptorFile:
-    _check(out.names, out.descriptors.shape, out.descriptors.dtype,
-           f"{path}" + (f" with names {names_path}" if names_path else ""))
-    out.descriptors = out.descriptors.astype(np.float32, copy=False)
-    return out
+    _check(names, array.shape, array.dtype, f"{path} with names {names_path}")
+    return DescriptorRows(names, int(array.shape[1]), {}, "npy", lambda rows: array[rows])
 
 
 def _check(names: list[str], shape: tuple[int, ...], dtype: np.dtype, where: str) -> None:
