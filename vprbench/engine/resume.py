@@ -19,7 +19,7 @@ from vprbench.errors import ConfigError, RunFolderError
 from vprbench.progress import say
 from vprbench.store.run_writer import RunFolder, new_run_id
 from vprbench.store.path_names import check_run_id
-from vprbench.store.run_format import RUN_JSON, method_key
+from vprbench.store.run_format import RUN_JSON, method_key, run_folders
 from vprbench.store.run_record import read_run_record
 from vprbench.store.atomic import check_writable_folder
 
@@ -63,18 +63,6 @@ def differences(record: dict[str, Any], config: dict[str, Any], inputs: Inputs, 
     return out
 
 
-def _run_folders(out_dir: Path) -> list[Path]:
-    """The folders under ``out_dir`` that hold a ``run.json`` (one this user may not enter: none)."""
-    found = []
-    for path in out_dir.iterdir():
-        try:
-            if (path / RUN_JSON).is_file():
-                found.append(path)
-        except OSError:
-            continue
-    return found
-
-
 def open_run_folder(out_dir: Path, run_id: str | None, resume: bool, config: dict[str, Any],
                     inputs: Inputs) -> tuple[RunFolder, bool]:
     """The run folder to write (created) and whether it resumes an earlier run.
@@ -104,7 +92,7 @@ def open_run_folder(out_dir: Path, run_id: str | None, resume: bool, config: dic
         path.mkdir(parents=True, exist_ok=True)
         return RunFolder(path), False
     if resume:
-        for path in sorted(_run_folders(out_dir), reverse=True):
+        for path in reversed(run_folders(out_dir)):
             try:  # a damaged sibling folder is no reason to refuse this run: it is named and passed over
                 record = read_run_record(path / RUN_JSON)
                 if record.get("status") != "partial" or record.get("config_fingerprint") != fingerprint(config):

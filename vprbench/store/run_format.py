@@ -137,6 +137,19 @@ def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[t
     return tuple(matchers) or MATCHERS, tuple(metrics) or METRICS
 
 
+def run_folders(parent: Path) -> list[Path]:
+    """The folders under ``parent`` that hold a ``run.json``, by name (one this user may not enter
+    is no run of theirs)."""
+    found = []
+    for path in sorted(Path(parent).iterdir()):
+        try:
+            if path.is_dir() and (path / RUN_JSON).is_file():
+                found.append(path)
+        except OSError:
+            continue
+    return found
+
+
 def _seed_suffix(seed: str | int | None) -> str:
     """``@seed<k>`` for a learned method trained with seed ``k``; ``""`` for one that learns nothing."""
     return "" if seed is None or str(seed) == "" else f"@seed{seed}"

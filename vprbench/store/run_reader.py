@@ -222,13 +222,6 @@ def _no_method_ok(path: Path) -> bool:
     return not (statuses == "ok").any()
 
 
-def _is_run_folder(path: Path) -> bool:
-    try:
-        return path.is_dir() and (path / fmt.RUN_JSON).is_file()
-    except OSError:  # a folder this user may not enter is no run of theirs
-        return False
-
-
 def newest_run(results: Path) -> Path:
     """The newest run folder under ``results`` (by ``run.json`` ``created``, then mtime).
 
@@ -240,9 +233,7 @@ def newest_run(results: Path) -> Path:
         raise RunFolderError(f"results folder {results} does not exist; run `vprbench run` "
                              "first or pass --results DIR")
     candidates, skipped = [], 0
-    for p in sorted(results.iterdir()):
-        if not _is_run_folder(p):
-            continue
+    for p in fmt.run_folders(results):
         try:
             created = str(parse_run_record(p / fmt.RUN_JSON).get("created") or "")
             candidates.append(((created, (p / fmt.RUN_JSON).stat().st_mtime), p))

@@ -64,12 +64,10 @@ class RunFolder:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self.metrics: list[dict[str, Any]] = []
-        self.methods: dict[tuple[str, str, str], dict[str, Any]] = {}
-        self.metrics = self._read(METRICS_CSV, METRIC_COLUMNS)
+        self.metrics: list[dict[str, Any]] = self._read(METRICS_CSV, METRIC_COLUMNS)
         self._header: list[str] | None = None  # metrics.csv's columns as this object last wrote them
-        for row in self._read(METHODS_CSV, METHOD_COLUMNS):
-            self.methods[(row["dataset"], row["method"], row.get("seed", ""))] = as_text(row)
+        self.methods: dict[tuple[str, str, str], dict[str, Any]] = {
+            (row["dataset"], row["method"], row.get("seed", "")): as_text(row) for row in self._read(METHODS_CSV, METHOD_COLUMNS)}
 
     def _read(self, name: str, columns: list[str]) -> list[dict[str, Any]]:
         """Rows of one of the folder's CSVs as strings (``[]`` if absent).
