@@ -83,11 +83,7 @@ class MetricsConfig:
     recall_over: Literal["layout", "matchable", "all"] = "layout"
     soft_ground_truth: Literal["mask", "hard", "skip"] = "mask"
 
-    def __post_init__(self) -> None:
-        bad = [n for n in self.recall_at if not isinstance(n, int) or isinstance(n, bool) or n < 1]
-        if bad:
-            raise ConfigError(f"metrics.recall_at: {bad[0]!r} is not a whole number >= 1; give the N of recall@N, "
-                              "e.g. --set metrics.recall_at=1,5,10,20")
+    def __post_init__(self) -> None:  # typed and range-checked where it enters (make_config, vprbench.params)
         self.recall_at = list(recall_ns(self.recall_at))
 
     def over_for(self, dataset: Any) -> str:

@@ -28,8 +28,6 @@ from vprbench.store.run_format import LATER_COLUMNS, METHOD_COLUMNS, METRIC_COLU
 from vprbench.store.run_record import parse_run_record
 from vprbench.store.run_tables import read_table
 
-METRICS_COLUMNS = tuple(METRIC_COLUMNS)
-METHODS_COLUMNS = tuple(METHOD_COLUMNS)
 STATUSES = ("ok", "skipped", "failed")
 
 
@@ -158,11 +156,11 @@ def load_run(path: str | Path, *, allow_partial: bool = False) -> Run:
                              "--allow-partial to report what it has")
     matchers, metric_specs = fmt.run_scoring(record, path / fmt.RUN_JSON)
     plugin_metrics = tuple(m.column for m in metric_specs if not m.builtin)
-    methods = read_table(path / fmt.METHODS_CSV, METHODS_COLUMNS, LATER_COLUMNS["methods"])
+    methods = read_table(path / fmt.METHODS_CSV, tuple(METHOD_COLUMNS), LATER_COLUMNS["methods"])
     if (path / fmt.METRICS_CSV).is_file():
-        metrics = read_table(path / fmt.METRICS_CSV, METRICS_COLUMNS, LATER_COLUMNS["metrics"], plugin_metrics)
+        metrics = read_table(path / fmt.METRICS_CSV, tuple(METRIC_COLUMNS), LATER_COLUMNS["metrics"], plugin_metrics)
     else:
-        metrics = pd.DataFrame(columns=list(METRICS_COLUMNS))
+        metrics = pd.DataFrame(columns=list(METRIC_COLUMNS))
     bad = sorted(set(methods["status"].dropna()) - set(STATUSES))
     if bad or methods["status"].isna().any():
         raise RunFolderError(f"{path / fmt.METHODS_CSV}: status must be one of {STATUSES}, "

@@ -134,7 +134,8 @@ class RunFolder:
         columns = written_metric_columns(self.metrics)
         path = self.path / METRICS_CSV
         if columns != self._header or not path.is_file():
-            self._write_metrics()
+            self._header = columns
+            _write_csv(path, pd.DataFrame(self.metrics, columns=columns))
             return
         data = pd.DataFrame(new, columns=columns).to_csv(index=False, header=False, float_format="%.6g").encode()
         size = path.stat().st_size
@@ -147,13 +148,6 @@ class RunFolder:
             with open(path, "r+b") as fh:
                 fh.truncate(size)
             raise write_error(path, exc) from None
-
-    def _write_metrics(self) -> None:
-        self._header = written_metric_columns(self.metrics)
-        _write_csv(self.path / METRICS_CSV, pd.DataFrame(self.metrics, columns=self._header))
-
-    def _write_methods(self) -> None:
-        _write_csv(self.path / METHODS_CSV, pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS))
 
     def write_curve(self, dataset: str, method: str, ref: str, query: str, matcher: str, curve: PRCurve,
                     seed: str = "") -> Path:
@@ -206,7 +200,7 @@ class RunFolder:
         if isinstance(row.get("extra"), dict):
             row = {**row, "extra": json.dumps(row["extra"], sort_keys=True)}
         self.methods[(row["dataset"], row["method"], str(row.get("seed", "")))] = as_text(row)
-        self._write_methods()
+        _write_csv(self.path / METHODS_CSV, pd.DataFrame(list(self.methods.values()), columns=METHOD_COLUMNS))
 
     def write_diagnostics(self, dataset: str, method: str, diagnostics: dict[str, Any], seed: str = "") -> Path | None:
         """End-of-training diagnostics of a learned method as JSON (nothing written if empty)."""
