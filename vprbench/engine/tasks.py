@@ -148,13 +148,9 @@ class CellResult:
 def guarded(fn: Callable[..., Any], *args: Any, fatal_output: bool = False, **kwargs: Any) -> Any:
     """``fn(*args, **kwargs)``, or a :class:`TaskFailure` for a method's own failure.
 
-    A ``TaskFailure`` argument (an upstream task failed) is passed on without running ``fn``.
     ``OutputError`` stops the run: re-raised, or (``fatal_output``, in a remote worker whose
     exception types the driver should not have to unwrap) returned as a ``fatal`` failure.
     """
-    upstream = next((a for a in args if isinstance(a, TaskFailure)), None)
-    if upstream is not None:
-        return upstream
     unit = next((a for a in args if isinstance(a, Unit)), None)
     name = unit.method if unit else next((getattr(a, "name", "?") for a in args if hasattr(a, "describe")), "?")
     what = f"method {name!r} ({fn.__name__.removesuffix('_task')})"
@@ -201,9 +197,10 @@ def describe_unit(ctx: TaskContext, unit: Unit, *, dataset: "Dataset", method: "
     ``method`` (one object for both). Returns the :class:`DescribeResult` (its ``fit`` set), or the
     :class:`TaskFailure` of whichever step failed."""
     fit = guarded(fit_task, ctx, unit, dataset=dataset, method=method)
+    if isinstance(fit, TaskFailure):
+        return fit
     described = guarded(describe_task, ctx, unit, fit, dataset=dataset, method=method)
-    if not isinstance(fit, TaskFailure):
-        described.fit = fit
+    described.fit = fit  # a failed describe keeps the fit's files (TaskFailure.fit)
     if isinstance(described, DescribeResult) and learned_matchers(ctx.cfg):  # --matchers seqnet…: none by default
         _fit_learned(ctx, unit, fit, described, dataset, method)
     return described

@@ -16,6 +16,7 @@ from typing import Any
 from vprbench.errors import RunFolderError
 from vprbench.scoring.registry import matcher_specs, metric_specs, plugin_metric_columns
 from vprbench.stages import STAGES
+from vprbench.store.run_record import FIX
 from vprbench.store.path_names import safe_name  # noqa: F401 (re-exported: the file-name form of a name)
 from vprbench.scoring.metric_columns import (DEFAULT_RECALL_AT, MATCHER_TITLES, MATCHERS, METRIC_LABELS,  # noqa: F401 (re-exported)
                                        METRICS, MatcherSpec, MetricSpec, metric_label, recall_column, recall_n,
@@ -117,13 +118,12 @@ def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[t
     scoring = record.get("scoring")  # its JSON types checked where run.json is read (vprbench.store.run_record)
     if not scoring:
         return MATCHERS, METRICS
-    fix = "the file was edited or damaged — rerun the run into a new folder"
     name_ok, column_ok = re.compile(r"^[a-z0-9][a-z0-9_-]{0,39}$"), re.compile(r"^[a-z][a-z0-9_]{0,39}$")
     matchers, metrics = [], []
     for item in scoring.get("matchers") or []:
         if not (item and name_ok.match(item.get("name") or "") and item.get("title") is not None):
             raise RunFolderError(f"{where}: scoring.matchers holds {item!r}, not a matcher (name: a lower-case word, "
-                                 f"title: text); {fix}")
+                                 f"title: text); {FIX}")
         matchers.append(MatcherSpec(item["name"], item["title"], builtin=item["name"] in MATCHER_TITLES))
     builtin = {m.column for m in METRICS}
     for item in scoring.get("metrics") or []:
@@ -131,7 +131,7 @@ def run_scoring(record: dict[str, Any], where: Path | str = RUN_JSON) -> tuple[t
         if not (item and column_ok.match(item.get("column") or "") and item.get("label") is not None
                 and None not in (names or ())):
             raise RunFolderError(f"{where}: scoring.metrics holds {item!r}, not a metric (column: an identifier, "
-                                 f"label: text, matchers: names or null); {fix}")
+                                 f"label: text, matchers: names or null); {FIX}")
         metrics.append(MetricSpec(item["column"], item["label"], None if names is None else tuple(names),
                                   builtin=item["column"] in builtin))
     return tuple(matchers) or MATCHERS, tuple(metrics) or METRICS

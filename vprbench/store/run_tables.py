@@ -30,10 +30,10 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import RunFolderError
+from vprbench.store.run_record import FIX
 from vprbench.store.run_format import (COUNT_COLUMNS, CURVE_COLUMNS, METRICS, NUMERIC_COLUMNS, OPTIONAL_METRIC_COLUMNS,
                                        recall_n)
 
-FIX = "the file was edited or damaged — rerun the run into a new folder"
 #: Metric columns of ``metrics.csv`` (``r_at_<N>`` columns are found by name).
 UNIT_COLUMNS = {m.column for m in METRICS}
 METRIC_STATUSES = ("ok", "n/a")
