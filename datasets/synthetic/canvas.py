@@ -75,8 +75,8 @@ class DrawList:
     *record* polygons, ellipses and lines here, and :meth:`paint` projects every vertex at once.
     """
 
-    def __init__(self) -> None:
-        self._buf = np.empty((3, 4096), np.float64)  # rows s, x, y of every vertex, grown as needed
+    def __init__(self, capacity: int = 4096) -> None:
+        self._buf = np.empty((3, capacity), np.float64)  # rows s, x, y of every vertex, grown as needed
         self._n = 0
         self.items: list[tuple] = []
 
@@ -123,58 +123,109 @@ class DrawList:
                            None if depth is None else np.broadcast_to(depth, shape[:1]).astype(np.float64).tolist()))
 
     def paint(self, cam: Camera, cv: "Canvas") -> None:
-        if not self.items:
-            return
-        s, x, y = self._buf[:, :self._n]
-        u, v = cam.project(s, x, y)
-        z = np.maximum(s - cam.s, NEAR_M)
-        fixed = np.stack([np.round(u * SCALE), np.round(v * SCALE)], -1).astype(np.int32)
-        centre = None
-        img, dep = cv.img, cv.depth
-        for kind, start, shape, colour, extra in self.items:
-            n = math.prod(shape)
+        paint_recordings(cam, cv, [self.recording()])
+
+    def recording(self, relative: bool = False) -> "Recording":
+        """The primitives recorded so far, ready to paint (:func:`paint_recordings`). ``relative``:
+        they were recorded with a camera at ``s = 0``, so their depths are positions ``s`` (m) and
+        painting subtracts the frame's camera position (the same float64 operation as ``s - cam.s``)."""
+        return Recording(self._buf[:, :self._n], self.items, relative)
+
+
+POLY, POLY_DEPTHS, EACH, ELLIPSE, LINE = range(5)
+
+
+class Recording:
+    """Paint-ready primitives of a :class:`DrawList` (one object of a frame, or a whole list).
+
+    ``verts``: ``(5, n)`` float64 rows ``s, x, y`` (m) of every vertex, then the ellipse semi-axes
+    ``rx, ry`` (m; 0 for other vertices). ``items``: ``(kind, start, count, shape, colour, extra)``
+    with colours already the tuples of Python floats ``cv2`` takes; ``extra`` is a depth (m), a
+    list of per-polygon depths, None, or a line's width (m). Frame-independent objects (trees,
+    poles, cars) are recorded once per condition and re-used by every frame (render.py).
+    """
+
+    __slots__ = ("verts", "items", "relative", "n", "ellipses")
+
+    def __init__(self, buf: np.ndarray, raw_items: list[tuple], relative: bool) -> None:
+        n = buf.shape[1]
+        verts = np.zeros((5, n))
+        verts[:3] = buf
+        items, ellipses = [], False
+        for kind, start, shape, colour, extra in raw_items:
+            cnt = math.prod(shape)
             if kind == "poly":
-                pts = fixed[start:start + n].reshape(shape + (2,))
-                if pts.ndim == 2:
-                    pts = pts[None]
+                shp = (shape if len(shape) == 2 else (1,) + shape) + (2,)
                 if extra is None or np.ndim(extra) == 0:
-                    polys = list(pts)
-                    cv2.fillPoly(img, polys, _colour(colour), cv2.LINE_8, SHIFT)
-                    if extra is not None:
-                        cv2.fillPoly(dep, polys, float(extra), cv2.LINE_8, SHIFT)
+                    items.append((POLY, start, cnt, shp, _colour(colour), None if extra is None else float(extra)))
                 else:
-                    col = _colour(colour)
-                    for q, d in zip(pts, np.asarray(extra, np.float64).tolist()):
-                        cv2.fillPoly(img, [q], col, cv2.LINE_8, SHIFT)
-                        cv2.fillPoly(dep, [q], d, cv2.LINE_8, SHIFT)
+                    items.append((POLY_DEPTHS, start, cnt, shp, _colour(colour),
+                                  np.asarray(extra, np.float64).tolist()))
             elif kind == "each":
-                pts = fixed[start:start + n].reshape(shape + (2,))
-                if extra is None:
-                    for q, col in zip(pts, colour):
-                        cv2.fillPoly(img, [q], col, cv2.LINE_8, SHIFT)
-                else:
-                    for q, col, d in zip(pts, colour, extra):
-                        cv2.fillPoly(img, [q], col, cv2.LINE_8, SHIFT)
-                        cv2.fillPoly(dep, [q], d, cv2.LINE_8, SHIFT)
+                items.append((EACH, start, cnt, shape + (2,), colour, extra))
             elif kind == "ellipse":
-                if centre is None:  # fixed-point centres of every vertex, as Canvas.ellipse rounds them
-                    centre = np.stack([np.round(u * SCALE), np.round(v * SCALE)], -1).astype(np.int64).tolist()
-                px = cam.f / z[start:start + n]
-                rx = np.resize(np.asarray(extra[0], np.float64), n) * px
-                ry = np.resize(np.asarray(extra[1], np.float64), n) * px
-                ax = np.maximum(1, np.round(np.stack([rx, ry], 1) * SCALE)).astype(np.int64).tolist()
-                cols = (np.asarray(colour, np.float64).tolist() if np.ndim(colour) == 2
-                        else [_colour(colour)] * n)
-                zs = z[start:start + n].tolist()
-                for k in range(n):
-                    c, a, col = tuple(centre[start + k]), tuple(ax[k]), tuple(cols[k])
-                    cv2.ellipse(img, c, a, 0, 0, 360, col, -1, cv2.LINE_8, SHIFT)
-                    cv2.ellipse(dep, c, a, 0, 0, 360, zs[k], -1, cv2.LINE_8, SHIFT)
+                verts[3, start:start + cnt] = np.resize(np.asarray(extra[0], np.float64), cnt)
+                verts[4, start:start + cnt] = np.resize(np.asarray(extra[1], np.float64), cnt)
+                cols = (np.asarray(colour, np.float64).tolist() if np.ndim(colour) == 2 else [_colour(colour)] * cnt)
+                items.append((ELLIPSE, start, cnt, None, [tuple(c) for c in cols], None))
+                ellipses = True
             else:
-                uu, vv, zz = u[start:start + n].reshape(-1, 2), v[start:start + n].reshape(-1, 2), z[start:start + n]
+                items.append((LINE, start, cnt, None, colour, extra))
+        self.verts, self.items, self.relative, self.n, self.ellipses = verts, items, relative, n, ellipses
+
+
+def paint_recordings(cam: Camera, cv: "Canvas", recs: list[Recording]) -> None:
+    """Paint ``recs`` in order onto ``cv``: every vertex projected in one batch, then one ``cv2``
+    call per primitive (polygons of one scalar-depth item in one call), in painter's order."""
+    recs = [r for r in recs if r.items]
+    if not recs:
+        return
+    verts = recs[0].verts if len(recs) == 1 else np.concatenate([r.verts for r in recs], 1)
+    s = verts[0]
+    u, v = cam.project(s, verts[1], verts[2])
+    z = np.maximum(s - cam.s, NEAR_M)
+    rounded = np.stack([np.round(u * SCALE), np.round(v * SCALE)], -1)
+    fixed = rounded.astype(np.int32)
+    if any(r.ellipses for r in recs):  # fixed-point centres and semi-axes, as Canvas.ellipse rounds them
+        px = cam.f / z
+        axes = np.maximum(1, np.round(np.stack([verts[3] * px, verts[4] * px], 1) * SCALE)).astype(np.int64)
+        centres = rounded.astype(np.int64)
+    img, dep = cv.img, cv.depth
+    fill, line8 = cv2.fillPoly, cv2.LINE_8
+    base = 0
+    for rec in recs:
+        sub = cam.s if rec.relative else 0.0
+        for kind, start, cnt, shape, col, extra in rec.items:
+            a = base + start
+            if kind == POLY:
+                polys = list(fixed[a:a + cnt].reshape(shape))
+                fill(img, polys, col, line8, SHIFT)
+                if extra is not None:
+                    fill(dep, polys, extra - sub, line8, SHIFT)
+            elif kind == POLY_DEPTHS:
+                for q, d in zip(fixed[a:a + cnt].reshape(shape), extra):
+                    fill(img, [q], col, line8, SHIFT)
+                    fill(dep, [q], d - sub, line8, SHIFT)
+            elif kind == EACH:
+                if extra is None:
+                    for q, c in zip(fixed[a:a + cnt].reshape(shape), col):
+                        fill(img, [q], c, line8, SHIFT)
+                else:
+                    for q, c, d in zip(fixed[a:a + cnt].reshape(shape), col, extra):
+                        fill(img, [q], c, line8, SHIFT)
+                        fill(dep, [q], d - sub, line8, SHIFT)
+            elif kind == ELLIPSE:
+                cs, ax, zs = centres[a:a + cnt].tolist(), axes[a:a + cnt].tolist(), z[a:a + cnt].tolist()
+                for k in range(cnt):
+                    c, e = tuple(cs[k]), tuple(ax[k])
+                    cv2.ellipse(img, c, e, 0, 0, 360, col[k], -1, line8, SHIFT)
+                    cv2.ellipse(dep, c, e, 0, 0, 360, zs[k], -1, line8, SHIFT)
+            else:
+                uu, vv, zz = u[a:a + cnt].reshape(-1, 2), v[a:a + cnt].reshape(-1, 2), z[a:a + cnt]
                 width = max(1, int(round(extra * cam.f / zz.min())))
                 for k in range(len(uu)):
-                    cv.line((uu[k, 0], vv[k, 0]), (uu[k, 1], vv[k, 1]), colour, width, float(zz[2 * k]))
+                    cv.line((uu[k, 0], vv[k, 0]), (uu[k, 1], vv[k, 1]), col, width, float(zz[2 * k]))
+        base += rec.n
 
 
 def _colour(colour) -> tuple[float, ...]:
