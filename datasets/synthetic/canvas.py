@@ -42,6 +42,7 @@ class Camera:
         self.c0, self.dc0 = float(route.centre(np.array(s))), route.centre_slope(s)
         self.e0, self.de0 = float(route.elevation(np.array(s))), route.elevation_slope(s)
         self.heading = np.arctan(self.dc0)
+        self.near_s = self.s + NEAR_M  # the near plane's route position (m)
 
     def depth(self, s: np.ndarray) -> np.ndarray:
         return np.asarray(s, dtype=np.float64) - self.s
@@ -220,11 +221,15 @@ def paint_recordings(cam: Camera, cv: "Canvas", recs: list[Recording]) -> None:
                     c, e = tuple(cs[k]), tuple(ax[k])
                     cv2.ellipse(img, c, e, 0, 0, 360, col[k], -1, line8, SHIFT)
                     cv2.ellipse(dep, c, e, 0, 0, 360, zs[k], -1, line8, SHIFT)
-            else:
-                uu, vv, zz = u[a:a + cnt].reshape(-1, 2), v[a:a + cnt].reshape(-1, 2), z[a:a + cnt]
+            else:  # as Canvas.line rounds its end points (half to even, like np.round)
+                zz = z[a:a + cnt]
                 width = max(1, int(round(extra * cam.f / zz.min())))
-                for k in range(len(uu)):
-                    cv.line((uu[k, 0], vv[k, 0]), (uu[k, 1], vv[k, 1]), col, width, float(zz[2 * k]))
+                ends, zs = rounded[a:a + cnt].astype(np.int64).tolist(), zz[::2].tolist()
+                c = tuple(float(x) for x in col)
+                for k in range(cnt // 2):
+                    p0, p1 = tuple(ends[2 * k]), tuple(ends[2 * k + 1])
+                    cv2.line(img, p0, p1, c, width, line8, SHIFT)
+                    cv2.line(dep, p0, p1, zs[k], width, line8, SHIFT)
         base += rec.n
 
 
@@ -249,10 +254,24 @@ class Canvas:
         """Fill polygons (fixed-point vertices) with ``colour``; record ``depth`` unless None."""
         if len(pts) == 0:
             return
-        pts = [p.reshape(-1, 1, 2) if p.dtype == np.int32 else np.asarray(p, np.int32).reshape(-1, 1, 2) for p in pts]
+        if not all(p.dtype == np.int32 for p in pts):  # cv2 takes (k, 2) int32 vertices as they are
+            pts = [np.asarray(p, np.int32).reshape(-1, 2) for p in pts]
+        elif not isinstance(pts, list):
+            pts = list(pts)
         cv2.fillPoly(self.img, pts, _colour(colour), cv2.LINE_8, SHIFT)
         if depth is not None:
             cv2.fillPoly(self.depth, pts, float(depth), cv2.LINE_8, SHIFT)
+
+    def fill_each(self, pts: np.ndarray, colours) -> None:
+        """Fill each of the polygons ``pts`` ``(n, k, 2)`` (fixed-point vertices) on its own (overlaps
+        paint over), in its colour: ``colours`` a list of ``n`` colour tuples, or one tuple for all."""
+        fill, img, line8 = cv2.fillPoly, self.img, cv2.LINE_8
+        if isinstance(colours, tuple):
+            for q in pts:
+                fill(img, [q], colours, line8, SHIFT)
+        else:
+            for q, c in zip(pts, colours):
+                fill(img, [q], c, line8, SHIFT)
 
     def ellipse(self, centre: tuple[float, float], axes: tuple[float, float], colour, depth: float | None) -> None:
         c = (int(round(centre[0] * SCALE)), int(round(centre[1] * SCALE)))

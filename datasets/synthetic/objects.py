@@ -10,7 +10,6 @@ of a frame's vertices at once and paints them in order.
 """
 from __future__ import annotations
 
-import types
 import weakref
 
 import numpy as np
@@ -29,7 +28,21 @@ SIGN_COLOURS = np.array([[0.1, 0.3, 0.7], [0.8, 0.1, 0.1], [0.1, 0.5, 0.25], [0.
 
 #: Recordings kept per (route or traversal, condition) before the cache starts again (~1 KB each).
 CACHE_OBJECTS = 4096
-_ORIGIN = types.SimpleNamespace(s=0.0)  # the camera frame-independent objects are recorded from
+
+
+class _Origin:
+    """The camera an object is recorded from when every frame that uses the recording sees it whole:
+    at ``s = 0`` (a depth ``s - cam.s`` is then the position ``s``, the frame's ``cam.s`` subtracted
+    when painting), no clipping, the near plane behind everything."""
+
+    s, near_s = 0.0, -np.inf
+
+    @staticmethod
+    def clip_span(s0: float, s1: float) -> tuple[float, float]:
+        return s0, s1
+
+
+_ORIGIN = _Origin()
 _CACHES: dict[int, dict] = {}
 
 
@@ -66,18 +79,24 @@ def paint_objects(cv: Canvas, cam: Camera, route: Route, trav: Traversal, look: 
     order = np.lexsort((-np.concatenate(along).astype(np.float64), band))  # stable, like list.sort
     kinds = np.concatenate([np.full(len(f), k) for k, f in enumerate(found)])[order].tolist()
     index = np.concatenate(found)[order].tolist()
+    # Buildings and strips inside both planes are seen whole, as from the origin camera; clipped
+    # ones are recorded for this frame. (A building's end face shows when it starts past the near plane.)
+    f64 = np.float64  # compared as clip_span compares them
+    whole = [(b.s0[found[0]].astype(f64) > lo) & (b.s1[found[0]].astype(f64) <= hi),
+             (st.s0[found[1]].astype(f64) >= lo) & (st.s1[found[1]].astype(f64) <= hi)]
+    whole = np.concatenate(whole + [np.ones(sum(len(f) for f in found[2:]), bool)])[order].tolist()
     static, moving = _cache(route, look), _cache(trav, look)
     recs: list[Recording] = []
-    for k, j in zip(kinds, index):
-        if k < 2:  # clipped to the view: recorded for this frame
+    for k, j, cached in zip(kinds, index, whole):
+        if not cached:
             dl = DrawList(256)
-            (_building if k == 0 else _strip)(dl, cam, route, trav, look, j)
+            _RECORD[k](dl, cam, route, trav, look, j)
             recs.append(dl.recording())
             continue
         cache = moving if k == 4 else static
         rec = cache.get((k, j))
         if rec is None:
-            dl = DrawList(64)
+            dl = DrawList(256)
             _RECORD[k](dl, _ORIGIN, route, trav, look, j)
             rec = cache[(k, j)] = dl.recording(relative=True)
         recs.append(rec)
@@ -110,7 +129,7 @@ def _building(dl: DrawList, cam: Camera, route: Route, trav: Traversal, look: Lo
     e = _chunks(*span)
     zmid = (e[:-1] + e[1:]) / 2 - cam.s
     ridge = h + 0.3 * d
-    if s0 > cam.s + NEAR_M:  # the end face towards the camera (with its gable)
+    if s0 > cam.near_s:  # the end face towards the camera (with its gable)
         dl.polys(s0, *_rect(xf, xb, 0, h), end, s0 - cam.s)
         if b.roof[j] > 0:
             dl.polys(s0, np.array([xf, xb, xm]), np.array([h, h, ridge]), end, s0 - cam.s)
@@ -226,4 +245,4 @@ def _car(dl: DrawList, cam: Camera, route: Route, trav: Traversal, look: Look, j
     dl.ellipse(np.array([s0 + 0.8, s0 + length - 0.8]), xi, 0.3, np.array([0.16]), np.array([0.32]), (0.06, 0.06, 0.06))
 
 
-_RECORD = {2: _tree, 3: _pole, 4: _car}
+_RECORD = {0: _building, 1: _strip, 2: _tree, 3: _pole, 4: _car}

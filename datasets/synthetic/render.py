@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .canvas import FAR_M, NEAR_M, Camera, Canvas, DrawList
+from .canvas import FAR_M, NEAR_M, Camera, Canvas
 from .looks import Look
 from .objects import SNOW, mix, paint_objects
 from .pixels import flat_colour, per_channel, scratch
@@ -132,10 +132,8 @@ def _ground_texture(cam: Camera, route: Route, look: Look, road: np.ndarray, cv:
     cover = np.where(grass, look.snow, look.snow_road)
     shade = 1.0 + (g.shade[vis].astype(np.float64) - 1.0) * (1.0 - 0.8 * cover)  # float64, as per patch before
     base = np.where(grass[:, None], np.asarray(look.grass, np.float32), np.asarray(road, np.float32))
-    dl = DrawList()
-    dl.polys_each(np.stack([a, s1, s1, a], 1), np.stack([x0, x0, x1, x1], 1), 0.0,
-                  np.clip(base * shade.astype(np.float32)[:, None], 0, 1))
-    dl.paint(cam, cv)
+    cols = np.clip(base * shade.astype(np.float32)[:, None], 0, 1).tolist()
+    cv.fill_each(cam.points(np.stack([a, s1, s1, a], 1), np.stack([x0, x0, x1, x1], 1), 0.0), list(map(tuple, cols)))
 
 
 def _shadows(cv: Canvas, cam: Camera, route: Route, look: Look) -> None:
@@ -143,17 +141,18 @@ def _shadows(cv: Canvas, cam: Camera, route: Route, look: Look) -> None:
     dark, dx, ds = look.shadow
     lo, hi = cam.s + NEAR_M - 20.0, cam.s + FAR_M * 0.7
     layer = Canvas((cv.img.shape[1], cv.img.shape[0]), "shadow_layer")
-    dl = DrawList()
     # Vertex arithmetic in the dtypes of the per-object code this replaced (float32 where a float32
-    # route value meets a Python float), so every vertex lands on the same fixed-point pixel.
-    f32 = np.float32
+    # route value meets a Python float), so every vertex lands on the same fixed-point pixel; only
+    # points in front of the camera project sensibly, so ``s`` is clipped to the near plane.
+    f32, near = np.float32, cam.s + NEAR_M
+    shapes = []  # (s, x) of (n, k) vertices: buildings' roof outlines, tree crowns, poles
+
     b = route.buildings
     j = np.flatnonzero((b.s1 > lo) & (b.s0 < hi))
     if len(j):
         xf, h = (b.side[j] * b.setback[j]).astype(np.float64), b.height[j].astype(np.float64)
         s0, s1, hs = b.s0[j], b.s1[j], (h * ds).astype(f32)
-        dl.polys_each(np.stack([s0, s1, s1 + hs, s0 + hs], 1),
-                      np.stack([xf, xf, xf + h * dx, xf + h * dx], 1), 0.0, (1.0, 1.0, 1.0))
+        shapes.append((np.stack([s0, s1, s1 + hs, s0 + hs], 1), np.stack([xf, xf, xf + h * dx, xf + h * dx], 1)))
     t = route.trees
     ring = np.linspace(0, 2 * np.pi, 9)[:-1]
     j = np.flatnonzero((t.s > lo) & (t.s < hi))
@@ -163,17 +162,17 @@ def _shadows(cv: Canvas, cam: Camera, route: Route, look: Look) -> None:
         r = t.crown[j].astype(np.float64) * np.where(conifer, 0.8, 1.0)
         sc = (t.s[j] + (yc * ds).astype(f32)).astype(np.float64)
         xc = (t.x[j] + (yc * dx).astype(f32)).astype(np.float64)
-        dl.polys_each(sc[:, None] + (r * (1 + abs(ds)))[:, None] * np.sin(ring),
-                      xc[:, None] + (r * (1 + abs(dx)))[:, None] * np.cos(ring), 0.0, (1.0, 1.0, 1.0))
+        shapes.append((sc[:, None] + (r * (1 + abs(ds)))[:, None] * np.sin(ring),
+                       xc[:, None] + (r * (1 + abs(dx)))[:, None] * np.cos(ring)))
     p = route.poles
     j = np.flatnonzero((p.s > lo) & (p.s < hi))
     if len(j):
         s, x, h = p.s[j], p.x[j], p.height[j].astype(np.float64)
         hs, hx = (h * ds).astype(f32), x + (h * dx).astype(f32)
-        dl.polys_each(np.stack([s, s, s + hs, s + hs], 1),
-                      np.stack([x - f32(0.1), x + f32(0.1), hx + f32(0.1), hx - f32(0.1)], 1), 0.0, (1.0, 1.0, 1.0))
-    dl.clip_near(cam.s + NEAR_M)  # only points in front of the camera project sensibly
-    dl.paint(cam, layer)
+        shapes.append((np.stack([s, s, s + hs, s + hs], 1),
+                       np.stack([x - f32(0.1), x + f32(0.1), hx + f32(0.1), hx - f32(0.1)], 1)))
+    for s, x in shapes:
+        layer.fill_each(cam.points(np.maximum(s.astype(np.float64), near), x, 0.0), (1.0, 1.0, 1.0))
     keep = np.multiply(np.float32(dark), layer.img[..., 0], out=scratch("shadow_keep", layer.depth.shape))
     cv.img *= per_channel(np.subtract(1.0, keep, out=keep))
 
