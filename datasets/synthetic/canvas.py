@@ -157,8 +157,9 @@ class Recording:
             cnt = math.prod(shape)
             if kind == "poly":
                 shp = (shape if len(shape) == 2 else (1,) + shape) + (2,)
-                if extra is None or np.ndim(extra) == 0:
-                    items.append((POLY, start, cnt, shp, _colour(colour), None if extra is None else float(extra)))
+                if extra is None or np.ndim(extra) == 0:  # shape None: a single polygon
+                    items.append((POLY, start, cnt, shp if shp[0] > 1 else None, _colour(colour),
+                                  None if extra is None else float(extra)))
                 else:
                     items.append((POLY_DEPTHS, start, cnt, shp, _colour(colour),
                                   np.asarray(extra, np.float64).tolist()))
@@ -199,7 +200,7 @@ def paint_recordings(cam: Camera, cv: "Canvas", recs: list[Recording]) -> None:
         for kind, start, cnt, shape, col, extra in rec.items:
             a = base + start
             if kind == POLY:
-                polys = list(fixed[a:a + cnt].reshape(shape))
+                polys = [fixed[a:a + cnt]] if shape is None else list(fixed[a:a + cnt].reshape(shape))
                 fill(img, polys, col, line8, SHIFT)
                 if extra is not None:
                     fill(dep, polys, extra - sub, line8, SHIFT)
@@ -241,13 +242,15 @@ def _colour(colour) -> tuple[float, ...]:
 class Canvas:
     """Float32 RGB image (0..1) plus a depth buffer (m; 0 = sky, never fogged)."""
 
-    def __init__(self, size: tuple[int, int], name: str = "canvas") -> None:
+    def __init__(self, size: tuple[int, int], name: str = "canvas", clear_image: bool = True) -> None:
         """A cleared canvas of ``size = (W, H)`` on this thread's scratch buffers ``name``: valid
-        until the next canvas of that name (one frame at a time; :func:`.pixels.scratch`)."""
+        until the next canvas of that name (one frame at a time; :func:`.pixels.scratch`).
+        ``clear_image=False``: the image is left as it was, for a caller that paints every pixel first."""
         w, h = size
         self.img = pixels.scratch(name + ".img", (h, w, 3))
         self.depth = pixels.scratch(name + ".depth", (h, w))
-        self.img.fill(0)
+        if clear_image:
+            self.img.fill(0)
         self.depth.fill(0)
 
     def polys(self, pts: list[np.ndarray] | np.ndarray, colour, depth: float | None) -> None:

@@ -24,7 +24,7 @@ def render_frame(route: Route, trav: Traversal, i: int, look: Look, size: tuple[
                  rng: np.random.Generator) -> np.ndarray:
     """Frame ``i`` of ``trav`` under ``look`` at ``size = (W, H)``: ``(H, W, 3)`` uint8 RGB."""
     cam = Camera(route, trav.s[i], trav.lateral[i], trav.height, trav.yaw[i], trav.pitch[i], size)
-    cv = Canvas(size)
+    cv = Canvas(size, clear_image=False)  # the sky paints every pixel
     horizon = cam.cy + cam.f * cam.de0
     _sky(cv, cam, look, trav.clouds, horizon)
     _skyline(cv, cam, route, look, horizon)
