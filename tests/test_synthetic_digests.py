@@ -64,3 +64,28 @@ def test_sampled_frames_keep_their_bytes(case):
         got[f"{name} {ds.render_size[0]}x{ds.render_size[1]} {ds.n_total} {c}"] = h.hexdigest()[:16]
     want = {key: DIGESTS[key] for key in got}
     assert len(got) == len(ds.conditions) and got == want
+
+
+def test_object_recordings_are_bounded_and_dropped_with_their_route(monkeypatch):
+    """A cache that starts again every few objects paints the same bytes; a route's recordings go
+    with the route (a later route at the same ``id`` never sees them)."""
+    import gc
+
+    import vprbench.datasets.synthetic.objects as objects
+
+    monkeypatch.setattr(objects, "CACHE_OBJECTS", 3)
+    name, params = CASES["seasons-64x32"]
+    ds = get_dataset(name, native_cache_mb=0, **params)
+    ds.use_disk_cache = False
+    idx = np.linspace(0, ds.n_total - 1, 40).round().astype(int).tolist()
+    h = hashlib.sha256()
+    for i in idx:
+        h.update(ds.native_frame("winter", i, keep=False).tobytes())
+    assert h.hexdigest()[:16] == DIGESTS["synthetic-seasons 64x32 970 winter"]
+    owners = [id(ds.route), id(ds.traversal("winter"))]
+    sizes = [len(cache) for o in owners for cache in objects._CACHES[o].values()]
+    # restarted past CACHE_OBJECTS = 3 at a frame's start: at most one frame's objects (< 64) more
+    assert len(sizes) == 2 and max(sizes) < 3 + 64
+    del ds
+    gc.collect()
+    assert not any(o in objects._CACHES for o in owners)

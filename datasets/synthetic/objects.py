@@ -4,9 +4,11 @@ far-to-near in lateral bands (the painter's order of :mod:`.render`).
 Each object kind has a function that *records* its primitives in world coordinates into a
 :class:`~.canvas.DrawList`. Trees, poles and cars do not depend on the camera except through their
 depth ``s - cam.s``, so each is recorded once per condition (with a camera at ``s = 0``) and its
-:class:`~.canvas.Recording` re-used by every frame that sees it; buildings and strips are clipped
-to the view and recorded every frame. One :func:`~.canvas.paint_recordings` call then projects all
-of a frame's vertices at once and paints them in order.
+:class:`~.canvas.Recording` re-used by every frame that sees it; so are buildings and strips that
+lie wholly between the near and far planes, while those the planes clip are recorded for their
+frame. One :func:`~.canvas.paint_recordings` call then projects all of a frame's vertices at once
+and paints them in order. The pixels and the ``cv2`` calls are those of recording every object
+for every frame (tests/test_synthetic_render.py, tests/test_synthetic_digests.py).
 """
 from __future__ import annotations
 
@@ -26,8 +28,11 @@ WARM_LIGHT = np.array([1.0, 0.85, 0.55], np.float32)
 SIGN_COLOURS = np.array([[0.1, 0.3, 0.7], [0.8, 0.1, 0.1], [0.1, 0.5, 0.25], [0.95, 0.75, 0.1], [0.2, 0.2, 0.2]],
                         np.float32)
 
-#: Recordings kept per (route or traversal, condition) before the cache starts again (~1 KB each).
-CACHE_OBJECTS = 4096
+#: Recordings kept per (route or traversal, condition) before the cache starts again (checked as a
+#: frame starts, so one frame's objects more at most): about 2.3 KB
+#: each (measured), so at most ~2.4 MB a cache; a frame sees ~45 objects and each is in view for
+#: ~55 consecutive frames, so starting again costs one recording of the objects in view.
+CACHE_OBJECTS = 1024
 
 
 class _Origin:
@@ -101,6 +106,7 @@ def paint_objects(cv: Canvas, cam: Camera, route: Route, trav: Traversal, look: 
             rec = cache[(k, j)] = dl.recording(relative=True)
         recs.append(rec)
     paint_recordings(cam, cv, recs)
+
 
 def _chunks(a: float, b: float, step: float = 6.0) -> np.ndarray:
     return np.linspace(a, b, max(1, int(np.ceil((b - a) / step))) + 1)
