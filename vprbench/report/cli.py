@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from urllib.parse import quote
 
-from vprbench.store.atomic import atomic_write_text
+from vprbench.store.atomic import atomic_write_text, derived_files
 
 from vprbench.errors import VprbenchError
 from vprbench.stages import recording, stage
@@ -141,12 +141,16 @@ def _md_figure(fig, out: Path) -> list[str]:
     return [f"## {md_text(fig.title)}", "", f"![{md_text(fig.title)}]({target})", "", md_text(fig.caption), ""]
 
 
-def _clear_previous(out: Path) -> None:
-    """Remove an earlier report's tables and figures so none goes stale (the report owns
-    ``tables/`` and ``figures/``; the runner writes only ``tables/protocol.csv`` there, which stays)."""
+def _clear_previous(out: Path, written: list[Path]) -> None:
+    """Remove an earlier report's tables and figures that this one did not write again, so none goes
+    stale (the report owns ``tables/`` and ``figures/``; the runner writes only ``tables/protocol.csv``
+    there, which stays). Called after the new files are in place: until then a reader, or a crash,
+    finds the old file or the new one (docs/architecture.md invariant 9)."""
+    kept = {(p.parent.name, p.name) for p in written}
     for folder, suffixes in (("tables", FORMATS), ("figures", FIGURE_FORMATS)):
         for path in (out / folder).glob("*"):
-            if path.is_file() and path.suffix[1:] in suffixes and path.relative_to(out) != PROTOCOL_CSV:
+            if (path.is_file() and path.suffix[1:] in suffixes and path.relative_to(out) != PROTOCOL_CSV
+                    and (folder, path.name) not in kept):
                 path.unlink()
 
 
@@ -180,9 +184,20 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
-    _clear_previous(out)
+    with derived_files():  # every file below is regenerable from the run folder: one fsync per folder
+        tables, drawn, written = _write_report(rs, out, paper, paper_table, formats, figures, figure_formats,
+                                               figure_matchers, examples, tuple(against))
+        _clear_previous(out, written)
+    return rs, tables, written
+
+
+def _write_report(rs: RunSet, out: Path, paper: bool, paper_table, formats: tuple[str, ...], figures: bool,
+                  figure_formats: tuple[str, ...] | None, figure_matchers: tuple[str, ...], examples: int,
+                  against: tuple[str, ...]) -> tuple[list, list, list[Path]]:
+    """Every table, figure and page of :func:`generate`, written to ``out``: the tables, the figures
+    drawn and the files written."""
     with stage("tables"):
-        tables = all_tables(rs, paper_table, tuple(against))
+        tables = all_tables(rs, paper_table, against)
     if paper:
         from vprbench.report.published import load_published, published_table
 
@@ -215,7 +230,7 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
             from vprbench.report.html import write_html
 
             written.append(write_html(rs, tables, drawn, out))
-    return rs, tables, written
+    return tables, drawn, written
 
 
 def _plots(figure_formats: tuple[str, ...] | None) -> tuple[str, ...]:

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from vprbench.store.atomic import atomic_write
 from vprbench.store.run_format import PREDICTION_COLUMNS, predictions_path, safe_name
 from vprbench.report.figures.common import DPI, Figure
 from vprbench.store.run_reader import Run, RunSet
@@ -123,19 +124,19 @@ def _save_picture(canvas: np.ndarray, out: Path, name: str, formats: tuple[str, 
     """``canvas`` (RGB uint8) as ``figures/<name>.png`` (OpenCV: one encode, no drawing library),
     and as PDF where asked (the picture on a page of its size)."""
     folder = out / "figures"
-    folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in formats:
         path = folder / f"{name}.{fmt}"
-        if fmt == "png":
-            ok, data = cv2.imencode(".png", cv2.cvtColor(canvas, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-            path.write_bytes(data.tobytes())
-        else:
-            from matplotlib.figure import Figure as MplFigure
+        with atomic_write(path) as fh:  # a page never links half a picture
+            if fmt == "png":
+                ok, data = cv2.imencode(".png", cv2.cvtColor(canvas, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                fh.write(data.tobytes())
+            else:
+                from matplotlib.figure import Figure as MplFigure
 
-            fig = MplFigure(figsize=(canvas.shape[1] / DPI, canvas.shape[0] / DPI), dpi=DPI)
-            fig.figimage(canvas, xo=0, yo=0, origin="upper")
-            fig.savefig(path, dpi=DPI)
+                fig = MplFigure(figsize=(canvas.shape[1] / DPI, canvas.shape[0] / DPI), dpi=DPI)
+                fig.figimage(canvas, xo=0, yo=0, origin="upper")
+                fig.savefig(fh, format="pdf", dpi=DPI)
         paths.append(path)
     return paths
 

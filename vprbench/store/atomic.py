@@ -3,6 +3,9 @@
 * :func:`atomic_write` — write to a unique temporary name in the target's folder, ``fsync``,
   then ``os.replace``: a reader (or a crash, or ``kill -9``) never sees half a file, and two
   processes writing the same entry never collide (the last complete write wins).
+* :func:`derived_files` — inside it, :func:`atomic_write` still writes to a temporary name and
+  renames, but fsyncs each folder written to once, at the end, instead of every file: for files
+  regenerable from others (the report's pages, tables and figures; docs/architecture.md invariant 9).
 * :class:`OutputError` — a write that cannot happen (read-only folder, a file where a folder
   should be, a full disk) becomes one line naming the path and the fix; the partial temporary
   file is removed.
@@ -18,6 +21,7 @@ import os
 import secrets
 import shutil
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import IO, Iterator
 
@@ -55,9 +59,16 @@ def describe_os_error(exc: OSError, folder: Path | None = None) -> str:
     return exc.strerror or type(exc).__name__
 
 
+#: The folders written to inside :func:`derived_files` (``None`` outside it: every file is fsynced).
+_DEFERRED: ContextVar[set[Path] | None] = ContextVar("deferred_sync", default=None)
+
+
 @contextmanager
 def atomic_write(path: Path, mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success it replaces ``path`` atomically.
+
+    The file is fsynced before the rename, except inside :func:`derived_files` (then its folder is
+    fsynced when that block ends).
 
     Raises:
         OutputError: the folder cannot be created or the file cannot be written (the
@@ -67,17 +78,55 @@ def atomic_write(path: Path, mode: str = "wb") -> Iterator[IO]:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        deferred = _DEFERRED.get()
         with open(tmp, mode) as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if deferred is None:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
+        if deferred is not None:
+            deferred.add(path.parent)
     except OSError as exc:
         _remove(tmp)
         raise write_error(path, exc) from None
     except BaseException:
         _remove(tmp)
         raise
+
+
+@contextmanager
+def derived_files() -> Iterator[set[Path]]:
+    """Write regenerable files fast: inside the block, :func:`atomic_write` keeps the temporary name
+    and the rename (a reader, or a crash of the process, sees the old file or the new one, never part
+    of one) but skips the ``fsync`` of each file; when the block ends (also by an exception) each
+    folder written to is fsynced once, which makes the renames durable. After a power cut before
+    that, a file may be left empty or short where the file system does not write a replaced file's
+    data before its rename (ext4's default ``auto_da_alloc`` and btrfs do): only for files that the
+    same command writes again (docs/architecture.md invariant 9). Yields the set of folders written."""
+    folders: set[Path] = set()
+    token = _DEFERRED.set(folders)
+    try:
+        yield folders
+    finally:
+        _DEFERRED.reset(token)
+        for folder in sorted(folders):
+            sync_folder(folder)
+
+
+def sync_folder(folder: Path) -> None:
+    """``fsync`` a folder (its entries: the files renamed into it); where the platform cannot open
+    a folder (Windows) or the file system refuses, nothing."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_error(path: Path, exc: OSError) -> OutputError:
