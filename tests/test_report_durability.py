@@ -103,3 +103,31 @@ def test_the_runs_own_files_keep_an_fsync_each(tmp_path, monkeypatch):
     # the two derived files: no fsync each, their folder fsynced once even though the block failed
     assert (seen["files"], seen["folders"]) == (1, 1)
     assert (tmp_path / "sub" / "report.md").read_text() == "x"
+
+
+def test_the_collector_runs_less_while_a_report_is_written_and_is_restored(run_root, monkeypatch):
+    """Drawing allocates artists by the hundred thousand: during the report the objects alive before
+    it are frozen out of the collector's passes and its youngest generation waits for 10,000
+    allocations (Python's 700 cost a tenth of the report's CPU); both undone afterwards, also on a failure."""
+    import gc
+
+    seen = {}
+    real = report_cli.all_tables
+
+    def spy(*args, **kwargs):
+        seen.update(threshold=gc.get_threshold()[0], frozen=gc.get_freeze_count())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(report_cli, "all_tables", spy)
+    before = gc.get_threshold()
+    generate(["r"], results=run_root, figures=False)
+    assert seen["threshold"] >= 10_000 and seen["frozen"] > 1000
+    assert gc.get_threshold() == before and gc.get_freeze_count() == 0
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(report_cli, "all_tables", broken)
+    with pytest.raises(RuntimeError):
+        generate(["r"], results=run_root)
+    assert gc.get_threshold() == before and gc.get_freeze_count() == 0

@@ -7,7 +7,9 @@ and prints the files written. Reads files only; never recomputes descriptors or 
 from __future__ import annotations
 
 import argparse
+import gc
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import quote
 
@@ -154,6 +156,27 @@ def _clear_previous(out: Path, written: list[Path]) -> None:
                 path.unlink()
 
 
+#: Container allocations between the garbage collector's youngest-generation passes while a report is
+#: written (Python's default: 700). Drawing allocates artists by the hundred thousand, nearly all
+#: alive until their figure is saved: at 700, the collector's passes were a tenth of a report's CPU.
+REPORT_GC_THRESHOLD = 10_000
+
+
+@contextmanager
+def _fewer_collections():
+    """While the report is written: the objects alive before it (modules, the run's tables) left out
+    of the collector's passes (``gc.freeze``), and the youngest generation collected less often.
+    Both are undone at the end; what is collected is unchanged, only when (no output depends on it)."""
+    threshold = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(max(threshold[0], REPORT_GC_THRESHOLD), *threshold[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*threshold)
+        gc.unfreeze()
+
+
 def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "results", out: str | Path | None = None,
              paper: bool = False, paper_file: str | Path | None = None, formats: tuple[str, ...] = OUTPUT_FORMATS,
              figures: bool = True, figure_formats: tuple[str, ...] | None = None,
@@ -177,17 +200,18 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
     Returns:
         The runs, the tables, and the files written.
     """
-    rs = load_runs(list(runs), results, allow_partial=allow_partial, separate=separate_runs)
-    paper_table = load_paper(paper_file) if paper or paper_file else None
-    out = Path(out) if out else default_out(rs, results)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
-    with derived_files():  # every file below is regenerable from the run folder: one fsync per folder
-        tables, drawn, written = _write_report(rs, out, paper, paper_table, formats, figures, figure_formats,
-                                               figure_matchers, examples, tuple(against))
-        _clear_previous(out, written)
+    with _fewer_collections():
+        rs = load_runs(list(runs), results, allow_partial=allow_partial, separate=separate_runs)
+        paper_table = load_paper(paper_file) if paper or paper_file else None
+        out = Path(out) if out else default_out(rs, results)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
+        with derived_files():  # every file below is regenerable from the run folder: one fsync per folder
+            tables, drawn, written = _write_report(rs, out, paper, paper_table, formats, figures, figure_formats,
+                                                   figure_matchers, examples, tuple(against))
+            _clear_previous(out, written)
     return rs, tables, written
 
 
