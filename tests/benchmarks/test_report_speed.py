@@ -9,6 +9,11 @@ whole report: read and validate the folder, every table (Markdown, CSV, LaTeX), 
 ``test_report_cpu_ratio`` gives the report's CPU seconds as a ratio to a floor measured in the
 same process (reading the folder plus saving one empty figure), so that numbers taken on a
 loaded machine compare: ``--benchmark-json`` holds ``ratio_to_floor`` and ``figures_share``.
+
+``test_report_collector_and_fsyncs`` records the garbage collector's share of the report's CPU
+(``gc_share``: about a tenth at Python's default threshold, under a twentieth with the report's
+``gc.freeze`` and threshold) and how many files and folders were fsynced (one per folder, no file:
+docs/architecture.md invariant 9, asserted since it does not depend on the machine).
 """
 from __future__ import annotations
 
@@ -86,3 +91,36 @@ def test_report_cpu_ratio(benchmark, results):
     benchmark.extra_info.update(cpu_s=cpu, floor_cpu_s=floor, ratio_to_floor=cpu / floor,
                                 tables_only_cpu_s=tables, figures_share=(cpu - tables) / cpu)
     assert floor > 0 and cpu > floor
+
+
+def test_report_collector_and_fsyncs(benchmark, results, monkeypatch):
+    """The collector's CPU seconds during one report, as a share of the report's (both measured in this
+    process, so a busy neighbour moves them alike), and the fsyncs of files and of folders."""
+    import gc
+    import os
+    import stat
+
+    generate(["bench"], results=results, paper=True)  # imports and font caches warm
+    spent, started, syncs = [0.0], [0.0], {"files": 0, "folders": 0}
+
+    def collector(phase, info):
+        if phase == "start":
+            started[0] = time.process_time()
+        else:
+            spent[0] += time.process_time() - started[0]
+
+    real_fsync = os.fsync
+
+    def fsync(fd):
+        syncs["folders" if stat.S_ISDIR(os.fstat(fd).st_mode) else "files"] += 1
+        return real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    gc.callbacks.append(collector)
+    try:
+        cpu = benchmark.pedantic(lambda: _cpu(lambda: generate(["bench"], results=results, paper=True), 1),
+                                 rounds=1, iterations=1)
+    finally:
+        gc.callbacks.remove(collector)
+    benchmark.extra_info.update(cpu_s=cpu, gc_cpu_s=spent[0], gc_share=spent[0] / cpu, **syncs)
+    assert syncs["files"] == 0 and 1 <= syncs["folders"] <= 3
