@@ -7,11 +7,13 @@ and prints the files written. Reads files only; never recomputes descriptors or 
 from __future__ import annotations
 
 import argparse
+import gc
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import quote
 
-from vprbench.store.atomic import atomic_write_text
+from vprbench.store.atomic import atomic_write_text, derived_files
 
 from vprbench.errors import VprbenchError
 from vprbench.stages import recording, stage
@@ -141,13 +143,38 @@ def _md_figure(fig, out: Path) -> list[str]:
     return [f"## {md_text(fig.title)}", "", f"![{md_text(fig.title)}]({target})", "", md_text(fig.caption), ""]
 
 
-def _clear_previous(out: Path) -> None:
-    """Remove an earlier report's tables and figures so none goes stale (the report owns
-    ``tables/`` and ``figures/``; the runner writes only ``tables/protocol.csv`` there, which stays)."""
+def _clear_previous(out: Path, written: list[Path]) -> None:
+    """Remove an earlier report's tables and figures that this one did not write again, so none goes
+    stale (the report owns ``tables/`` and ``figures/``; the runner writes only ``tables/protocol.csv``
+    there, which stays). Called after the new files are in place: until then a reader, or a crash,
+    finds the old file or the new one (docs/architecture.md invariant 9)."""
+    kept = {(p.parent.name, p.name) for p in written}
     for folder, suffixes in (("tables", FORMATS), ("figures", FIGURE_FORMATS)):
         for path in (out / folder).glob("*"):
-            if path.is_file() and path.suffix[1:] in suffixes and path.relative_to(out) != PROTOCOL_CSV:
+            if (path.is_file() and path.suffix[1:] in suffixes and path.relative_to(out) != PROTOCOL_CSV
+                    and (folder, path.name) not in kept):
                 path.unlink()
+
+
+#: Container allocations between the garbage collector's youngest-generation passes while a report is
+#: written (Python's default: 700). Drawing allocates artists by the hundred thousand, nearly all
+#: alive until their figure is saved: at 700, the collector's passes were a tenth of a report's CPU.
+REPORT_GC_THRESHOLD = 10_000
+
+
+@contextmanager
+def _fewer_collections():
+    """While the report is written: the objects alive before it (modules, the run's tables) left out
+    of the collector's passes (``gc.freeze``), and the youngest generation collected less often.
+    Both are undone at the end; what is collected is unchanged, only when (no output depends on it)."""
+    threshold = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(max(threshold[0], REPORT_GC_THRESHOLD), *threshold[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*threshold)
+        gc.unfreeze()
 
 
 def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "results", out: str | Path | None = None,
@@ -173,16 +200,28 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
     Returns:
         The runs, the tables, and the files written.
     """
-    rs = load_runs(list(runs), results, allow_partial=allow_partial, separate=separate_runs)
-    paper_table = load_paper(paper_file) if paper or paper_file else None
-    out = Path(out) if out else default_out(rs, results)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
-    _clear_previous(out)
+    with _fewer_collections():
+        rs = load_runs(list(runs), results, allow_partial=allow_partial, separate=separate_runs)
+        paper_table = load_paper(paper_file) if paper or paper_file else None
+        out = Path(out) if out else default_out(rs, results)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
+        with derived_files():  # every file below is regenerable from the run folder: one fsync per folder
+            tables, drawn, written = _write_report(rs, out, paper, paper_table, formats, figures, figure_formats,
+                                                   figure_matchers, examples, tuple(against))
+            _clear_previous(out, written)
+    return rs, tables, written
+
+
+def _write_report(rs: RunSet, out: Path, paper: bool, paper_table, formats: tuple[str, ...], figures: bool,
+                  figure_formats: tuple[str, ...] | None, figure_matchers: tuple[str, ...], examples: int,
+                  against: tuple[str, ...]) -> tuple[list, list, list[Path]]:
+    """Every table, figure and page of :func:`generate`, written to ``out``: the tables, the figures
+    drawn and the files written."""
     with stage("tables"):
-        tables = all_tables(rs, paper_table, tuple(against))
+        tables = all_tables(rs, paper_table, against)
     if paper:
         from vprbench.report.published import load_published, published_table
 
@@ -215,7 +254,7 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
             from vprbench.report.html import write_html
 
             written.append(write_html(rs, tables, drawn, out))
-    return rs, tables, written
+    return tables, drawn, written
 
 
 def _plots(figure_formats: tuple[str, ...] | None) -> tuple[str, ...]:
