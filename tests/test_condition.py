@@ -115,6 +115,14 @@ def test_a_wide_descriptor_gets_the_probe_of_its_full_space():
     np.testing.assert_allclose(proj.basis @ proj.basis.T, np.eye(proj.rank_removed), atol=1e-8)
     record = proj.record()  # the held-out blocks' probe, in the rows' span too; honest either way
     assert proj.probe_after < proj.history[0] and record["at_chance"] == (abs(proj.probe_after - 0.25) <= 0.05)
+    # the span kept: the fitted frames' (400 of them, centred: rank 399 of 700); the removed directions lie in
+    # it, and what lies outside it, where the fit never saw the condition, is dropped from any descriptor
+    assert proj.span.shape == (proj.frames_fitted - 1, 700) and record["span_rank"] == proj.frames_fitted - 1
+    np.testing.assert_allclose(proj.basis @ proj.span.T @ proj.span, proj.basis, atol=1e-8)
+    v = np.random.default_rng(0).normal(size=700)
+    v -= proj.span.T @ (proj.span @ v)
+    np.testing.assert_allclose(proj.transform((proj.mean + v * proj.scale)[None]), proj.mean[None].astype(np.float32),
+                               rtol=1e-5, atol=1e-4)
 
 
 def test_inlp_does_not_empty_a_descriptor_narrower_than_its_block_gaps():
@@ -168,9 +176,7 @@ def effnet_missing():
 
 
 @pytest.mark.skipif(not REAL, reason="VPRBENCH_REAL_DATA is not set (CI sets it to ../shared/data)")
-@pytest.mark.parametrize("method_name", ["seqslam-sad", pytest.param("effnet-lite0", marks=pytest.mark.xfail(
-    strict=True, reason="issue 27, open: on EfficientNet-Lite0's 21,952-D map no quarter's fit reaches chance — the "
-    "held-out readings stall at 0.585-0.69 (chance 0.5) and the never-seen quarters read 0.44-0.68, mean 0.566"))])
+@pytest.mark.parametrize("method_name", ["seqslam-sad", "effnet-lite0"])
 def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(method_name):
     """Nordland dev training frames (summer, winter; SAD's 2,048-D pixels, EfficientNet-Lite0's
     21,952-D map): the season is readable before. Each quarter of the place blocks (every fourth)
@@ -181,7 +187,11 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
     Before the cross-fitting (seqslam-sad) the recorded reading was 0.315 (the quarter measured;
     0.296 fitted on every frame): below chance, the per-block mean gaps equalised over the frames
     it was read on; the never-seen quarters read 0.552 on average. After: held-out 0.62 (not at
-    chance, said so) / 0.52 / 0.46 / 0.51, never seen 0.52 / 0.64 / 0.43 / 0.57, mean 0.541."""
+    chance, said so) / 0.52 / 0.46 / 0.51, never seen 0.52 / 0.64 / 0.43 / 0.57, mean 0.541.
+    EfficientNet-Lite0 before INLP_VERSION 4 (no span kept, ``C = 1``): held out 0.585-0.69, never
+    seen 0.44-0.68, mean 0.566 (an expected failure); with the span and ``C = 1e-4``: held out
+    0.500 / 0.537 / 0.480 / 0.522, never seen 0.573 / 0.517 / 0.478 / 0.584, mean 0.538 (measured by
+    the same procedure on cached matrices, docs/condition-invariance.md)."""
     if method_name == "effnet-lite0" and effnet_missing():
         pytest.skip(f"effnet-lite0 unavailable: {effnet_missing()}")
     X, conds, places = nordland_training(method_name)
@@ -207,13 +217,13 @@ def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monke
     readings = iter([0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2 + [0.55] * 50)
     real = cond.grouped_probe
 
-    def scripted(Z, y, g, *, seed=0, folds=5, directions=False):
+    def scripted(Z, y, g, *, seed=0, folds=5, directions=False, C=1.0):
         if directions:
-            return real(Z, y, g, seed=seed, folds=folds, directions=True)
+            return real(Z, y, g, seed=seed, folds=folds, directions=True, C=C)
         return next(readings), 0.5, None
 
     monkeypatch.setattr(cond, "grouped_probe", scripted)
-    X, conds, places = route(seed=1)
-    proj = NullspaceProjection().fit(X, conds, places)
+    X, conds, places = route(seed=1, dim=512)  # room for 13 removals of 20 directions (128-D is spent after 6)
+    proj = NullspaceProjection(C=1.0).fit(X, conds, places)  # C = 1 / D finds nothing left after 8: it stops there
     assert proj.history == [0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2
     assert proj.chosen == 2 and proj.probe_after == 0.6 and not proj.record()["at_chance"]

@@ -100,7 +100,7 @@ def test_inlp_on_any_method_is_applied_by_the_engine_recorded_and_keyed_apart(ro
     assert removed["label"] == "pixels-t [remove_condition=inlp]" and removed["fingerprint"] != plain["fingerprint"]
     sad = methods["route/seqslam-sad[remove_condition=inlp]"]["diagnostics"]["inlp"]
     assert set(sad) == {"rank_removed", "iterations", "probe_history", "chance", "probe_after", "at_chance",
-                        "frames", "fit_seconds", "held_out_blocks", "frames_fitted", "frames_held_out"}
+                        "frames", "fit_seconds", "held_out_blocks", "frames_fitted", "frames_held_out", "span_rank"}
     assert inlp["probe_after"] == inlp["probe_history"][inlp["iterations"]] and inlp["at_chance"] is True
     rows = pd.read_csv(summary.path / fmt.METRICS_CSV)
     assert set(rows["method"]) == set(names) and rows["auc"].notna().all()

@@ -110,8 +110,8 @@ def remove_condition(method: Method, dataset, raw: Described, *, checkpoint_tag:
 
     Cache: the folder of the unit's descriptors *with* ``remove_condition`` in its fingerprint
     (:func:`~vprbench.engine.describing.descriptor_dir`; never a ``none`` entry) holds the
-    projected ``<condition>.npy`` and ``inlp/`` (the projection's ``basis``, ``mean``, ``scale`` and
-    ``record.json``): a complete projection is read, not fitted again.
+    projected ``<condition>.npy`` and ``inlp/`` (the projection's ``basis``, ``mean``, ``scale``,
+    ``span`` and ``record.json``): a complete projection is read, not fitted again.
 
     Raises:
         DatasetError: the dataset has no training frames (the preflight refuses that first).
@@ -151,6 +151,8 @@ def _save_projection(folder: Path, projection: NullspaceProjection, record: dict
         return
     for name in PROJECTION_ARRAYS:
         save_array(folder / f"{name}.npy", np.asarray(getattr(projection, name), dtype=np.float64))
+    # the span kept, float32: (fitted frames, D), 92 MB for EfficientNet-Lite0 on Nordland dev in float32
+    save_array(folder / "span.npy", np.asarray(projection.span, dtype=np.float32))
     with atomic_write(folder / PROJECTION_RECORD, "w") as fh:  # written last: the projection is complete
         fh.write(json.dumps(record, sort_keys=True))
 
@@ -167,6 +169,7 @@ def _load_projection(folder: Path) -> tuple[NullspaceProjection | None, dict[str
         return None, {}
     scale = load_array(folder / "scale.npy", shape=(len(mean),), dtype=np.float64, finite=True)
     basis = load_array(folder / "basis.npy", shape=(None, len(mean)), dtype=np.float64, finite=True)
-    if scale is None or basis is None:
+    span = load_array(folder / "span.npy", shape=(None, len(mean)), dtype=np.float32, finite=True)
+    if scale is None or basis is None or span is None:
         return None, {}
-    return NullspaceProjection(basis=basis, mean=mean, scale=scale), record
+    return NullspaceProjection(basis=basis, mean=mean, scale=scale, span=span.astype(np.float64)), record

@@ -28,10 +28,18 @@ PLACE_BLOCK = 10
 #: Every how many place blocks one is held out of INLP's fit (its stopping rule's probe reads them).
 HOLD_OUT_EVERY = 3
 
+#: INLP's removed classifiers get ``C = WIDE_C`` (nearly the fold mean gaps, the ``C -> 0`` limit)
+#: where the descriptor is more than ``WIDE`` times wider than the frames fitted, ``C = 1`` (the
+#: probe's) otherwise: measured on Nordland dev, docs/condition-invariance.md ("A descriptor wider
+#: than its frames"): EfficientNet-Lite0 (28 times) reaches chance with 1e-4 and not with 1 or
+#: 1e-3; SAD's pixels (2.6 times) do with 1 and not with 1e-4 or 1 / D.
+WIDE, WIDE_C = 10, 1e-4
+
 #: Version of :class:`NullspaceProjection`'s fit, part of a ``remove_condition=inlp`` method's
 #: descriptor fingerprint: a projection (or projected descriptors) cached by an older fit is never
-#: read as this one's. 2: cross-fitted, held-out stopping rule, global mean gaps.
-INLP_VERSION = 3
+#: read as this one's. 2: cross-fitted, held-out stopping rule, global mean gaps. 3: patience, one
+#: BLAS thread. 4: the span of the fitted frames kept, the removed classifiers' ``C`` by width.
+INLP_VERSION = 4
 
 
 def place_groups(places: np.ndarray, block: int = PLACE_BLOCK) -> np.ndarray:
@@ -54,10 +62,10 @@ def _sample(n: int, max_samples: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, max_samples, replace=False))
 
 
-def _logistic(seed: int):
+def _logistic(seed: int, C: float = 1.0):
     from sklearn.linear_model import LogisticRegression
 
-    return LogisticRegression(max_iter=2000, random_state=seed)
+    return LogisticRegression(max_iter=2000, random_state=seed, C=C)
 
 
 def condition_probe(descriptors: np.ndarray, conditions: np.ndarray, places: np.ndarray, *, seed: int = 0,
@@ -83,22 +91,23 @@ def condition_probe(descriptors: np.ndarray, conditions: np.ndarray, places: np.
 
 
 def grouped_probe(X: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: int = 0, folds: int = 5,
-                  directions: bool = False):
+                  directions: bool = False, C: float = 1.0):
     """See :func:`_grouped_probe`; on one BLAS thread, so the same frames give the same bytes on
     any machine (the classifier's sums depend on the thread count: an INLP fit read 0.3467 on one
     thread and 0.3867 on two, and stopped at different removals)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _grouped_probe(X, y, groups, seed=seed, folds=folds, directions=directions)
+        return _grouped_probe(X, y, groups, seed=seed, folds=folds, directions=directions, C=C)
 
 
 def _grouped_probe(X: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: int = 0, folds: int = 5,
-                   directions: bool = False) -> tuple[float, float, np.ndarray | None]:
+                   directions: bool = False, C: float = 1.0) -> tuple[float, float, np.ndarray | None]:
     """The probe of :func:`condition_probe` on every row of ``(N, D)`` ``X`` (fold ``groups`` given):
     ``(accuracy, chance, W)``. ``W``: with ``directions``, ``(k, D)`` weight directions of every
     fold's classifier in ``X``'s own coordinates (``W @ x`` is what the classifiers read; ``k`` is
-    ``folds`` × the classifier's rows), else None."""
+    ``folds`` × the classifier's rows; a classifier whose weights are all zero gives none), else
+    None. ``C``: the classifiers' inverse L2 penalty (1, the probe's, unless INLP asks otherwise)."""
     from sklearn.model_selection import GroupKFold
 
     chance = chance_level(y)
@@ -117,11 +126,11 @@ def _grouped_probe(X: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: in
         else:
             w, U = _gram_basis(gram[np.ix_(train, train)])
             Ztr, Zte = U * np.sqrt(w), gram[np.ix_(test, train)] @ U / np.sqrt(w)
-        probe = _logistic(seed).fit(Ztr, y[train])
+        probe = _logistic(seed, C).fit(Ztr, y[train])
         scores.append(float((probe.predict(Zte) == y[test]).mean()))
         if directions:
             coef = probe.coef_ if gram is None else ((probe.coef_ / np.sqrt(w)) @ U.T) @ Z[train].astype(np.float64)
-            weights.append(coef / scale)  # a weight on standardised features, as one on X's own
+            weights.append((coef / scale)[np.abs(coef).max(axis=1) > 0])  # on standardised features, as on X's own
     W = (np.vstack(weights) if weights else np.zeros((0, X.shape[1]))) if directions else None
     return (float(np.mean(scores)) if scores else float("nan")), chance, W
 
@@ -189,9 +198,20 @@ class NullspaceProjection:
         mean_gaps: the first removal also projects out the fitted frames' condition mean gaps
             (:func:`_mean_gaps`, ``C - 1`` directions; a deviation from Ravfogel et al.; False:
             the classifiers' directions only).
+        in_span: keep only the span of the fitted (standardised, centred) frames, where it is
+            narrower than the descriptor (``D`` > fitted frames: EfficientNet-Lite0's 21,952-D
+            map, SAD's 2,048-D pixels on Nordland dev): the fit cannot see the condition outside
+            it, so it cannot remove it there (docs/condition-invariance.md, "A descriptor wider
+            than its frames"). False: the directions removed only.
+        C: the inverse L2 penalty of the classifiers whose directions are removed; None: the
+            probe's 1, or :data:`WIDE_C` where the descriptor is more than :data:`WIDE` times wider
+            than the frames fitted (with ``C = 1`` on ``D`` ≫ N standardised features the
+            classifiers interpolate the fitted frames and their directions barely generalise).
         seed: the classifiers', the sampling's and the held-out blocks' seed.
         max_samples: training frames used (a seeded draw).
         basis: ``(k, D)`` orthonormal directions removed, in standardised units (after :meth:`fit`).
+        span: ``(r, D)`` orthonormal basis of the span kept (``in_span``; ``basis`` lies in it), or
+            ``(0, D)``: the whole space.
         mean, scale: ``(D,)`` mean and scale of the fitted frames (the projection is about them).
         history: the held-out probe's accuracy before each removal, and after the last one.
         chance: the held-out probe's chance level.
@@ -206,9 +226,12 @@ class NullspaceProjection:
     stop: float = 0.025
     patience: int = 10
     mean_gaps: bool = True
+    in_span: bool = True
+    C: float | None = None
     seed: int = 0
     max_samples: int = 4000
     basis: np.ndarray | None = None
+    span: np.ndarray | None = None
     mean: np.ndarray | None = None
     scale: np.ndarray | None = None
     history: list[float] = field(default_factory=list)
@@ -257,6 +280,11 @@ class NullspaceProjection:
         n_blocks = len(np.unique(g))
         self.reason = (f"{len(held)} held-out place blocks (of {n_blocks}, {PLACE_BLOCK} places each): a grouped "
                        "probe needs 5" if len(held) < 5 else f"the held-out frames have {len(np.unique(yh))} condition(s)")
+        self.span = _orthonormal_rows(Zf - Zf.mean(axis=0)) if self.in_span and len(Zf) else np.zeros((0, Z.shape[1]))
+        if len(self.span) >= Z.shape[1]:
+            self.span = np.zeros((0, Z.shape[1]))  # the fitted frames span the whole space: nothing to drop
+        Zf, Zh = self._restrict(Zf), self._restrict(Zh)
+        C = self.C if self.C is not None else (WIDE_C if Z.shape[1] > WIDE * len(Zf) else 1.0)
         basis = np.zeros((0, Z.shape[1]))
         ranks, self.history = [], []  # basis[:ranks[k]] is the projection read by history[k]
         for _ in range(self.max_iterations + 1):
@@ -269,10 +297,12 @@ class NullspaceProjection:
             if len(gaps) > self.patience and gaps[-self.patience:].min() >= gaps[:-self.patience].min():
                 break  # no nearer chance in `patience` removals
             Zp = self._project(Zf, basis)
-            _, _, W = grouped_probe(Zp, yf, gf, seed=self.seed, directions=True)
-            if self.mean_gaps:
+            _, _, W = grouped_probe(Zp, yf, gf, seed=self.seed, directions=True, C=C)
+            if self.mean_gaps and not len(basis):
                 W = np.vstack([_mean_gaps(Zp, yf), W])
-            W = W / np.maximum(np.linalg.norm(W, axis=1, keepdims=True), 1e-300)  # unit rows: gaps and weights alike
+            W = self._restrict(W)  # the classifiers' re-standardisation takes their weights out of the span
+            W = W[np.linalg.norm(W, axis=1) > 0]
+            W = W / np.linalg.norm(W, axis=1, keepdims=True)  # unit rows: gaps and weights alike
             new = _orthonormal_rows(self._project(W, basis))
             if not len(new):  # nothing new to remove
                 break
@@ -281,6 +311,10 @@ class NullspaceProjection:
         self.chosen = min(finite, key=lambda k: (abs(self.history[k] - self.chance), k)) if finite else 0
         self.basis = basis[: ranks[self.chosen]]
         return self
+
+    def _restrict(self, Z: np.ndarray) -> np.ndarray:
+        """Rows of ``Z`` (standardised units) in the span kept (:attr:`span`; all of them where it is empty)."""
+        return (Z @ self.span.T) @ self.span if self.span is not None and len(self.span) else Z
 
     @staticmethod
     def _project(Z: np.ndarray, basis: np.ndarray) -> np.ndarray:
@@ -299,10 +333,11 @@ class NullspaceProjection:
 
     def transform(self, descriptors: np.ndarray) -> np.ndarray:
         """``(N, D)`` descriptors with the removed directions projected out, float32, in the
-        descriptor's own units (standardise, project, unstandardise)."""
+        descriptor's own units (standardise, keep the span, project, unstandardise)."""
         if self.basis is None:
             raise RuntimeError("NullspaceProjection.transform before fit")
-        Z = self._project((np.asarray(descriptors, dtype=np.float64) - self.mean) / self.scale, self.basis)
+        Z = (np.asarray(descriptors, dtype=np.float64) - self.mean) / self.scale
+        Z = self._project(self._restrict(Z), self.basis)
         return (Z * self.scale + self.mean).astype(np.float32)
 
     def record(self) -> dict:
@@ -310,7 +345,8 @@ class NullspaceProjection:
         in the projection kept), ``probe_history`` (the held-out probe before each removal and
         after the last), its ``chance``, ``probe_after`` (the held-out reading of the projection
         kept) with ``at_chance`` (within ``tolerance`` of chance on either side), the
-        ``held_out_blocks`` (of :data:`PLACE_BLOCK` places) and ``frames_fitted`` / ``frames_held_out``."""
+        ``held_out_blocks`` (of :data:`PLACE_BLOCK` places), ``frames_fitted`` / ``frames_held_out`` and
+        ``span_rank`` (the rank of the span kept, :attr:`span`; 0: the whole space)."""
         def num(a: float) -> float | None:  # JSON has no NaN (too few place blocks for a probe)
             return round(float(a), 4) if np.isfinite(a) else None
 
@@ -321,4 +357,5 @@ class NullspaceProjection:
                 "at_chance": bool(np.isfinite(after) and abs(after - self.chance) <= self.tolerance),
                 "held_out_blocks": list(self.held_out), "frames_fitted": self.frames_fitted,
                 "frames_held_out": self.frames_held_out,
+                "span_rank": 0 if self.span is None else int(len(self.span)),
                 **({} if np.isfinite(after) else {"reason": self.reason})}
