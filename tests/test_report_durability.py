@@ -131,3 +131,17 @@ def test_the_collector_runs_less_while_a_report_is_written_and_is_restored(run_r
     with pytest.raises(RuntimeError):
         generate(["r"], results=run_root)
     assert gc.get_threshold() == before and gc.get_freeze_count() == 0
+
+
+def test_a_callers_frozen_objects_stay_frozen_after_a_report(run_root):
+    """``gc.unfreeze`` thaws every frozen object, not only the report's: a program that froze its
+    own (e.g. before forking workers) finds them still frozen after ``generate``."""
+    import gc
+
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        generate(["r"], results=run_root, figures=False)
+        assert frozen > 0 and gc.get_freeze_count() > frozen // 2  # (a frozen object freed meanwhile leaves the count)
+    finally:
+        gc.unfreeze()

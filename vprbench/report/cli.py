@@ -168,13 +168,16 @@ def _fewer_collections():
     of the collector's passes (``gc.freeze``), and the youngest generation collected less often.
     Both are undone at the end; what is collected is unchanged, only when (no output depends on it)."""
     threshold = gc.get_threshold()
-    gc.freeze()
+    ours = gc.get_freeze_count() == 0  # a caller's own frozen objects stay frozen (unfreeze takes all)
+    if ours:
+        gc.freeze()
     gc.set_threshold(max(threshold[0], REPORT_GC_THRESHOLD), *threshold[1:])
     try:
         yield
     finally:
         gc.set_threshold(*threshold)
-        gc.unfreeze()
+        if ours:
+            gc.unfreeze()
 
 
 def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "results", out: str | Path | None = None,
