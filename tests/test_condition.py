@@ -227,3 +227,19 @@ def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monke
     proj = NullspaceProjection(C=1.0).fit(X, conds, places)  # C = 1 / D finds nothing left after 8: it stops there
     assert proj.history == [0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2
     assert proj.chosen == 2 and proj.probe_after == 0.6 and not proj.record()["at_chance"]
+
+
+def test_a_cached_projection_transforms_to_the_fresh_fits_bytes(tmp_path, monkeypatch):
+    """D > N, so the span kept is narrower than the descriptor: the projection written to the cache
+    and read back (what a second run or a resume uses, for its projected descriptors and its probe
+    after removal) gives the fresh fit's bytes. A float32 copy of the span did not."""
+    from vprbench.engine.condition_stage import _load_projection, _save_projection
+
+    monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
+    X, conds, places = route(n_places=150, dim=700, cond_scale=0.15, seed=3)
+    proj = NullspaceProjection().fit(X, conds, places)
+    assert 0 < len(proj.span) < 700
+    _save_projection(tmp_path / "inlp", proj, proj.record())
+    back, record = _load_projection(tmp_path / "inlp")
+    assert record == proj.record()
+    assert proj.transform(X).tobytes() == back.transform(X).tobytes()

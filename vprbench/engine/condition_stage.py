@@ -79,7 +79,7 @@ def scored_descriptors(method: Method, dataset, *, checkpoint_tag: str = "", see
 
 
 #: Files of a fitted projection, in the ``inlp/`` folder beside the projected test descriptors.
-PROJECTION_ARRAYS = ("basis", "mean", "scale")
+PROJECTION_ARRAYS = ("basis", "mean", "scale", "span")  # float64: a projection read back transforms to the same bytes
 PROJECTION_RECORD = "record.json"
 
 
@@ -151,8 +151,6 @@ def _save_projection(folder: Path, projection: NullspaceProjection, record: dict
         return
     for name in PROJECTION_ARRAYS:
         save_array(folder / f"{name}.npy", np.asarray(getattr(projection, name), dtype=np.float64))
-    # the span kept, float32: (fitted frames, D), 92 MB for EfficientNet-Lite0 on Nordland dev in float32
-    save_array(folder / "span.npy", np.asarray(projection.span, dtype=np.float32))
     with atomic_write(folder / PROJECTION_RECORD, "w") as fh:  # written last: the projection is complete
         fh.write(json.dumps(record, sort_keys=True))
 
@@ -169,7 +167,9 @@ def _load_projection(folder: Path) -> tuple[NullspaceProjection | None, dict[str
         return None, {}
     scale = load_array(folder / "scale.npy", shape=(len(mean),), dtype=np.float64, finite=True)
     basis = load_array(folder / "basis.npy", shape=(None, len(mean)), dtype=np.float64, finite=True)
-    span = load_array(folder / "span.npy", shape=(None, len(mean)), dtype=np.float32, finite=True)
+    # the span kept (fitted frames × D: 184 MB for EfficientNet-Lite0 on Nordland dev); a float32 copy
+    # made the probe after removal of a cached projection differ from the fresh fit's
+    span = load_array(folder / "span.npy", shape=(None, len(mean)), dtype=np.float64, finite=True)
     if scale is None or basis is None or span is None:
         return None, {}
-    return NullspaceProjection(basis=basis, mean=mean, scale=scale, span=span.astype(np.float64)), record
+    return NullspaceProjection(basis=basis, mean=mean, scale=scale, span=span), record
