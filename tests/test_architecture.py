@@ -26,7 +26,8 @@ RANKS = {
     "top": 6,  # vprbench (the package namespace), vprbench.cli, vprbench.api, vprbench.testing
     "builtins": 7,  # vprbench.methods, vprbench.datasets: above the core, reached only by name
 }
-FOUNDATION = {"vprbench.errors", "vprbench.params", "vprbench.progress", "vprbench.stages", "vprbench._version"}
+FOUNDATION = {"vprbench.errors", "vprbench.params", "vprbench.progress", "vprbench.stages", "vprbench._version",
+              "vprbench.worker_processes"}
 TOP = {"vprbench", "vprbench.cli", "vprbench.api", "vprbench.testing"}
 #: What the built-in methods and datasets may import from the core (the plugin author's view).
 BUILTINS_MAY_IMPORT = {"foundation", "scoring", "store", "plugins"}

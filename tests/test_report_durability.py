@@ -76,7 +76,7 @@ def test_a_report_that_fails_midway_keeps_the_previous_files(run_root, monkeypat
     def broken(*args, **kwargs):
         raise RuntimeError("interrupted while drawing")
 
-    monkeypatch.setattr(report_cli, "_figures", broken)
+    monkeypatch.setattr(report_cli, "_submit_figures", broken)
     with pytest.raises(RuntimeError):
         generate(["r"], results=run_root)
     assert {p: p.read_bytes() for p in before if p.is_file()} == before  # old figures, whole

@@ -19,16 +19,15 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import signal
 import sys
 import threading
-import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from vprbench.errors import ConfigError
+from vprbench.worker_processes import cpus_available, start_worker
 from vprbench.engine.tasks import DescribeResult, TaskContext, TaskFailure, Unit, describe_unit, guarded, score_task
 
 if TYPE_CHECKING:
@@ -164,22 +163,12 @@ def _init_worker(ctx: TaskContext, log: Path | None) -> None:
     runner's process does (:func:`worker_setup`)."""
     from vprbench.progress import logging_to
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_exit_with_runner, args=(os.getppid(),), name="vprbench-runner-watch", daemon=True).start()
+    start_worker(os.getppid())
     os.environ["VPRBENCH_PROGRESS"] = "0"
     if log is not None:
         _WORKER["log"] = logging_to(log)
         _WORKER["log"].__enter__()  # for the worker's life
     worker_setup(ctx)
-
-
-def _exit_with_runner(runner: int) -> None:
-    """A worker whose runner died without stopping it (``kill -9``, an unhandled SIGTERM) exits
-    within a second instead of computing on for nobody: orphaned, it is re-parented and its
-    ``getppid`` changes. (A killed 27,592-frame route's two workers went on holding 4 GB.)"""
-    while os.getppid() == runner:
-        time.sleep(1.0)
-    os._exit(1)
 
 
 def worker_setup(ctx: TaskContext) -> None:
@@ -273,8 +262,6 @@ def _in_worker(kind: str, unit: Unit, *args: Any) -> tuple[Any, int, list[str]]:
 def default_jobs(threads: int, device: str) -> int:
     """``jobs = 0``: the CPUs this process may use divided by the torch threads per worker (one
     worker where torch chooses its own count, or on a CUDA device: one GPU, one process)."""
-    from vprbench.engine.threads import cpus_available
-
     if threads == 0 or device.startswith("cuda"):
         return 1
     return max(cpus_available() // threads, 1)

@@ -28,6 +28,8 @@ import os
 import sys
 from typing import Any
 
+from vprbench.worker_processes import cpus_available
+
 #: What an idle OpenMP thread does by default under the ``vprbench`` command.
 WAIT_POLICY = "PASSIVE"
 
@@ -42,14 +44,6 @@ def set_wait_policy() -> None:
         _set_by_us["omp_wait_policy"] = "vprbench"
     _set_by_us.setdefault("omp_wait_policy", "environment")
     _set_by_us["torch_loaded_first"] = "torch" in sys.modules
-
-
-def cpus_available() -> int:
-    """CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where there is none)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def cpu_policy(requested: int) -> dict[str, Any]:

@@ -17,8 +17,10 @@ from vprbench.store.atomic import atomic_write_text, derived_files
 
 from vprbench.errors import VprbenchError
 from vprbench.stages import recording, stage
+from vprbench.worker_processes import cpus_available
 from vprbench.store.protocol import PROTOCOL_CSV
 from vprbench.store.run_reader import RunSet, load_runs
+from vprbench.report.figure_pool import FigurePool
 from vprbench.report.paper import load_paper
 from vprbench.report.render import FORMATS, md_text, to_markdown, write_table
 from vprbench.report.tables import all_tables
@@ -64,7 +66,7 @@ def _count(text: str) -> int:
     except ValueError:
         value = -1
     if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of examples, 0 or more")
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number, 0 or more")
     return value
 
 
@@ -102,6 +104,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--against", type=_method_list, default=("seqslam-sad",), metavar="METHOD[,METHOD…]",
                         help="paired-difference tables of every method minus each of these (default seqslam-sad; "
                              "e.g. seqslam-sad,mdfl); variants are always paired with their base method")
+    parser.add_argument("--jobs", type=_count, default=0, metavar="N",
+                        help="processes drawing the figures while the tables are built (default 0: the CPU count; "
+                             "1: everything in this process); the same files for every N")
     parser.add_argument("--separate-runs", action="store_true",
                         help="with several runs, show each run's methods apart (method@run-id) "
                              "instead of mean ± std")
@@ -185,7 +190,7 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
              figures: bool = True, figure_formats: tuple[str, ...] | None = None,
              figure_matchers: tuple[str, ...] = ("seqslam",), separate_runs: bool = False,
              allow_partial: bool = False, examples: int = 8,
-             against: tuple[str, ...] = ("seqslam-sad",)) -> tuple[RunSet, list, list[Path]]:
+             against: tuple[str, ...] = ("seqslam-sad",), jobs: int = 1) -> tuple[RunSet, list, list[Path]]:
     """Build and write the report of run folders (the library form of ``vprbench report``).
 
     Args:
@@ -199,6 +204,8 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
         examples: example queries per cell in the qualitative figures (0: none).
         against: the methods every other method is paired with (paired-difference tables).
         allow_partial: report a run whose status is ``partial``.
+        jobs: processes drawing the figures while this one builds the tables (1: this process only,
+            the library's default; ``vprbench report``'s is the CPU count); the same files for every value.
 
     Returns:
         The runs, the tables, and the files written.
@@ -213,41 +220,47 @@ def generate(runs: list[str] | tuple[str, ...] = (), *, results: str | Path = "r
             raise ReportOutputError(f"cannot create the report folder {out}: {exc}; pass --out DIR") from None
         with derived_files():  # every file below is regenerable from the run folder: one fsync per folder
             tables, drawn, written = _write_report(rs, out, paper, paper_table, formats, figures, figure_formats,
-                                                   figure_matchers, examples, tuple(against))
+                                                   figure_matchers, examples, tuple(against), jobs)
             _clear_previous(out, written)
     return rs, tables, written
 
 
 def _write_report(rs: RunSet, out: Path, paper: bool, paper_table, formats: tuple[str, ...], figures: bool,
                   figure_formats: tuple[str, ...] | None, figure_matchers: tuple[str, ...], examples: int,
-                  against: tuple[str, ...]) -> tuple[list, list, list[Path]]:
+                  against: tuple[str, ...], jobs: int) -> tuple[list, list, list[Path]]:
     """Every table, figure and page of :func:`generate`, written to ``out``: the tables, the figures
-    drawn and the files written."""
-    with stage("tables"):
-        tables = all_tables(rs, paper_table, against)
-    if paper:
-        from vprbench.report.published import load_published, published_table
-
-        beside = published_table(rs, load_published())
-        if beside is not None:  # after Table 1, where --paper's other comparison is
-            tables.insert(sum(t.name.startswith("table1_") for t in tables), beside)
-    tables.insert(0, protocol_table(rs))  # the protocol card comes first
-    with stage("tolerance"):
-        tolerance = tolerance_table(rs)
-    tables += [tolerance] if tolerance is not None else []
+    drawn and the files written. The figures are drawn by ``jobs`` processes while this one builds
+    the tables (:mod:`vprbench.report.figure_pool`)."""
     written: list[Path] = []
-    table_formats = tuple(f for f in formats if f in FORMATS)
-    with stage("tables"):
-        for table in tables:
-            written += write_table(table, out, table_formats)
-    with stage("figures"):
-        drawn = _figures(rs, out, figure_formats, figure_matchers, examples) if figures else []
-        if figures and tolerance is not None and not tolerance.data.empty:
-            from vprbench.report.figures import method_colors
-            from vprbench.report.figures.tolerance import tolerance_figures
+    with FigurePool(rs, jobs if figures else 1) as pool:
+        if figures:
+            with stage("figures"):  # without workers, each is drawn here as it is submitted
+                _submit_figures(pool, out, figure_formats, figure_matchers, examples)
+        with stage("tables"):
+            tables = all_tables(rs, paper_table, against)
+        if paper:
+            from vprbench.report.published import load_published, published_table
 
-            drawn += tolerance_figures(rs, tolerance.data, out, method_colors(rs), _plots(figure_formats))
-        written += [p for fig in drawn for p in fig.paths]
+            beside = published_table(rs, load_published())
+            if beside is not None:  # after Table 1, where --paper's other comparison is
+                tables.insert(sum(t.name.startswith("table1_") for t in tables), beside)
+        tables.insert(0, protocol_table(rs))  # the protocol card comes first
+        with stage("tolerance"):
+            tolerance = tolerance_table(rs)
+        tables += [tolerance] if tolerance is not None else []
+        table_formats = tuple(f for f in formats if f in FORMATS)
+        with stage("tables"):
+            for table in tables:
+                written += write_table(table, out, table_formats)
+        with stage("figures"):
+            if figures and tolerance is not None and not tolerance.data.empty:
+                from vprbench.report.figures import method_colors
+                from vprbench.report.figures.tolerance import tolerance_figures
+
+                pool.submit(tolerance_figures, tolerance.data, out, method_colors(rs), _plots(figure_formats))
+            drawn, notes = _drawn(pool.results())
+    rs.notes += notes
+    written += [p for fig in drawn for p in fig.paths]
     with stage("pages"):
         if "md" in formats:
             path = out / "report.md"
@@ -264,24 +277,30 @@ def _plots(figure_formats: tuple[str, ...] | None) -> tuple[str, ...]:
     return tuple(dict.fromkeys(["png", *(figure_formats or PLOT_FORMATS)]))  # pages embed/link PNGs
 
 
-def _figures(rs: RunSet, out: Path, figure_formats: tuple[str, ...] | None, figure_matchers: tuple[str, ...],
-             examples: int) -> list:
-    """Every figure (and the example strips), drawn and saved."""
-    from vprbench.report.figures import all_figures  # matplotlib loads only when figures are wanted
+def _submit_figures(pool: FigurePool, out: Path, figure_formats: tuple[str, ...] | None,
+                    figure_matchers: tuple[str, ...], examples: int) -> None:
+    """Every figure but the tolerance plots (which wait for their table), and the example strips."""
+    from vprbench.report.figures import submit_figures  # matplotlib loads only when figures are wanted
 
-    present = set(rs.metrics["matcher"])
+    present = set(pool.rs.metrics["matcher"])
     matchers = [m for m in figure_matchers if m in present]
-    plots = _plots(figure_formats)
     pictures = tuple(dict.fromkeys(["png", *(figure_formats or DIAGNOSTIC_FORMATS)]))
-    drawn = all_figures(rs, out, matchers, plots, pictures)
+    submit_figures(pool, out, matchers, _plots(figure_formats), pictures)
     if examples > 0:
         from vprbench.report.examples import all_example_figures
 
-        with stage("examples"):
-            strips, notes = all_example_figures(rs, out, matchers, pictures, examples)
-        drawn += strips
-        rs.notes += notes
-    return drawn
+        pool.submit(all_example_figures, out, matchers, pictures, examples)
+
+
+def _drawn(results: list) -> tuple[list, list[str]]:
+    """The figures of the drawing calls' results, in order, and the example strips' notes."""
+    drawn, notes = [], []
+    for value in results:
+        if isinstance(value, tuple):  # the example strips: (figures, notes)
+            value, more = value
+            notes += more
+        drawn += [f for f in (value if isinstance(value, list) else [value]) if f is not None]
+    return drawn, notes
 
 
 def main(args: argparse.Namespace) -> int:
@@ -292,7 +311,8 @@ def main(args: argparse.Namespace) -> int:
             args.runs, results=args.results, out=args.out, paper=args.paper, paper_file=args.paper_file,
             formats=args.format, figures=not args.no_figures, figure_formats=args.figure_format,
             figure_matchers=args.figure_matchers, separate_runs=args.separate_runs,
-            allow_partial=args.allow_partial, examples=args.examples, against=args.against)
+            allow_partial=args.allow_partial, examples=args.examples, against=args.against,
+            jobs=args.jobs or cpus_available())
     table1 = next(t for t in tables if t.name.startswith("table1_"))
     print(to_markdown(table1))
     for note in rs.notes:

@@ -23,7 +23,7 @@ import shutil
 from contextlib import contextmanager
 from contextvars import ContextVar
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO, Iterable, Iterator
 
 from vprbench.errors import VprbenchError
 
@@ -112,6 +112,15 @@ def derived_files() -> Iterator[set[Path]]:
         _DEFERRED.reset(token)
         for folder in sorted(folders):
             sync_folder(folder)
+
+
+def written_elsewhere(paths: Iterable[Path]) -> None:
+    """Files that processes forked inside a :func:`derived_files` block wrote as it does (their copy
+    of the block deferred the fsync): their folders are fsynced when this process's block ends.
+    Outside a block nothing is deferred, and those processes fsynced each file themselves."""
+    deferred = _DEFERRED.get()
+    if deferred is not None:
+        deferred.update(Path(p).parent for p in paths)
 
 
 def sync_folder(folder: Path) -> None:

@@ -20,36 +20,40 @@ from __future__ import annotations
 
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from vprbench.store.run_reader import RunSet
 from vprbench.report.figures.bars import auc_bars_figure, probe_auc_figure, speed_size_figure
 from vprbench.report.figures.common import DPI, KNOWN_COLORS, Figure, method_colors
 from vprbench.report.figures.curves import pr_figure, recall_figure
 from vprbench.report.figures.grid import grid_figures
 from vprbench.report.figures.training import diagnostic_image_figures, training_figure
 
+if TYPE_CHECKING:
+    from vprbench.report.figure_pool import FigurePool
 
-def all_figures(rs: RunSet, out: Path, matchers: list[str], formats: tuple[str, ...] = ("png", "pdf"),
-                diagnostic_formats: tuple[str, ...] | None = None) -> list[Figure]:
-    """Every figure of the report, in page order; ``formats`` (``png`` first) for the plots,
-    ``diagnostic_formats`` (default: ``formats``) for the training logs and images."""
+
+def submit_figures(pool: "FigurePool", out: Path, matchers: list[str], formats: tuple[str, ...] = ("png", "pdf"),
+                   diagnostic_formats: tuple[str, ...] | None = None) -> None:
+    """Every figure of the report, in page order, to ``pool`` (:class:`~vprbench.report.figure_pool.FigurePool`:
+    each call returns a :class:`Figure`, ``None`` or a list of them); ``formats`` (``png`` first)
+    for the plots, ``diagnostic_formats`` (default: ``formats``) for the training logs and images."""
+    rs = pool.rs
     diagnostic_formats = diagnostic_formats or formats
     colors = method_colors(rs)
-    made = grid_figures(rs, out, formats)  # the method × matcher grid first
+    pool.submit(grid_figures, out, formats)  # the method × matcher grid first
     for dataset in rs.dataset_order:
         for matcher in matchers:
-            made.append(pr_figure(rs, dataset, matcher, out, colors, formats))
-            made.append(auc_bars_figure(rs, dataset, matcher, out, colors, formats))
+            pool.submit(pr_figure, dataset, matcher, out, colors, formats)
+            pool.submit(auc_bars_figure, dataset, matcher, out, colors, formats)
         if "single" in matchers:
-            made.append(recall_figure(rs, dataset, out, colors, formats))
-    made.append(speed_size_figure(rs, out, colors, formats))
-    made.append(probe_auc_figure(rs, matchers[0] if matchers else "seqslam", out, colors, formats))
+            pool.submit(recall_figure, dataset, out, colors, formats)
+    pool.submit(speed_size_figure, out, colors, formats)
+    pool.submit(probe_auc_figure, matchers[0] if matchers else "seqslam", out, colors, formats)
     learned = rs.methods[rs.methods["learned"].astype(str).str.lower().isin(["true", "1"])]
     for method in dict.fromkeys(learned["method"]):
-        made.append(training_figure(rs, method, out, colors, diagnostic_formats))
-    made += diagnostic_image_figures(rs, out, diagnostic_formats)
-    return [f for f in made if f is not None]
+        pool.submit(training_figure, method, out, colors, diagnostic_formats)
+    pool.submit(diagnostic_image_figures, out, diagnostic_formats)
 
 
-__all__ = ["DPI", "KNOWN_COLORS", "Figure", "all_figures", "auc_bars_figure", "diagnostic_image_figures", "method_colors",
-           "pr_figure", "probe_auc_figure", "recall_figure", "speed_size_figure", "training_figure"]
+__all__ = ["DPI", "KNOWN_COLORS", "Figure", "auc_bars_figure", "diagnostic_image_figures", "method_colors",
+           "pr_figure", "probe_auc_figure", "recall_figure", "speed_size_figure", "submit_figures", "training_figure"]

@@ -70,8 +70,10 @@ def save_figure(fig: MplFigure, out: Path, name: str, formats: tuple[str, ...]) 
         path = folder / f"{name}.{fmt}"
         # PNG at zlib level 1: plots are mostly flat colour, so the file is barely larger and the
         # encoding (a third of a plot's saving time at the default level 6) much faster.
+        # PDF without its creation date: the same figure is the same bytes, whenever and by whichever process drawn.
+        options = {"png": {"pil_kwargs": {"compress_level": 1}}, "pdf": {"metadata": {"CreationDate": None}}}
         with atomic_write(path) as fh:  # a page never links half a figure
-            fig.savefig(fh, format=fmt, dpi=DPI, **({"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}))
+            fig.savefig(fh, format=fmt, dpi=DPI, **options.get(fmt, {}))
         paths.append(path)
     return paths
 

@@ -1,0 +1,90 @@
+"""The report's figures drawn on every core: worker processes forked from the report's process, each
+holding the run set it inherited, draw the figures while the report's process builds the tables.
+
+A figure is one call ``fn(rs, *args)`` of a drawing function (:mod:`vprbench.report.figures`): it
+writes its files and returns what it drew. Only ``fn``, its small arguments and the returned
+:class:`~vprbench.report.figures.common.Figure` records cross between processes, never the run set.
+Results are taken in the order submitted, and every figure is the same bytes whichever process drew
+it, so the report is the same for every ``jobs`` (tests/test_report_jobs.py). Where ``fork`` is not
+the platform's way to start a process cheaply (Windows, macOS) or ``jobs`` is 1, each call runs at
+once in this process.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Callable
+
+from vprbench.errors import VprbenchError
+from vprbench.store.atomic import written_elsewhere
+from vprbench.store.run_reader import RunSet
+from vprbench.worker_processes import start_worker
+
+#: In a figure worker: the report's run set, inherited at the fork (``initargs`` are not pickled there).
+_RUNS: dict[str, RunSet] = {}
+
+
+class FigureWorkerError(VprbenchError):
+    """A figure worker process died (killed, out of memory)."""
+
+
+def _start(rs: RunSet, parent: int) -> None:
+    start_worker(parent)
+    _RUNS["rs"] = rs
+
+
+def _draw(fn: Callable, args: tuple) -> Any:
+    return fn(_RUNS["rs"], *args)
+
+
+def can_fork() -> bool:
+    """Whether worker processes can be forked safely and cheaply here (Linux)."""
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+
+
+class FigurePool:
+    """``with FigurePool(rs, jobs) as pool: pool.submit(fn, *args) … pool.results()``."""
+
+    def __init__(self, rs: RunSet, jobs: int) -> None:
+        self.rs = rs
+        self._pending: list[Any] = []
+        self._pool = (ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_start,
+                                          initargs=(rs, os.getpid())) if jobs > 1 and can_fork() else None)
+
+    def submit(self, fn: Callable, *args: Any) -> None:
+        """Draw ``fn(rs, *args)``: in a worker, or here and now without one."""
+        self._pending.append(self._pool.submit(_draw, fn, args) if self._pool else fn(self.rs, *args))
+
+    def results(self) -> list[Any]:
+        """Every call's return value, in the order submitted (a call's exception is raised here).
+        The files the workers wrote are made durable with this process's own
+        (:func:`~vprbench.store.atomic.derived_files`)."""
+        try:
+            done = [p.result() if isinstance(p, Future) else p for p in self._pending]
+        except BrokenProcessPool:
+            raise FigureWorkerError("a figure worker process of vprbench report died (killed, or out of memory?); "
+                                    "rerun with --jobs 1 to draw every figure in one process") from None
+        if self._pool:
+            written_elsewhere(path for value in done for path in _paths(value))
+        return done
+
+    def __enter__(self) -> "FigurePool":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._pool:  # on an error or Ctrl-C: the figures not started are dropped, those drawing finish
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _paths(value: Any):
+    """The files of a drawing call's return value (a figure, ``None``, a list of figures, or figures and notes)."""
+    if value is None or isinstance(value, str):
+        return
+    if isinstance(value, (list, tuple)):
+        for item in value:
+            yield from _paths(item)
+    else:
+        yield from value.paths
