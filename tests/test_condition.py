@@ -52,7 +52,7 @@ def test_inlp_brings_a_probe_on_held_out_places_to_chance_both_sides_and_keeps_t
     proj = NullspaceProjection(seed=0).fit(X[~unseen], conds[~unseen], places[~unseen])
     assert proj.rank_removed >= 3 and proj.history[0] > 0.9
     record = proj.record()
-    assert abs(record["probe_after"] - 0.25) <= 0.05 and record["at_chance"] is True
+    assert abs(record["probe_after"] - 0.25) <= 0.05 and record["at_chance"] is True  # here from either side
     assert record["held_out_blocks"] == proj.held_out and len(proj.held_out) == 8  # every third of 24 blocks
     assert record["frames_fitted"] + record["frames_held_out"] == int((~unseen).sum())
     assert record["frames_held_out"] == 4 * 10 * len(proj.held_out)
@@ -114,7 +114,7 @@ def test_a_wide_descriptor_gets_the_probe_of_its_full_space():
     assert proj.basis.shape == (proj.rank_removed, 700) and proj.rank_removed >= 3
     np.testing.assert_allclose(proj.basis @ proj.basis.T, np.eye(proj.rank_removed), atol=1e-8)
     record = proj.record()  # the held-out blocks' probe, in the rows' span too; honest either way
-    assert proj.probe_after < proj.history[0] and record["at_chance"] == (abs(proj.probe_after - 0.25) <= 0.05)
+    assert proj.probe_after < proj.history[0] and record["at_chance"] == (proj.probe_after - 0.25 <= 0.05)
     # the span kept: the fitted frames' (400 of them, centred: rank 399 of 700); the removed directions lie in
     # it, and what lies outside it, where the fit never saw the condition, is dropped from any descriptor
     assert proj.span.shape == (proj.frames_fitted - 1, 700) and record["span_rank"] == proj.frames_fitted - 1
@@ -204,7 +204,7 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
         records.append(proj.record())
         unseen_readings.append(condition_probe(proj.transform(X[unseen]), conds[unseen], places[unseen], seed=3)[0])
     after = [r["probe_after"] for r in records]
-    assert all(r["at_chance"] == (abs(a - chance) <= 0.05) for a, r in zip(after, records)), records  # honest
+    assert all(r["at_chance"] == (a - chance <= 0.05) for a, r in zip(after, records)), records  # honest
     assert sum(r["at_chance"] for r in records) >= 3, (after, records)
     assert abs(np.mean(unseen_readings) - chance) <= 0.05, (unseen_readings, after)
 
@@ -227,6 +227,29 @@ def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monke
     proj = NullspaceProjection(C=1.0).fit(X, conds, places)  # C = 1 / D finds nothing left after 8: it stops there
     assert proj.history == [0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2
     assert proj.chosen == 2 and proj.probe_after == 0.6 and not proj.record()["at_chance"]
+
+
+def test_a_held_out_reading_below_chance_stops_the_fit(monkeypatch):
+    """Held-out readings 0.95, then 0.38 (chance 0.5), then climbing back: the fit stops at 0.38 and
+    keeps the one removal. INLP_VERSION 4 took below chance as not there yet and removed on until a
+    reading came within 0.025 of chance from below: on MDFL's synthetic-weather descriptors 232 and
+    252 of 253 directions (AUC 0.374 -> 0.357 and 0.401 -> 0.007, seeds 0 and 2)."""
+    import vprbench.plugins.condition as cond
+
+    readings = iter([0.95, 0.38, 0.42, 0.45, 0.49, 0.5] + [0.5] * 50)
+    real = cond.grouped_probe
+
+    def scripted(Z, y, g, *, seed=0, folds=5, directions=False, C=1.0):
+        if directions:
+            return real(Z, y, g, seed=seed, folds=folds, directions=True, C=C)
+        return next(readings), 0.5, None
+
+    monkeypatch.setattr(cond, "grouped_probe", scripted)
+    X, conds, places = route(seed=1)
+    proj = NullspaceProjection().fit(X, conds, places)
+    record = proj.record()
+    assert proj.history == [0.95, 0.38] and proj.chosen == 1 and 0 < proj.rank_removed < 128
+    assert record["at_chance"] is True and record["probe_after"] == 0.38 and record["iterations"] == 1
 
 
 def test_a_cached_projection_transforms_to_the_fresh_fits_bytes(tmp_path, monkeypatch):

@@ -7,8 +7,9 @@
 * :class:`NullspaceProjection` — iterative nullspace projection (INLP; Ravfogel et al., *Null It Out*,
   ACL 2020), cross-fitted: every third place block is held out; the probe's fold classifiers are
   trained on the other blocks and their weight directions projected out (the first time with the
-  fitted frames' condition mean gaps), until the probe *on the held-out blocks* is within half of
-  ``tolerance`` of chance, on either side. Fitted on training descriptors, applied to any
+  fitted frames' condition mean gaps), until the probe *on the held-out blocks* reads no more than
+  half of ``tolerance`` above chance (below chance is no condition left to read, see
+  :meth:`NullspaceProjection.fit`). Fitted on training descriptors, applied to any
   descriptors (``(N, D) -> (N, D)``, float32). Why the mean gaps, and what the held-out reading
   does and does not promise: docs/condition-invariance.md.
 
@@ -39,7 +40,8 @@ WIDE, WIDE_C = 10, 1e-4
 #: descriptor fingerprint: a projection (or projected descriptors) cached by an older fit is never
 #: read as this one's. 2: cross-fitted, held-out stopping rule, global mean gaps. 3: patience, one
 #: BLAS thread. 4: the span of the fitted frames kept, the removed classifiers' ``C`` by width.
-INLP_VERSION = 4
+#: 5: a held-out reading below chance stops the fit (it removed up to every direction to climb back).
+INLP_VERSION = 5
 
 
 def place_groups(places: np.ndarray, block: int = PLACE_BLOCK) -> np.ndarray:
@@ -189,9 +191,10 @@ class NullspaceProjection:
     Attributes:
         max_iterations: removals at most (each removes the directions of the fit's fold
             classifiers: up to ``folds × (n_conditions - 1)``, or ``folds`` for two conditions).
-        tolerance: the held-out probe must read within this of chance, on either side.
-        stop: the fit stops once the held-out probe is within this of chance (tighter than
-            ``tolerance``: that reading is one noisy draw, and a fresh probe must still pass).
+        tolerance: the held-out probe must read no more than this above chance (``at_chance``).
+        stop: the fit stops once the held-out probe reads no more than this above chance, or
+            below it (tighter than ``tolerance``: that reading is one noisy draw, and a fresh
+            probe must still pass).
         patience: the fit also stops once this many removals in a row have not brought the
             held-out reading nearer chance than the best so far (the best is kept either way: a
             fit that cannot get there stops early instead of running out ``max_iterations``).
@@ -250,12 +253,16 @@ class NullspaceProjection:
         mean, scale or classifiers. Each iteration runs the probe of :func:`condition_probe` (the
         same definition: grouped folds over place blocks, features standardised over its frames,
         the same classifier) on the **held-out** frames as :meth:`transform` leaves them; it stops
-        when that probe is within ``stop`` of chance on either side, else projects out the weight
+        when that probe reads at most ``stop`` above chance — or below it: with the condition's mean
+        gaps removed, what is left of it differs in sign between a fold's training and test blocks,
+        which a grouped probe reads as *below* chance (removing more to climb back to chance took
+        252 of the 253 directions of MDFL's descriptor on synthetic-weather, AUC 0.401 -> 0.007;
+        docs/condition-invariance.md) — else projects out the weight
         directions of the probe's fold classifiers trained on the **fitted** frames (with
         ``mean_gaps``, and the fitted frames' condition mean gaps: after the first removal they are
         zero) and repeats. Where ``patience`` removals in a row bring it no nearer chance, or
         ``max_iterations`` run out first, the basis kept is the one whose held-out
-        reading was nearest chance (:attr:`probe_after` is that reading).
+        reading was least above chance, the earliest of equals (:attr:`probe_after` is that reading).
         """
         from threadpoolctl import threadpool_limits
 
@@ -291,9 +298,9 @@ class NullspaceProjection:
             acc, self.chance, _ = grouped_probe(self._project(Zh, basis), yh, gh, seed=self.seed)
             self.history.append(acc)
             ranks.append(len(basis))
-            if not np.isfinite(acc) or abs(acc - self.chance) <= self.stop or len(self.history) > self.max_iterations:
+            if not np.isfinite(acc) or acc - self.chance <= self.stop or len(self.history) > self.max_iterations:
                 break
-            gaps = np.abs(np.asarray(self.history) - self.chance)
+            gaps = np.asarray(self.history) - self.chance
             if len(gaps) > self.patience and gaps[-self.patience:].min() >= gaps[:-self.patience].min():
                 break  # no nearer chance in `patience` removals
             Zp = self._project(Zf, basis)
@@ -308,7 +315,7 @@ class NullspaceProjection:
                 break
             basis = np.vstack([basis, new])
         finite = [k for k, a in enumerate(self.history) if np.isfinite(a)]
-        self.chosen = min(finite, key=lambda k: (abs(self.history[k] - self.chance), k)) if finite else 0
+        self.chosen = min(finite, key=lambda k: (max(self.history[k] - self.chance, 0.0), k)) if finite else 0
         self.basis = basis[: ranks[self.chosen]]
         return self
 
@@ -344,7 +351,7 @@ class NullspaceProjection:
         """What ``run.json`` records of the projection: ``rank_removed``, ``iterations`` (removals
         in the projection kept), ``probe_history`` (the held-out probe before each removal and
         after the last), its ``chance``, ``probe_after`` (the held-out reading of the projection
-        kept) with ``at_chance`` (within ``tolerance`` of chance on either side), the
+        kept) with ``at_chance`` (at most ``tolerance`` above chance, or below it), the
         ``held_out_blocks`` (of :data:`PLACE_BLOCK` places), ``frames_fitted`` / ``frames_held_out`` and
         ``span_rank`` (the rank of the span kept, :attr:`span`; 0: the whole space)."""
         def num(a: float) -> float | None:  # JSON has no NaN (too few place blocks for a probe)
@@ -354,7 +361,7 @@ class NullspaceProjection:
         return {"rank_removed": self.rank_removed, "iterations": int(self.chosen),
                 "probe_history": [num(a) for a in self.history], "chance": num(self.chance),
                 "probe_after": num(after),
-                "at_chance": bool(np.isfinite(after) and abs(after - self.chance) <= self.tolerance),
+                "at_chance": bool(np.isfinite(after) and after - self.chance <= self.tolerance),
                 "held_out_blocks": list(self.held_out), "frames_fitted": self.frames_fitted,
                 "frames_held_out": self.frames_held_out,
                 "span_rank": 0 if self.span is None else int(len(self.span)),
