@@ -260,15 +260,24 @@ def test_a_two_frame_test_split_offers_single_image_matching_not_ds_zero(tmp_pat
     assert set(rows[rows["matcher"] == "single"]["status"]) == {"ok"}
 
 
-def test_the_report_writes_every_file_atomically(finished_run, monkeypatch):
-    """Every file of the report is renamed into place (os.replace), none written in place."""
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_the_report_writes_every_file_atomically(finished_run, monkeypatch, tmp_path, jobs):
+    """Every file of the report is renamed into place (os.replace), none written in place — also by
+    the figure workers (``--jobs 2``: they inherit the spy, which appends to a file all processes share)."""
     import os
 
     route, out = finished_run
-    renamed, plain = [], []
+    log, plain = tmp_path / "renamed.txt", []
     real_replace = os.replace
-    monkeypatch.setattr(os, "replace", lambda src, dst: (renamed.append(Path(dst).name), real_replace(src, dst))[1])
+
+    def replace(src, dst):
+        with open(log, "a") as fh:
+            fh.write(Path(dst).name + "\n")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
     monkeypatch.setattr(Path, "write_text", lambda self, *a, **k: plain.append(self.name))
-    assert main(["report", "a", "--results", str(out), "--examples", "0"]) == 0
-    assert {"report.md", "report.html", "table1_auc_seqslam.md", "table1_auc_seqslam.csv"} <= set(renamed)
+    assert main(["report", "a", "--results", str(out), "--examples", "0", "--jobs", jobs]) == 0
+    renamed = set(log.read_text().split())
+    assert {"report.md", "report.html", "table1_auc_seqslam.md", "table1_auc_seqslam.csv"} <= renamed
     assert any(n.endswith(".png") for n in renamed) and plain == []
