@@ -183,7 +183,8 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
     in turn is never given to INLP; fitted on the rest, the projection's own held-out reading
     (``probe_after``; where it did not get there in 50 removals, ``at_chance`` is false: one
     quarter of SAD's, 0.62) and a fresh grouped probe on that quarter, averaged over the four (one
-    probe of 20 blocks varies by several points), are within 0.05 of chance on BOTH sides.
+    probe of 20 blocks varies by several points), are within 0.05 of chance on BOTH sides (the
+    fresh probe's mean; the held-out reading: at most 0.05 above chance, as ``at_chance`` says).
     Before the cross-fitting (seqslam-sad) the recorded reading was 0.315 (the quarter measured;
     0.296 fitted on every frame): below chance, the per-block mean gaps equalised over the frames
     it was read on; the never-seen quarters read 0.552 on average. After: held-out 0.62 (not at
@@ -191,7 +192,10 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
     EfficientNet-Lite0 before INLP_VERSION 4 (no span kept, ``C = 1``): held out 0.585-0.69, never
     seen 0.44-0.68, mean 0.566 (an expected failure); with the span and ``C = 1e-4``: held out
     0.500 / 0.537 / 0.480 / 0.522, never seen 0.573 / 0.517 / 0.478 / 0.584, mean 0.538 (measured by
-    the same procedure on cached matrices, docs/condition-invariance.md)."""
+    the same procedure on cached matrices, docs/condition-invariance.md). INLP_VERSION 5 (a reading below
+    chance stops the fit; ``at_chance``: at most 0.05 above chance): SAD held out 0.597 (not at chance) /
+    0.512 / 0.438 / 0.495, never seen 0.495 / 0.637 / 0.422 / 0.557, mean 0.528; EfficientNet-Lite0 held
+    out 0.500 / 0.522 / 0.460 / 0.517, never seen 0.570 / 0.520 / 0.445 / 0.577, mean 0.528."""
     if method_name == "effnet-lite0" and effnet_missing():
         pytest.skip(f"effnet-lite0 unavailable: {effnet_missing()}")
     X, conds, places = nordland_training(method_name)

@@ -4,7 +4,7 @@ folders that ``vprbench report RUN --against <each base method>`` has written ta
 
     python experiments/condition-invariance/inlp_table.py RUN [RUN ...]
 
-One table per dataset. "probe": the run's condition probe of the training sample (mean over seeds;
+One table per dataset, over every run given (a method that several runs score: the first one's). "probe": the run's condition probe of the training sample (mean over seeds;
 each seed in brackets); "INLP": directions removed and the held-out probe before → after (every
 seed); AUC: mean over seeds ± sd [95 % interval] (the report's Table 1); Δ: the variant minus its
 base method, paired (the same query draws, seeds resampled), from the report's ablation or
@@ -53,25 +53,35 @@ def _delta(tables: Path, matcher: str) -> dict[tuple[str, str], str]:
     return out
 
 
-def table(run: Path) -> str:
-    record = json.loads((run / "run.json").read_text())
-    tables = run / "tables"
-    auc = {m: _auc(tables, m) for m in ("seqslam", "single")}
-    delta = {m: _delta(tables, m) for m in ("seqslam", "single")}
+def tables(runs: list[Path]) -> str:
+    """One Markdown table per dataset over every run given (a dataset several runs score: one table)."""
+    auc: dict[str, dict] = {"seqslam": {}, "single": {}}
+    delta: dict[str, dict] = {"seqslam": {}, "single": {}}
     probes: dict[tuple[str, str], list] = {}
     fits: dict[tuple[str, str], list] = {}
-    chance = {}
-    for key, entry in record["methods"].items():
-        dataset, _, method = key.partition("/")
-        method = method.split("@seed")[0]
-        diag = entry.get("diagnostics") or {}
-        probes.setdefault((dataset, method), []).append(diag.get("condition_probe"))
-        chance[dataset] = diag.get("condition_probe_chance", chance.get(dataset))
-        if diag.get("inlp"):
-            fits.setdefault((dataset, method), []).append(diag["inlp"])
+    chance: dict[str, float] = {}
+    sources: dict[str, list[str]] = {}
+    for run in runs:
+        record = json.loads((run / "run.json").read_text())
+        for m in ("seqslam", "single"):
+            auc[m].update(_auc(run / "tables", m))
+            delta[m].update(_delta(run / "tables", m))
+        for key, entry in record["methods"].items():
+            dataset, _, method = key.partition("/")
+            method = method.split("@seed")[0]
+            if (dataset, method) in probes and run.name not in sources[dataset][-1]:
+                continue  # scored by an earlier run given: that one's
+            diag = entry.get("diagnostics") or {}
+            probes.setdefault((dataset, method), []).append(diag.get("condition_probe"))
+            chance[dataset] = diag.get("condition_probe_chance", chance.get(dataset))
+            if diag.get("inlp"):
+                fits.setdefault((dataset, method), []).append(diag["inlp"])
+            label = f"`{run.name}` (code at {record.get('git_commit', '?')[:7]})"
+            if label not in sources.setdefault(dataset, []):
+                sources[dataset].append(label)
     lines = []
     for dataset in dict.fromkeys(d for d, _ in probes):
-        lines += [f"**{dataset}** (run `{run.name}`, code at {record.get('git_commit', '?')[:7]})", "",
+        lines += [f"**{dataset}** (runs {', '.join(sources[dataset])})", "",
                   f"| method | probe (chance {chance[dataset]:.3f}) | INLP: removed, held-out probe before → after | "
                   "AUC SeqSLAM | AUC single | Δ SeqSLAM from inlp | Δ single from inlp |",
                   "|:---|---:|:---|---:|---:|:---|:---|"]
@@ -90,4 +100,4 @@ def table(run: Path) -> str:
 
 
 if __name__ == "__main__":
-    print("\n".join(table(Path(p)) for p in sys.argv[1:]))
+    print(tables([Path(p) for p in sys.argv[1:]]))
