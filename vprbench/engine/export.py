@@ -33,7 +33,9 @@ from vprbench.errors import RunFolderError
 from vprbench.store.run_format import safe_name
 from vprbench.store.atomic import atomic_write_text
 
-PREDICTION_COLUMNS = ["query", "rank", "reference", "distance", "correct"]
+#: Columns of an exported top-N ranking, one row per (query, rank) — not a run folder's predictions files
+#: (:data:`vprbench.store.run_format.PREDICTION_COLUMNS`: one best match per query and matcher).
+RANKING_COLUMNS = ["query", "rank", "reference", "distance", "correct"]
 
 
 @dataclass
@@ -143,7 +145,7 @@ def _unchanged_inputs(run: Path, key: str, stored: dict[str, Any] | None, ds: An
 
 def _top_k(ds: Any, ref: str, query: str, descriptors: dict[str, np.ndarray], metric: str, top_k: int) -> str:
     """The ``predictions/…csv`` text of one pair: per query its ``top_k`` nearest references by
-    ``metric`` (single-image ranking), columns :data:`PREDICTION_COLUMNS`."""
+    ``metric`` (single-image ranking), columns :data:`RANKING_COLUMNS`."""
     from vprbench.scoring.knn import nearest
 
     r, q = descriptors[ref], descriptors[query]
@@ -157,5 +159,5 @@ def _top_k(ds: Any, ref: str, query: str, descriptors: dict[str, np.ndarray], me
         "reference": ref_names[idx.ravel()],
         "distance": dist.ravel().astype(np.float64),
         "correct": correct.ravel(),
-    }, columns=PREDICTION_COLUMNS)
+    }, columns=RANKING_COLUMNS)
     return frame.to_csv(index=False, float_format="%.9g")
