@@ -130,3 +130,23 @@ def test_jobs_on_the_command_line(results, tmp_path, capsys):
         main(["report", "real", "--results", str(results), "--jobs", "-1"])
     assert refused.value.code == 2
     assert "'-1': give a whole number, 0 or more" in capsys.readouterr().err
+
+
+def read_marker(rs, key):
+    """A drawing call that returns what the run set holds under ``key`` when it runs."""
+    return rs.derived.get(key)
+
+
+def test_a_figure_kept_here_sees_what_this_process_computed_after_the_workers_forked(results):
+    """The grid's heat maps read the intervals the grid table computes: drawn in the report's
+    process (``here``), they find them; a worker, forked before, would not (and would compute them again)."""
+    from vprbench.report.figure_pool import FigurePool
+    from vprbench.store.run_reader import load_runs
+
+    rs = load_runs(["fake"], results)
+    with FigurePool(rs, 2) as pool:
+        pool.submit(read_marker, "marker")             # a worker: forked before the marker was set
+        pool.submit(read_marker, "marker", here=True)  # this process, when the results are taken
+        rs.derived["marker"] = "computed after the fork"
+        assert pool.results() == [None, "computed after the fork"]
+    assert multiprocessing.active_children() == []

@@ -27,7 +27,7 @@ from vprbench.report.tables import all_tables
 from vprbench.report.tables.not_run import NOT_RUN_TITLE, not_run_lines
 from vprbench.report.tables.protocol import protocol_table
 from vprbench.report.tables.tolerance import tolerance_table
-from vprbench.report.tables.grid import GRID_FIGURES, GRID_TABLES, grid_frame
+from vprbench.report.tables.grid import GRID_FIGURES, GRID_TABLES
 
 OUTPUT_FORMATS = (*FORMATS, "html")
 FIGURE_FORMATS = ("png", "pdf")
@@ -232,9 +232,6 @@ def _write_report(rs: RunSet, out: Path, paper: bool, paper_table, formats: tupl
     drawn and the files written. The figures are drawn by ``jobs`` processes while this one builds
     the tables (:mod:`vprbench.report.figure_pool`)."""
     written: list[Path] = []
-    if figures:  # read by the grid tables and the heat maps: computed before the figure workers fork, so once
-        with stage("tables"):
-            grid_frame(rs)
     with FigurePool(rs, jobs if figures else 1) as pool:
         if figures:
             with stage("figures"):  # without workers, each is drawn here as it is submitted

@@ -54,16 +54,23 @@ class FigurePool:
         self._pool = (ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_start,
                                           initargs=(rs, os.getpid())) if jobs > 1 and can_fork() else None)
 
-    def submit(self, fn: Callable, *args: Any) -> None:
-        """Draw ``fn(rs, *args)``: in a worker, or here and now without one."""
-        self._pending.append(self._pool.submit(_draw, fn, args) if self._pool else fn(self.rs, *args))
+    def submit(self, fn: Callable, *args: Any, here: bool = False) -> None:
+        """Draw ``fn(rs, *args)``: in a worker, or here and now without one. ``here``: in this
+        process, when :meth:`results` is called — for a figure that reads what this process
+        computes meanwhile for its tables (the grid's intervals), which the workers, forked before,
+        would compute again."""
+        if self._pool is None:
+            self._pending.append(fn(self.rs, *args))
+        else:
+            self._pending.append(_Here(fn, args) if here else self._pool.submit(_draw, fn, args))
 
     def results(self) -> list[Any]:
         """Every call's return value, in the order submitted (a call's exception is raised here).
         The files the workers wrote are made durable with this process's own
         (:func:`~vprbench.store.atomic.derived_files`)."""
         try:
-            done = [p.result() if isinstance(p, Future) else p for p in self._pending]
+            done = [p.result() if isinstance(p, Future) else p(self.rs) if isinstance(p, _Here) else p
+                    for p in self._pending]
         except BrokenProcessPool:
             raise FigureWorkerError("a figure worker process of vprbench report died (killed, or out of memory?); "
                                     "rerun with --jobs 1 to draw every figure in one process") from None
@@ -77,6 +84,16 @@ class FigurePool:
     def __exit__(self, *exc: object) -> None:
         if self._pool:  # on an error or Ctrl-C: the figures not started are dropped, those drawing finish
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Here:
+    """A drawing call kept for this process (:meth:`FigurePool.submit` with ``here``)."""
+
+    def __init__(self, fn: Callable, args: tuple) -> None:
+        self.fn, self.args = fn, args
+
+    def __call__(self, rs: RunSet) -> Any:
+        return self.fn(rs, *self.args)
 
 
 def _paths(value: Any):

@@ -40,7 +40,7 @@ def submit_figures(pool: "FigurePool", out: Path, matchers: list[str], formats: 
     rs = pool.rs
     diagnostic_formats = diagnostic_formats or formats
     colors = method_colors(rs)
-    pool.submit(grid_figures, out, formats)  # the method × matcher grid first
+    pool.submit(grid_figures, out, formats, here=True)  # the grid first; its intervals are the grid table's
     for dataset in rs.dataset_order:
         for matcher in matchers:
             pool.submit(pr_figure, dataset, matcher, out, colors, formats)
