@@ -141,3 +141,24 @@ def write_fake_run(root: Path, run_id: str = "20261212-101500-a1b2c3", *,
     }
     (run / "run.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
     return run
+
+
+def small_real_run(root: Path, run_id: str) -> Path:
+    """A small real run into ``root/results/run_id`` with a cache of its own (``root/cache``):
+    SeqSLAM-SAD on 30 synthetic test frames — tables, plots, tolerance and an example strip. Returns
+    ``root/results``."""
+    import os
+
+    from vprbench.cli import main
+
+    env = os.environ.get("VPRBENCH_CACHE")
+    os.environ["VPRBENCH_CACHE"] = str(root / "cache")
+    try:
+        assert main(["run", "--methods", "seqslam-sad", "--out", str(root / "results"), "--run-id", run_id, "--set",
+                     "dataset.train_frames=0", "--set", "dataset.gap=0", "--set", "dataset.test_frames=30"]) == 0
+    finally:
+        if env is None:
+            os.environ.pop("VPRBENCH_CACHE")
+        else:
+            os.environ["VPRBENCH_CACHE"] = env
+    return root / "results"

@@ -213,20 +213,25 @@ def test_inlp_on_real_nordland_descriptors_reads_chance_on_places_it_never_saw(m
     assert abs(np.mean(unseen_readings) - chance) <= 0.05, (unseen_readings, after)
 
 
-def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monkeypatch):
-    """Held-out readings 0.9, 0.7, 0.6, then never nearer chance: the fit stops after ``patience``
-    (10) such removals instead of running all 50, and keeps the projection read at 0.6 (2 removals)."""
+def script_held_out_readings(monkeypatch, readings, chance=0.5):
+    """INLP's held-out probe reads ``readings`` in turn (chance ``chance``); the classifiers whose
+    directions it removes stay real."""
     import vprbench.plugins.condition as cond
 
-    readings = iter([0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2 + [0.55] * 50)
-    real = cond.grouped_probe
+    readings, real = iter(readings), cond.grouped_probe
 
     def scripted(Z, y, g, *, seed=0, folds=5, directions=False, C=1.0):
         if directions:
             return real(Z, y, g, seed=seed, folds=folds, directions=True, C=C)
-        return next(readings), 0.5, None
+        return next(readings), chance, None
 
     monkeypatch.setattr(cond, "grouped_probe", scripted)
+
+
+def test_inlp_stops_after_patience_removals_that_bring_it_no_nearer_chance(monkeypatch):
+    """Held-out readings 0.9, 0.7, 0.6, then never nearer chance: the fit stops after ``patience``
+    (10) such removals instead of running all 50, and keeps the projection read at 0.6 (2 removals)."""
+    script_held_out_readings(monkeypatch, [0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2 + [0.55] * 50)
     X, conds, places = route(seed=1, dim=512)  # room for 13 removals of 20 directions (128-D is spent after 6)
     proj = NullspaceProjection(C=1.0).fit(X, conds, places)  # C = 1 / D finds nothing left after 8: it stops there
     assert proj.history == [0.9, 0.7, 0.6] + [0.65, 0.62, 0.7, 0.61, 0.64] * 2
@@ -238,17 +243,7 @@ def test_a_held_out_reading_below_chance_stops_the_fit(monkeypatch):
     keeps the one removal. INLP_VERSION 4 took below chance as not there yet and removed on until a
     reading came within 0.025 of chance from below: on MDFL's synthetic-weather descriptors 232 and
     252 of 253 directions (AUC 0.374 -> 0.357 and 0.401 -> 0.007, seeds 0 and 2)."""
-    import vprbench.plugins.condition as cond
-
-    readings = iter([0.95, 0.38, 0.42, 0.45, 0.49, 0.5] + [0.5] * 50)
-    real = cond.grouped_probe
-
-    def scripted(Z, y, g, *, seed=0, folds=5, directions=False, C=1.0):
-        if directions:
-            return real(Z, y, g, seed=seed, folds=folds, directions=True, C=C)
-        return next(readings), 0.5, None
-
-    monkeypatch.setattr(cond, "grouped_probe", scripted)
+    script_held_out_readings(monkeypatch, [0.95, 0.38, 0.42, 0.45, 0.49, 0.5] + [0.5] * 50)
     X, conds, places = route(seed=1)
     proj = NullspaceProjection().fit(X, conds, places)
     record = proj.record()

@@ -9,6 +9,7 @@ import stat
 
 import pytest
 
+from tests.report_fixtures import small_real_run
 from vprbench.report import cli as report_cli
 from vprbench.report.cli import generate
 from vprbench.store.atomic import atomic_write_text
@@ -17,20 +18,7 @@ from vprbench.store.atomic import atomic_write_text
 @pytest.fixture(scope="module")
 def run_root(tmp_path_factory):
     """A small real run (SeqSLAM on 30 synthetic test frames): tables, figures and an example strip."""
-    from vprbench.cli import main
-
-    root = tmp_path_factory.mktemp("durability")
-    env = os.environ.get("VPRBENCH_CACHE")
-    os.environ["VPRBENCH_CACHE"] = str(root / "cache")
-    try:
-        assert main(["run", "--methods", "seqslam-sad", "--out", str(root / "results"), "--run-id", "r", "--set",
-                     "dataset.train_frames=0", "--set", "dataset.gap=0", "--set", "dataset.test_frames=30"]) == 0
-    finally:
-        if env is None:
-            os.environ.pop("VPRBENCH_CACHE")
-        else:
-            os.environ["VPRBENCH_CACHE"] = env
-    return root / "results"
+    return small_real_run(tmp_path_factory.mktemp("durability"), "r")
 
 
 def _count_syscalls(monkeypatch):

@@ -10,7 +10,7 @@ import stat
 
 import pytest
 
-from tests.report_fixtures import FakeMethod, write_fake_run
+from tests.report_fixtures import FakeMethod, small_real_run, write_fake_run
 from vprbench.report import cli as report_cli
 from vprbench.report.cli import generate
 from vprbench.report.figure_pool import can_fork
@@ -22,19 +22,8 @@ pytestmark = pytest.mark.skipif(not can_fork(), reason="figure workers are forke
 def results(tmp_path_factory):
     """A small real run (SeqSLAM on 30 synthetic test frames: plots, tolerance and an example strip)
     and a made-up run with learned methods (training figures)."""
-    from vprbench.cli import main
-
     root = tmp_path_factory.mktemp("report-jobs")
-    env = os.environ.get("VPRBENCH_CACHE")
-    os.environ["VPRBENCH_CACHE"] = str(root / "cache")
-    try:
-        assert main(["run", "--methods", "seqslam-sad", "--out", str(root / "results"), "--run-id", "real", "--set",
-                     "dataset.train_frames=0", "--set", "dataset.gap=0", "--set", "dataset.test_frames=30"]) == 0
-    finally:
-        if env is None:
-            os.environ.pop("VPRBENCH_CACHE")
-        else:
-            os.environ["VPRBENCH_CACHE"] = env
+    small_real_run(root, "real")
     write_fake_run(root / "results", "fake", methods=(FakeMethod("mdfl", learned=True), FakeMethod("bigan", learned=True),
                                                       FakeMethod("seqslam-sad")), epochs=4)
     return root / "results"
