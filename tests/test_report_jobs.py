@@ -139,3 +139,18 @@ def test_a_figure_kept_here_sees_what_this_process_computed_after_the_workers_fo
         rs.derived["marker"] = "computed after the fork"
         assert pool.results() == [None, "computed after the fork"]
     assert multiprocessing.active_children() == []
+
+
+def dying_figure(rs, *args):
+    """A drawing call whose worker process dies (killed, out of memory)."""
+    os._exit(1)
+
+
+def test_a_worker_that_dies_gives_one_line_naming_jobs_1(results, tmp_path, monkeypatch):
+    import vprbench.report.figures as figures
+    from vprbench.report.figure_pool import FigureWorkerError
+
+    monkeypatch.setattr(figures, "speed_size_figure", dying_figure)
+    with pytest.raises(FigureWorkerError, match="rerun with --jobs 1"):
+        generate(["real"], results=results, out=tmp_path / "r", jobs=2)
+    assert multiprocessing.active_children() == []

@@ -31,6 +31,11 @@ class FigureWorkerError(VprbenchError):
     """A figure worker process died (killed, out of memory)."""
 
 
+def _worker_died() -> FigureWorkerError:
+    return FigureWorkerError("a figure worker process of vprbench report died (killed, or out of memory?); "
+                             "rerun with --jobs 1 to draw every figure in one process")
+
+
 def _start(rs: RunSet, parent: int) -> None:
     start_worker(parent)
     _RUNS["rs"] = rs
@@ -61,8 +66,13 @@ class FigurePool:
         would compute again."""
         if self._pool is None:
             self._pending.append(fn(self.rs, *args))
+        elif here:
+            self._pending.append(_Here(fn, args))
         else:
-            self._pending.append(_Here(fn, args) if here else self._pool.submit(_draw, fn, args))
+            try:
+                self._pending.append(self._pool.submit(_draw, fn, args))
+            except BrokenProcessPool:  # a worker died before this call was handed over
+                raise _worker_died() from None
 
     def results(self) -> list[Any]:
         """Every call's return value, in the order submitted (a call's exception is raised here).
@@ -72,8 +82,7 @@ class FigurePool:
             done = [p.result() if isinstance(p, Future) else p(self.rs) if isinstance(p, _Here) else p
                     for p in self._pending]
         except BrokenProcessPool:
-            raise FigureWorkerError("a figure worker process of vprbench report died (killed, or out of memory?); "
-                                    "rerun with --jobs 1 to draw every figure in one process") from None
+            raise _worker_died() from None
         if self._pool:
             written_elsewhere(path for value in done for path in _paths(value))
         return done
