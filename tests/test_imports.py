@@ -51,3 +51,17 @@ def test_a_partial_parser_still_parses_every_command_the_full_one_does():
                  ["train", "mdfl", "--seed", "2"], ["report", "R1", "--examples", "0"], ["datasets", "list"]):
         assert argv[0] in COMMANDS
         assert vars(build_parser(argv[0]).parse_args(argv)) == vars(full.parse_args(argv))
+
+
+def test_a_report_without_figures_loads_no_matplotlib(tmp_path):
+    """``vprbench report --no-figures`` (tables and pages only) does not import matplotlib (half a
+    second): report.html embedded the figure type at import time."""
+    from tests.report_fixtures import write_fake_run
+
+    write_fake_run(tmp_path, "r", epochs=2)
+    code = ("import sys, contextlib, io\nfrom vprbench.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    assert main(['report', 'r', '--results', {str(tmp_path)!r}, '--no-figures']) == 0\n"
+            "assert 'matplotlib' not in sys.modules\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr

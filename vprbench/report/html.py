@@ -8,14 +8,17 @@ import html
 import json
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from vprbench.report.figures import Figure
 from vprbench.store.run_reader import RunSet
 from vprbench.report.render import to_html
 from vprbench.store.atomic import atomic_write_text
 from vprbench.report.tables import Table
 from vprbench.report.tables.not_run import NOT_RUN_TITLE, not_run_lines
 from vprbench.report.tables.grid import GRID_FIGURES, GRID_TABLES
+
+if TYPE_CHECKING:  # matplotlib loads only where figures are drawn (``--no-figures`` draws none)
+    from vprbench.report.figures import Figure
 
 CSS = """
 body { font: 14px/1.45 system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em;
