@@ -65,9 +65,18 @@ def test_a_pdf_drawn_twice_is_the_same_bytes(results, tmp_path):
                         for n in pdfs)
 
 
+def no_grid_figures(rs, *args):
+    """The grid's heat maps left out: the only figures the report's own process draws."""
+    return []
+
+
 def test_the_workers_figures_are_made_durable_by_the_report(results, tmp_path, monkeypatch):
     """The workers skip each file's fsync inside the report's deferred block (their copy of it);
-    the report fsyncs their folder with its own: once per folder, figures/ included."""
+    the report fsyncs their folder with its own: once per folder, figures/ included — here written
+    by the workers alone (the heat maps, drawn in the report's process, are left out)."""
+    import vprbench.report.figures as figures
+
+    monkeypatch.setattr(figures, "grid_figures", no_grid_figures)
     synced = []
     real_fsync = os.fsync
 
