@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import quote
 
-from vprbench.store.atomic import atomic_write_text, derived_files
+from vprbench.store.atomic import atomic_write_text, derived_files, written_elsewhere
 
 from vprbench.errors import VprbenchError
 from vprbench.stages import recording, stage
@@ -259,6 +259,7 @@ def _write_report(rs: RunSet, out: Path, paper: bool, paper_table, formats: tupl
 
                 pool.submit(tolerance_figures, tolerance.data, out, method_colors(rs), _plots(figure_formats))
             drawn, notes = _drawn(pool.results())
+    written_elsewhere(p for fig in drawn for p in fig.paths)  # the workers' files: fsynced with this block's folders
     rs.notes += notes
     written += [p for fig in drawn for p in fig.paths]
     with stage("pages"):

@@ -11,15 +11,15 @@ once in this process.
 """
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import sys
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable
 
 from vprbench.errors import VprbenchError
-from vprbench.store.atomic import written_elsewhere
 from vprbench.store.run_reader import RunSet
 from vprbench.worker_processes import start_worker
 
@@ -65,27 +65,25 @@ class FigurePool:
         computes meanwhile for its tables (the grid's intervals), which the workers, forked before,
         would compute again."""
         if self._pool is None:
-            self._pending.append(fn(self.rs, *args))
+            value = fn(self.rs, *args)
+            self._pending.append(lambda: value)
         elif here:
-            self._pending.append(_Here(fn, args))
+            self._pending.append(functools.partial(fn, self.rs, *args))
         else:
             try:
-                self._pending.append(self._pool.submit(_draw, fn, args))
+                self._pending.append(self._pool.submit(_draw, fn, args).result)
             except BrokenProcessPool:  # a worker died before this call was handed over
                 raise _worker_died() from None
 
     def results(self) -> list[Any]:
         """Every call's return value, in the order submitted (a call's exception is raised here).
-        The files the workers wrote are made durable with this process's own
-        (:func:`~vprbench.store.atomic.derived_files`)."""
+        The workers wrote their files inside the caller's :func:`~vprbench.store.atomic.derived_files`
+        block, so their fsyncs were deferred too: the caller passes those files to
+        :func:`~vprbench.store.atomic.written_elsewhere`."""
         try:
-            done = [p.result() if isinstance(p, Future) else p(self.rs) if isinstance(p, _Here) else p
-                    for p in self._pending]
+            return [call() for call in self._pending]
         except BrokenProcessPool:
             raise _worker_died() from None
-        if self._pool:
-            written_elsewhere(path for value in done for path in _paths(value))
-        return done
 
     def __enter__(self) -> "FigurePool":
         return self
@@ -93,24 +91,3 @@ class FigurePool:
     def __exit__(self, *exc: object) -> None:
         if self._pool:  # on an error or Ctrl-C: the figures not started are dropped, those drawing finish
             self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-class _Here:
-    """A drawing call kept for this process (:meth:`FigurePool.submit` with ``here``)."""
-
-    def __init__(self, fn: Callable, args: tuple) -> None:
-        self.fn, self.args = fn, args
-
-    def __call__(self, rs: RunSet) -> Any:
-        return self.fn(rs, *self.args)
-
-
-def _paths(value: Any):
-    """The files of a drawing call's return value (a figure, ``None``, a list of figures, or figures and notes)."""
-    if value is None or isinstance(value, str):
-        return
-    if isinstance(value, (list, tuple)):
-        for item in value:
-            yield from _paths(item)
-    else:
-        yield from value.paths
