@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from vprbench.scoring.ground_truth import GroundTruth
-from vprbench.scoring.metrics import QueryOutcome, auc, bootstrap_auc, pr_curve
+from vprbench.scoring.metrics import BOOTSTRAP_BLOCK, QueryOutcome, auc, bootstrap_auc, pr_curve
 
 
 def _cell(rng, nq=40, nr=40):
@@ -74,7 +74,8 @@ def _reference_bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.n
 @pytest.mark.parametrize("trial", range(60))
 def test_bootstrap_auc_bytes_equal_the_direct_computation(trial):
     rng = np.random.default_rng([7, trial])
-    q, b = int(rng.integers(1, 120)), int(rng.integers(1, 40))
+    # every other trial more resamples than one block of bootstrap_auc holds: the blocks must join seamlessly
+    q, b = int(rng.integers(1, 120)), int(rng.integers(1, 40) if trial % 2 else rng.integers(BOOTSTRAP_BLOCK + 1, 3 * BOOTSTRAP_BLOCK))
     conf = np.round(rng.random(q), int(rng.integers(1, 4)))  # rounded: ties between queries
     conf[rng.random(q) < 0.15] = np.nan
     outcome = QueryOutcome(rng.integers(-1, 9, q), conf, rng.random(q) < rng.random(), rng.random(q) < rng.random())

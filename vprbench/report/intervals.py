@@ -72,7 +72,8 @@ class Bootstrap:
         key = (dataset, "" if shared else pair, n)
         if key not in self._weights:
             rng = np.random.default_rng([SEED, zlib.crc32(f"{dataset}/{key[1]}".encode())])
-            self._weights[key] = rng.multinomial(n, np.full(n, 1.0 / n), size=self.draws)
+            # as float64 once: every bootstrap of the cell's methods and matchers reads them so
+            self._weights[key] = rng.multinomial(n, np.full(n, 1.0 / n), size=self.draws).astype(np.float64)
         return self._weights[key]
 
     def replicate_draws(self, dataset: str, method: str, measure: str = "auc") -> np.ndarray | None:

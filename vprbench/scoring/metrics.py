@@ -192,6 +192,11 @@ def extended_precision_metric(cell: Cell) -> float:
     return extended_precision(cell.curve)
 
 
+#: Resamples per block of :func:`bootstrap_auc`: a block's ``(rows, Q)`` temporaries stay in the CPU's
+#: cache instead of faulting in fresh pages per call (2.5× faster at 1,000 × 350 than one block).
+BOOTSTRAP_BLOCK = 128
+
+
 def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
     """:func:`auc` of ``outcome`` under each row of query ``weights`` — a bootstrap in one pass.
 
@@ -220,13 +225,37 @@ def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
     order = scored[np.argsort(-conf[scored], kind="stable")]
     c = conf[order]
     last = np.r_[np.flatnonzero(c[1:] != c[:-1]), len(c) - 1]  # one point per distinct threshold
-    ww = w[:, order]
     right = outcome.correct[order]
-    tp = np.cumsum(ww * right, axis=1)[:, last]
-    ww *= ~right
-    fp = np.cumsum(ww, axis=1)[:, last]
+    # TP at a threshold: the running sum over the correct queries alone, read after as many of them
+    # as the threshold accepts (FP likewise) — the same additions as a running sum over every query
+    # with the others' weights zeroed, as x + 0.0 == x, so the same bytes, in half the passes.
+    tp_at, fp_at = np.cumsum(right)[last], np.cumsum(~right)[last]
+    # Blocks of even size, so none holds a single row where B > 1: a one-row block's running sums are
+    # laid out differently (C- rather than F-contiguous) and summed in another order, another last bit.
+    blocks = max(1, -(-len(w) // BOOTSTRAP_BLOCK))
+    bounds = [len(w) * i // blocks for i in range(blocks + 1)]
+    for lo, hi in zip(bounds, bounds[1:]):
+        rows = slice(lo, hi)
+        area = _weighted_auc(w[rows], order[right], order[~right], tp_at, fp_at, n_pos[rows])
+        out[rows] = np.where(n_pos[rows] > 0, area, out[rows])
+    return out
+
+
+def _running_sums(w: np.ndarray, cols: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``(b, T)``: the running sum of ``w[:, cols]`` after ``at[t]`` of its columns (0 after none)."""
+    sums = np.zeros((len(w), len(cols) + 1))
+    np.cumsum(w[:, cols], axis=1, out=sums[:, 1:])
+    return sums[:, at]
+
+
+def _weighted_auc(w: np.ndarray, right: np.ndarray, wrong: np.ndarray, tp_at: np.ndarray, fp_at: np.ndarray,
+                  n_pos: np.ndarray) -> np.ndarray:
+    """``(b,)`` trapezoid areas of one block of resamples ``w`` (``(b, Q)``): ``right``/``wrong`` the
+    correct / other scored queries in confidence order, ``tp_at``/``fp_at`` how many of each the
+    ``T`` thresholds accept, ``n_pos`` ``(b,)`` the resampled Q⁺."""
+    tp, fp = _running_sums(w, right, tp_at), _running_sums(w, wrong, fp_at)
     # The trapezoids of the curve r = [0, recall], p = [1, precision], computed in place in two
-    # (B, T + 1) buffers: the same operations on the same values as building each array anew
+    # (b, T + 1) buffers: the same operations on the same values as building each array anew
     # (tests/test_bootstrap.py checks the bytes), with a third of the memory traffic.
     b, t = tp.shape
     r, p = np.empty((b, t + 1)), np.empty((b, t + 1))
@@ -240,9 +269,7 @@ def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
     widths = np.subtract(r[:, 1:], r[:, :-1], out=tp)
     widths *= np.add(p[:, 1:], p[:, :-1], out=fp)
     widths /= 2.0
-    area = np.sum(widths, axis=1)
-    out[n_pos > 0] = area[n_pos > 0]
-    return out
+    return np.sum(widths, axis=1)
 
 
 def bootstrap_recall_at_1(outcome: QueryOutcome, weights: np.ndarray, over: str = "matchable") -> np.ndarray:
