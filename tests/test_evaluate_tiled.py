@@ -6,6 +6,7 @@ from test_runner import make_route
 
 import vprbench.engine.runner as runner_mod
 import vprbench.engine.tasks as tasks_mod
+import vprbench.scoring.cell_scoring as cell_scoring
 from vprbench.engine.config import build_config
 from vprbench.scoring.distances import pairwise_distances
 from vprbench.scoring.cell_scoring import evaluate_cell, evaluate_cell_from_descriptors
@@ -31,14 +32,14 @@ def test_the_runner_switches_paths_without_changing_a_byte(tmp_path, monkeypatch
     route = make_route(tmp_path / "route", conditions=("a", "b", "c"), n=40)
     cfg = lambda: build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad"], datasets=[str(route)])  # noqa: E731
     dense = runner_mod.run(cfg(), tmp_path / "dense")
-    monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)  # every cell through the tiled path
+    monkeypatch.setattr(cell_scoring, "TILED_CELLS", 0)  # every cell through the tiled path
     tiled = runner_mod.run(cfg(), tmp_path / "tiled")
     assert (dense.path / "metrics.csv").read_bytes() == (tiled.path / "metrics.csv").read_bytes()
 
 
 def test_the_run_log_says_how_a_tiled_cell_used_its_memory(tmp_path, monkeypatch):
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=40)
-    monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)
+    monkeypatch.setattr(cell_scoring, "TILED_CELLS", 0)
     cfg = build_config(None, ["dataset.tolerance=1"], methods=["seqslam-sad"], datasets=[str(route)])
     run = runner_mod.run(cfg, tmp_path / "tiled")
     log = (run.path / "run.log").read_text()
@@ -53,7 +54,7 @@ def test_the_matcher_budget_is_settable_and_changes_no_byte(tmp_path, monkeypatc
     import json
 
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=400)
-    monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)
+    monkeypatch.setattr(cell_scoring, "TILED_CELLS", 0)
     runs = {}
     for name, sets in (("default", []), ("tiny", ["matcher.memory_mb=1"])):
         cfg = build_config(None, ["dataset.tolerance=1", *sets], methods=["seqslam-sad"], datasets=[str(route)])
@@ -109,7 +110,7 @@ def test_overflowing_distances_fail_the_method_on_both_paths(tmp_path, monkeypat
     registry.register_method("test-huge")(Huge)
     try:
         if tiled:
-            monkeypatch.setattr(tasks_mod, "TILED_CELLS", 0)
+            monkeypatch.setattr(cell_scoring, "TILED_CELLS", 0)
         route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
         cfg = build_config(None, ["dataset.tolerance=1"], methods=["test-huge"], datasets=[str(route)])
         summary = runner_mod.run(cfg, tmp_path / "out")

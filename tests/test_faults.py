@@ -21,7 +21,7 @@ import pytest
 from test_runner import make_route
 
 import vprbench.engine.runner as runner_mod
-import vprbench.engine.tasks as tasks_mod
+import vprbench.scoring.cell_scoring as cell_scoring
 from vprbench.cli import main
 from vprbench.engine.config import build_config
 from vprbench.engine.preflight import load_datasets
@@ -64,7 +64,7 @@ def fresh_values(route, tmp_path, monkeypatch, **kw) -> pd.DataFrame:
 
 
 def interrupt_after_first_cell(monkeypatch):
-    real = tasks_mod.evaluate_cell
+    real = cell_scoring.evaluate_cell
     calls = []
 
     def flaky(*a, **k):
@@ -73,8 +73,8 @@ def interrupt_after_first_cell(monkeypatch):
             signal.raise_signal(signal.SIGINT)  # a real Ctrl-C (a KeyboardInterrupt raised by a method fails only it)
         return real(*a, **k)
 
-    monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)
-    return lambda: monkeypatch.setattr(tasks_mod, "evaluate_cell", real)
+    monkeypatch.setattr(cell_scoring, "evaluate_cell", flaky)
+    return lambda: monkeypatch.setattr(cell_scoring, "evaluate_cell", real)
 
 
 def swap_frames(folder: Path, seed: int = 99) -> None:

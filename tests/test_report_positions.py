@@ -160,13 +160,13 @@ def test_an_interrupted_run_has_its_positions_and_its_resume_writes_what_it_lack
     import signal
 
     import vprbench.engine.runner as runner_mod
-    import vprbench.engine.tasks as tasks_mod
+    import vprbench.scoring.cell_scoring as cell_scoring
     from vprbench.engine.config import build_config
 
     monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / "cache"))
     data = utm_layout(tmp_path / "p", n_db=20, train=False, query_folders=("queries", "queries_night"))
     cfg = build_config(None, [], methods=["seqslam-sad"], datasets=[str(data)])
-    real, calls = tasks_mod.evaluate_cell, []
+    real, calls = cell_scoring.evaluate_cell, []
 
     def flaky(*a, **k):
         calls.append(1)
@@ -174,7 +174,7 @@ def test_an_interrupted_run_has_its_positions_and_its_resume_writes_what_it_lack
             signal.raise_signal(signal.SIGINT)
         return real(*a, **k)
 
-    monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)
+    monkeypatch.setattr(cell_scoring, "evaluate_cell", flaky)
     with pytest.raises(KeyboardInterrupt):
         runner_mod.run(cfg, tmp_path / "out")
     (folder,) = (tmp_path / "out").iterdir()

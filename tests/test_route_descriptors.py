@@ -164,14 +164,14 @@ def test_l2_squares_the_references_a_block_at_a_time_with_the_same_bytes(monkeyp
 def test_the_tiled_cells_overflow_check_copies_neither_condition():
     """Before a tiled cell, its finite descriptors' largest magnitude decides whether distances could
     overflow; it was taken from an ``|x|`` copy of each condition (452 MB at 27,592 × 4096)."""
-    from vprbench.engine.tasks import _non_finite_distances
+    from vprbench.scoring.cell_scoring import non_finite_distances
 
     rng = np.random.default_rng(5)
     r = rng.standard_normal((2000, 512), dtype=np.float32)
     q = rng.standard_normal((2000, 512), dtype=np.float32)
     q[7, 3] = -40.0  # the largest magnitude, negative
-    bad, peak = _peak(lambda: _non_finite_distances(r, q, "l2"))
+    bad, peak = _peak(lambda: non_finite_distances(r, q, "l2"))
     assert bad == 0
     assert peak < 0.5 * r.nbytes, f"the check allocated {peak / 2**20:.1f} MiB for {r.nbytes / 2**20:.1f} MiB"  # isfinite's booleans
     huge = np.full((3, 4), 1e19, np.float32)  # (2·1e19)² · 4 overflows float32: the distances are counted
-    assert _non_finite_distances(huge, -huge, "l2") == 9
+    assert non_finite_distances(huge, -huge, "l2") == 9

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 import vprbench.engine.runner as runner_mod
-import vprbench.engine.tasks as tasks_mod
+import vprbench.scoring.cell_scoring as cell_scoring
 from vprbench import Method, MethodUnavailable, register_method
 from vprbench.cli import main
 from vprbench.engine.config import build_config
@@ -68,7 +68,7 @@ def test_ordered_pairs(route, tmp_path):
 
 
 def test_interrupted_run_resumes_without_recomputing(route, tmp_path, monkeypatch):
-    real = tasks_mod.evaluate_cell
+    real = cell_scoring.evaluate_cell
     calls = []
 
     def flaky(*a, **k):
@@ -77,7 +77,7 @@ def test_interrupted_run_resumes_without_recomputing(route, tmp_path, monkeypatc
             signal.raise_signal(signal.SIGINT)  # a real Ctrl-C (a KeyboardInterrupt raised by a method fails only it)
         return real(*a, **k)
 
-    monkeypatch.setattr(tasks_mod, "evaluate_cell", flaky)
+    monkeypatch.setattr(cell_scoring, "evaluate_cell", flaky)
     with pytest.raises(KeyboardInterrupt):
         runner_mod.run(config(route, ["seqslam-sad"]), tmp_path / "out")
     (folder,) = (tmp_path / "out").iterdir()

@@ -15,7 +15,7 @@ import pytest
 from test_runner import make_route
 
 import vprbench.engine.runner as runner_mod
-import vprbench.engine.tasks as tasks_mod
+import vprbench.scoring.cell_scoring as cell_scoring
 from vprbench import Method, register_method
 from vprbench.plugins import method_registry as registry
 from vprbench.cli import main
@@ -457,14 +457,14 @@ def test_nan_distances_fail_the_method_with_one_line(tmp_path, temp_methods, mon
             return frames.reshape(len(frames), -1)[:, :8].astype(np.float32)
 
     temp_methods("test-fine", Fine)
-    real = tasks_mod.pairwise_distances
+    real = cell_scoring.pairwise_distances
 
     def nan_distances(*a, **k):
         D = real(*a, **k)
         D[0, 0] = np.nan
         return D
 
-    monkeypatch.setattr(tasks_mod, "pairwise_distances", nan_distances)
+    monkeypatch.setattr(cell_scoring, "pairwise_distances", nan_distances)
     route = make_route(tmp_path / "route", conditions=("a", "b"), n=30)
     summary = runner_mod.run(run_cfg(route, ["test-fine"]), tmp_path / "out")
     meth = pd.read_csv(summary.path / "methods.csv", keep_default_na=False).iloc[0]

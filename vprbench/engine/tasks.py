@@ -30,10 +30,9 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from vprbench.engine.config import RunConfig, learned_matchers, matcher_configs
-from vprbench.scoring.distances import pairwise_distances
 from vprbench.errors import MethodError, MethodUnavailable, VprbenchError
 from vprbench.plugins.containment import contained_reason, kept_process_state, stop_exception
-from vprbench.scoring.cell_scoring import TILED_CELLS, evaluate_cell, evaluate_cell_from_descriptors
+from vprbench.scoring.cell_scoring import NonFiniteDistances, score_cell
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult
 from vprbench.scoring.settings import CellSettings
@@ -288,31 +287,17 @@ def score_task(ctx: TaskContext, unit: Unit, descriptors: dict[str, np.ndarray],
     cfg = ctx.cfg
     r, q = array_of(descriptors[ref]), array_of(descriptors[query])
     predictions: dict[str, MatchResult] = {}
-    notes: list[str] = []
     t0 = time.perf_counter()
     settings = CellSettings(cfg.matcher, cfg.single_confidence, tuple(cfg.metrics.recall_at), unit.recall_over,
                             cfg.metrics.soft_ground_truth, memory_mb=cfg.matcher.memory_mb, workers=_scoring_workers(cfg),
                             matchers=tuple(cfg.matchers) or None, matcher_configs=matcher_configs(cfg))
     with recording("metrics") as clock:
-        if len(r) * len(q) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
-            with stage("distances"):
-                bad = _non_finite_distances(r, q, metric)
-            if bad:
-                raise _broken(unit, metric, ref, query, bad)
-            info: dict[str, Any] = {}
-            rows, curves = evaluate_cell_from_descriptors(r, q, metric, gt, settings, skip=skip, predictions=predictions,
-                                                          info=info, timer=stage)
-            if info:
-                notes.append(tiled_note(info, len(r), len(q), metric, time.perf_counter() - t0))
-        else:
-            with stage("distances"):
-                D = pairwise_distances(r, q, metric)
-                finite = np.isfinite(D).all()
-            if not finite:
-                raise _broken(unit, metric, ref, query, int((~np.isfinite(D)).sum()))
-            rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=stage,
-                                         descriptors=(r, q, metric),
-                                         learned={n: (c[ref], c[query]) for n, c in (learned or {}).items()})
+        try:
+            rows, curves, notes = score_cell(r, q, metric, gt, settings, skip=skip, predictions=predictions, timer=stage,
+                                             learned={n: (c[ref], c[query]) for n, c in (learned or {}).items()})
+        except NonFiniteDistances as exc:
+            raise MethodError(f"method {unit.method!r}: the {metric} distances between {ref!r} and {query!r} "
+                              f"have {exc.count} NaN/inf values; check its descriptors") from None
     return CellResult(ref, query, rows, curves, predictions, time.perf_counter() - t0, len(q), notes, clock.table())
 
 
@@ -324,37 +309,6 @@ def _scoring_workers(cfg: RunConfig) -> int:
     return run_jobs(cfg) if cfg.executor == "local" else 1
 
 
-#: Query rows of one block of :func:`_non_finite_distances` (bounded memory on full routes).
-CHECK_ROWS = 2048
-
-
 def array_of(descriptors: np.ndarray | Path) -> np.ndarray:
     """Descriptors as an array: given, or read back from the descriptor file the describe stage left."""
     return descriptors if isinstance(descriptors, np.ndarray) else np.load(descriptors, allow_pickle=False)
-
-
-def _non_finite_distances(r: np.ndarray, q: np.ndarray, metric: str) -> int:
-    """NaN/inf values of the ``metric`` distances ``r × q`` (the tiled path never holds the whole
-    matrix): 0 at once for finite descriptors too small for any sum to overflow float32, else
-    counted a block of :data:`CHECK_ROWS` queries at a time."""
-    if np.isfinite(r).all() and np.isfinite(q).all():
-        # the largest magnitude without an |x| copy of either (0.45 GB at 27,592 × 4096 float32)
-        big = float(max(r.max(initial=0.0), -r.min(initial=0.0), q.max(initial=0.0), -q.min(initial=0.0)))
-        if metric == "cosine" or (2.0 * big) ** 2 * max(r.shape[1], 1) < float(np.finfo(np.float32).max) / 4:
-            return 0
-    return sum(int((~np.isfinite(pairwise_distances(r, q[i:i + CHECK_ROWS], metric))).sum())
-               for i in range(0, len(q), CHECK_ROWS))
-
-
-def _broken(unit: Unit, metric: str, ref: str, query: str, bad: int) -> MethodError:
-    return MethodError(f"method {unit.method!r}: the {metric} distances between {ref!r} and {query!r} "
-                       f"have {bad} NaN/inf values; check its descriptors")
-
-
-def tiled_note(info: dict[str, Any], n_ref: int, n_query: int, metric: str, seconds: float) -> str:
-    """One run-log line: how the tiled SeqSLAM of a cell spent its memory budget, and its time."""
-    recomputed = info.get("recomputed_chunks", 0)
-    return (f"tiled SeqSLAM over {n_ref}×{n_query} ({metric}): {info['kept_chunks']} of {info['n_chunks']} chunks of "
-            f"{info['chunk']} queries kept in a {info['memory_mb'] / 1024:.1f} GiB budget ({info['memory_from']}), "
-            + (f"{recomputed} recomputed" if recomputed else "none recomputed")
-            + f"; cell {seconds:.1f} s")

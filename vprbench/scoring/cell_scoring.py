@@ -13,11 +13,13 @@ caller's: ``timer(stage)`` wraps each matcher (``seqslam``, ``single``; a plugin
 """
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 
 from vprbench.errors import ConfigError
+from vprbench.scoring.distances import pairwise_distances
 from vprbench.scoring.ground_truth import GroundTruth
 from vprbench.scoring.matching import MatchResult, top_k
 from vprbench.scoring.metric_columns import recall_column, recall_ns
@@ -101,6 +103,74 @@ def evaluate_cell(D: np.ndarray, gt: GroundTruth, settings: CellSettings = _DEFA
         return _score(results, ranked, gt, settings, ns, skip, predictions)
 
 
+class NonFiniteDistances(ValueError):
+    """A cell's distances have ``count`` NaN/inf values: its descriptors are broken."""
+
+    def __init__(self, count: int) -> None:
+        super().__init__(f"{count} NaN/inf distances")
+        self.count = count
+
+
+def score_cell(ref: np.ndarray, query: np.ndarray, metric: str, gt: GroundTruth, settings: CellSettings = _DEFAULT, *,
+               skip: dict[str, str] | None = None, predictions: dict[str, MatchResult] | None = None,
+               timer: Timer = no_timer, learned: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+               ) -> tuple[dict[str, dict[str, Any]], dict[str, PRCurve], list[str]]:
+    """The cell ``ref → query`` from its ``(N, D)`` descriptors: :func:`evaluate_cell` on the dense
+    ``D`` up to :data:`TILED_CELLS` entries, :func:`evaluate_cell_from_descriptors` in tiles beyond
+    (``learned``: the learned matchers' sequence descriptors, dense path only).
+
+    Returns:
+        The metric rows and curves, and the run-log lines (how a tiled cell spent its memory).
+
+    Raises:
+        NonFiniteDistances: NaN/inf distances, checked on both paths before any matcher runs.
+    """
+    t0 = time.perf_counter()
+    if len(ref) * len(query) > TILED_CELLS:  # full routes: tiles from the descriptors, bounded memory
+        with timer("distances"):
+            bad = non_finite_distances(ref, query, metric)
+        if bad:
+            raise NonFiniteDistances(bad)
+        info: dict[str, Any] = {}
+        rows, curves = evaluate_cell_from_descriptors(ref, query, metric, gt, settings, skip=skip,
+                                                      predictions=predictions, info=info, timer=timer)
+        return rows, curves, [tiled_note(info, len(ref), len(query), metric, time.perf_counter() - t0)] if info else []
+    with timer("distances"):
+        D = pairwise_distances(ref, query, metric)
+        finite = np.isfinite(D).all()
+    if not finite:
+        raise NonFiniteDistances(int((~np.isfinite(D)).sum()))
+    rows, curves = evaluate_cell(D, gt, settings, skip=skip, predictions=predictions, timer=timer,
+                                 descriptors=(ref, query, metric), learned=learned)
+    return rows, curves, []
+
+
+#: Query rows of one block of :func:`non_finite_distances` (bounded memory on full routes).
+CHECK_ROWS = 2048
+
+
+def non_finite_distances(r: np.ndarray, q: np.ndarray, metric: str) -> int:
+    """NaN/inf values of the ``metric`` distances ``r × q`` (the tiled path never holds the whole
+    matrix): 0 at once for finite descriptors too small for any sum to overflow float32, else
+    counted a block of :data:`CHECK_ROWS` queries at a time."""
+    if np.isfinite(r).all() and np.isfinite(q).all():
+        # the largest magnitude without an |x| copy of either (0.45 GB at 27,592 × 4096 float32)
+        big = float(max(r.max(initial=0.0), -r.min(initial=0.0), q.max(initial=0.0), -q.min(initial=0.0)))
+        if metric == "cosine" or (2.0 * big) ** 2 * max(r.shape[1], 1) < float(np.finfo(np.float32).max) / 4:
+            return 0
+    return sum(int((~np.isfinite(pairwise_distances(r, q[i:i + CHECK_ROWS], metric))).sum())
+               for i in range(0, len(q), CHECK_ROWS))
+
+
+def tiled_note(info: dict[str, Any], n_ref: int, n_query: int, metric: str, seconds: float) -> str:
+    """One run-log line: how the tiled SeqSLAM of a cell spent its memory budget, and its time."""
+    recomputed = info.get("recomputed_chunks", 0)
+    return (f"tiled SeqSLAM over {n_ref}×{n_query} ({metric}): {info['kept_chunks']} of {info['n_chunks']} chunks of "
+            f"{info['chunk']} queries kept in a {info['memory_mb'] / 1024:.1f} GiB budget ({info['memory_from']}), "
+            + (f"{recomputed} recomputed" if recomputed else "none recomputed")
+            + f"; cell {seconds:.1f} s")
+
+
 def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: str, gt: GroundTruth,
                                    settings: CellSettings = _DEFAULT, *, skip: dict[str, str] | None = None,
                                    predictions: dict[str, MatchResult] | None = None, info: dict | None = None,
@@ -113,7 +183,6 @@ def evaluate_cell_from_descriptors(ref: np.ndarray, query: np.ndarray, metric: s
     ``soft_ground_truth="mask"`` the queries whose SeqSLAM match is soft-only are searched again
     on the CPU from their windows' distance blocks (after one more pass for the enhancement's
     shift), so on a GPU their confidences may differ from the dense path's by float rounding."""
-    from vprbench.scoring.distances import pairwise_distances
     from vprbench.scoring.knn import (BlockNeighbours, neighbours_needed, single_image_from_descriptors,
                                       single_image_from_neighbours)
     from vprbench.scoring.seqslam_tiled import seqslam_from_descriptors
