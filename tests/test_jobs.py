@@ -132,6 +132,34 @@ def test_metrics_csv_is_the_same_for_every_number_of_jobs(setup, tmp_path, monke
         assert (out / "metrics.csv").read_bytes() == base
 
 
+def test_the_workers_get_the_units_that_fit_first_and_the_folder_keeps_run_order(setup, tmp_path, monkeypatch):
+    """A learned method last in --methods is still handed to a worker first (its fit is the long
+    call: no worker idles at the end while another trains); the rows are in run order, the bytes
+    those of --jobs 1."""
+    route, plugins = setup
+    handed = []
+    real = executors_mod.LocalExecutor.submit
+
+    def spy(self, kind, unit, *args):
+        if kind == "describe":
+            handed.append(unit.method)
+        return real(self, kind, unit, *args)
+
+    monkeypatch.setattr(executors_mod.LocalExecutor, "submit", spy)
+    order = ["seqslam-sad", "toy-fixed-torch", "toy-learned"]
+    folders = {}
+    for jobs in (1, 2):
+        handed.clear()
+        monkeypatch.setenv("VPRBENCH_CACHE", str(tmp_path / f"c{jobs}"))
+        cfg = build_config(None, ["dataset.tolerance=1", "dataset.train_frames=15", "dataset.test_frames=25"],
+                           methods=order, datasets=[str(route)], plugins=plugins, jobs=jobs)
+        folders[jobs] = runner_mod.run(cfg, tmp_path / f"j{jobs}", run_id="r").path
+        assert handed == ["toy-learned", "seqslam-sad", "toy-fixed-torch"], (jobs, handed)
+    rows = pd.read_csv(folders[2] / "metrics.csv")
+    assert list(dict.fromkeys(rows["method"])) == order
+    assert files(folders[1]) == files(folders[2])
+
+
 def test_a_worker_that_dies_costs_only_the_parallelism(setup, tmp_path, monkeypatch):
     route, plugins = setup
     together = run(route, plugins, tmp_path / "one", jobs=1, cache=tmp_path / "c1", monkeypatch=monkeypatch)

@@ -15,9 +15,10 @@ A run is stages that hand each other files (docs/architecture.md, "A run's data 
 A stage whose output is complete is skipped: a cached checkpoint is loaded, a cached descriptor
 file read, a cell already in ``metrics.csv`` (a resumed run) not scored again. The executor
 (:mod:`vprbench.engine.executors`) maps the describe and score calls — here, on ``--jobs``
-worker processes, or on Ray — and the loop below takes their results **in run order** (datasets,
-then methods and seeds, then condition pairs), so the run folder is the same bytes whichever
-executor ran them; nothing is re-sorted afterwards.
+worker processes, or on Ray; the units that fit are handed over first (:func:`fits_first`) — and
+the loop below takes their results **in run order** (datasets, then methods and seeds, then
+condition pairs), so the run folder is the same bytes whichever executor ran them, in whatever
+order; nothing is re-sorted afterwards.
 """
 from __future__ import annotations
 
@@ -116,9 +117,9 @@ def _run(cfg: RunConfig, out_dir: Path, run_id: str | None, resume: bool, comman
         try:
             executor.start(TaskContext(cfg, torch.get_num_threads()), prep, folder.path / RUN_LOG)
             units = _open_units(cfg, prep, plan, writer, executor)
-            described = [(u, executor.submit("describe", u.unit)) for u in units]
-            for u, pending in described:
-                _score_unit(executor, writer, u, pending)
+            pending = {id(u): executor.submit("describe", u.unit) for u in fits_first(units)}
+            for u in units:  # taken in run order, whichever order the workers ran them
+                _score_unit(executor, writer, u, pending[id(u)])
         finally:
             executor.close()
             writer.write_record()
@@ -208,6 +209,18 @@ def _open_units(cfg: RunConfig, prep: Prepared, plan: list[tuple[str, str]], wri
     return units
 
 
+def fits_first(units: list[UnitState]) -> list[UnitState]:
+    """``units`` in the order their describe calls are handed to the workers: the units whose
+    method fits first (a fit takes most of a minute in the default run, a describe seconds), so
+    no worker idles at the end while another still trains; otherwise in run order."""
+    return sorted(units, key=lambda u: not fits(u.method))
+
+
+def fits(method: Method) -> bool:
+    """Whether ``method`` is fitted on the training split (learned, or a ``fit`` of its own)."""
+    return method.learned or type(method).fit is not Method.fit
+
+
 def frame_needs(method: Method, dataset: "Dataset") -> list[tuple[str, tuple[int, int], str]]:
     """``(split, (W, H), color)`` of the frames ``method`` will read from ``dataset``, for the frames
     stage to decode each image once per split for every size: the test split, and the training split
@@ -217,8 +230,7 @@ def frame_needs(method: Method, dataset: "Dataset") -> list[tuple[str, tuple[int
         return []
     size, color = tuple(method.input_size), method.color
     needs = [("test", size, color)]
-    fits = method.learned or type(method).fit is not Method.fit
-    if fits and dataset.has_train():
+    if fits(method) and dataset.has_train():
         needs.insert(0, ("train", size, color))
     return needs
 
