@@ -1,6 +1,7 @@
 """Frames ↔ tensors and batched, gradient-free inference shared by the torch-based methods."""
 from __future__ import annotations
 
+import warnings
 from typing import Callable
 
 import numpy as np
@@ -31,7 +32,9 @@ def frames_to_tensor(
     Returns:
         ``(N, C, H, W)`` float32 tensor on ``device``.
     """
-    x = torch.from_numpy(np.ascontiguousarray(frames)).to(device)
+    with warnings.catch_warnings():  # read-only shared frames: only read here, .float() copies before any write
+        warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+        x = torch.from_numpy(np.ascontiguousarray(frames)).to(device)
     x = x.permute(0, 3, 1, 2).float().div_(255.0)
     if mean is not None and std is not None:
         m = torch.tensor(mean, device=x.device).view(1, -1, 1, 1)
