@@ -380,15 +380,25 @@ def test_effnet_input_normalisation_matches_its_batch_norm_statistics(effnet):
 def test_read_only_frames_convert_without_a_warning_and_stay_unchanged():
     """The dataset's shared frames are read-only arrays: converting them warns nothing (torch's
     "not writable" warning would reach every user's console), and in-place work on the tensor
-    never reaches the frames other methods read."""
-    import warnings
+    never reaches the frames other methods read. The warning part runs in a fresh process: torch
+    gives that warning once per process, so an earlier test could have used it up here."""
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np\n"
+        "from vprbench.plugins.tensors import frames_to_tensor\n"
+        "shared = np.random.default_rng(0).integers(0, 256, (3, 8, 6, 3), dtype=np.uint8)\n"
+        "shared.flags.writeable = False\n"
+        "frames_to_tensor(shared)\n"
+    )
+    done = subprocess.run([sys.executable, "-W", "error", "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
 
     shared = np.random.default_rng(0).integers(0, 256, (3, 8, 6, 3), dtype=np.uint8)
     shared.flags.writeable = False
     before = shared.copy()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        for kwargs in ({}, {"mean": (0.5, 0.5, 0.5), "std": (0.2, 0.2, 0.2)}, {"channels_last": True}):
-            x = frames_to_tensor(shared, **kwargs)
-            x.mul_(0).add_(7)
+    for kwargs in ({}, {"mean": (0.5, 0.5, 0.5), "std": (0.2, 0.2, 0.2)}, {"channels_last": True}):
+        x = frames_to_tensor(shared, **kwargs)
+        x.mul_(0).add_(7)
     np.testing.assert_array_equal(shared, before)

@@ -230,13 +230,14 @@ def bootstrap_auc(outcome: QueryOutcome, weights: np.ndarray) -> np.ndarray:
     # as the threshold accepts (FP likewise) — the same additions as a running sum over every query
     # with the others' weights zeroed, as x + 0.0 == x, so the same bytes, in half the passes.
     tp_at, fp_at = np.cumsum(right)[last], np.cumsum(~right)[last]
+    right_cols, wrong_cols = order[right], order[~right]
     # Blocks of even size, so none holds a single row where B > 1: a one-row block's running sums are
     # laid out differently (C- rather than F-contiguous) and summed in another order, another last bit.
     blocks = max(1, -(-len(w) // BOOTSTRAP_BLOCK))
     bounds = [len(w) * i // blocks for i in range(blocks + 1)]
     for lo, hi in zip(bounds, bounds[1:]):
         rows = slice(lo, hi)
-        area = _weighted_auc(w[rows], order[right], order[~right], tp_at, fp_at, n_pos[rows])
+        area = _weighted_auc(w[rows], right_cols, wrong_cols, tp_at, fp_at, n_pos[rows])
         out[rows] = np.where(n_pos[rows] > 0, area, out[rows])
     return out
 
